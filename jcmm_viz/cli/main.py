@@ -1,0 +1,59 @@
+"""The ``jcmm-viz`` group: ``jcmm-viz CLIP`` records; subcommands track, synth, bench."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from jcmm_viz import __version__
+
+
+class DefaultToRecord(click.Group):
+    """A group whose first argument, when it is not a subcommand, is a clip to record."""
+
+    default_command = "record"
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        if args and args[0] not in self.commands and not args[0].startswith("-"):
+            args = [self.default_command, *args]
+        elif args and args[0].startswith("-") and args[0] not in ("--help", "-h", "--version"):
+            args = [self.default_command, *args]
+        return super().parse_args(ctx, args)
+
+
+@click.group(
+    cls=DefaultToRecord,
+    context_settings={"help_option_names": ["-h", "--help"]},
+    epilog="Examples:\n\n  jcmm-viz recordings/sample.avi\n\n  jcmm-viz track clip.avi --preset paper",
+)
+@click.version_option(__version__, prog_name="jcmm-viz")
+def cli() -> None:
+    """Track the right arm in a calibrated clip and see inside the particle filter.
+
+    `jcmm-viz CLIP` tracks CLIP and writes CLIP.rrd (a Rerun recording) beside it.
+    """
+
+
+def _register() -> None:
+    from jcmm_viz.cli import record, synth, track
+
+    cli.add_command(record.record)
+    cli.add_command(track.track)
+    cli.add_command(synth.synth)
+    try:
+        from jcmm_viz.cli import bench
+    except ImportError:  # bench lands with issue 4
+        return
+    cli.add_command(bench.bench)
+
+
+_register()
+
+
+def main() -> None:
+    cli.main(prog_name="jcmm-viz")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

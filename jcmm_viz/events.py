@@ -1,0 +1,110 @@
+"""The event stream: one plain-data record per video frame, what the tracker saw and did.
+
+Events are frozen dataclasses holding numpy arrays; nothing here knows about Rerun or the CLI.
+Arrays are shared with the tracker's state of that frame and must be treated as read-only.
+Shapes use N for the particles of a joint and C for SPF combinations. See docs/events.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["JointStep", "FrameEvent", "CombinationStep"]
+
+
+@dataclass(frozen=True, eq=False)
+class JointStep:
+    """One joint's update at one frame.
+
+    For a root held at its frame-0 position (the paper's Eqn 13 case) the particle arrays have
+    N = 0 rows and ``sphere_radius`` is NaN.
+
+    Attributes:
+        joint: index in the skeleton; ``name`` its name; ``parent`` its parent's index or -1.
+        particles_predicted: (N, 3) mm, after the motion model (Eqn 9), before the sphere push.
+        particles: (N, 3) mm, after the sphere push (Eqn 10): the particles that were scored.
+        log_likelihoods: (N,) log P(z | x) of each particle (-inf where it scored zero).
+        weights: (N,) normalised weights after Eqn 6 (sum to 1).
+        visible: (N,) bool, the particle and its parent projected inside the image, in front.
+        projected: (N, 2) pixel of each particle (NaN behind the camera).
+        rects: (N, 4, 2) corners of each scored rectangle in pixels, parent end first.
+        sphere_centre: (3,) the parent's estimate at this frame (NaN for a root).
+        sphere_radius: bone length from frame 0 in mm (NaN for a root).
+        estimate: (3,) Eqn 7 estimate (after the preset's post-processing, see docs/tracker.md).
+        estimate_px: (2,) its projection.
+        speed: (3,) mm/frame, the mean mu of the motion model used at this frame.
+        ess: effective sample size of ``weights`` (before resampling).
+        resampled: whether the particles were resampled after this frame.
+        fallback: whether every particle scored zero and the fallback fired (weights kept
+            from the previous frame, estimate = the motion prediction).
+    """
+
+    joint: int
+    name: str
+    parent: int
+    particles_predicted: np.ndarray
+    particles: np.ndarray
+    log_likelihoods: np.ndarray
+    weights: np.ndarray
+    visible: np.ndarray
+    projected: np.ndarray
+    rects: np.ndarray
+    sphere_centre: np.ndarray
+    sphere_radius: float
+    estimate: np.ndarray
+    estimate_px: np.ndarray
+    speed: np.ndarray
+    ess: float
+    resampled: bool
+    fallback: bool
+
+    @property
+    def n_particles(self) -> int:
+        return int(self.particles.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class CombinationStep:
+    """SPF only: the joint weights of the N^K particle combinations.
+
+    Attributes:
+        joints: indices of the sampled joints, the axes of a combination.
+        indices: (C, len(joints)) particle index of each joint in each combination.
+        weights: (C,) normalised combination weights.
+        log_likelihoods: (C,) summed log-likelihood of each combination.
+    """
+
+    joints: tuple[int, ...]
+    indices: np.ndarray
+    weights: np.ndarray
+    log_likelihoods: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class FrameEvent:
+    """Everything the tracker did at one video frame.
+
+    Attributes:
+        frame: 0-based video frame index; ``time`` = frame / fps in seconds.
+        joints: one :class:`JointStep` per skeleton joint, in skeleton order.
+        estimate: (K, 3) mm, the estimated pose.
+        estimate_px: (K, 2) its projection.
+        ground_truth: (K, 3) mm with NaN where unknown, or None when the frame has none.
+        ground_truth_px: (K, 2) its projection (NaN where unknown), or None.
+        combinations: SPF's combination weights, None for JCMMPF.
+    """
+
+    frame: int
+    time: float
+    joints: tuple[JointStep, ...]
+    estimate: np.ndarray
+    estimate_px: np.ndarray
+    ground_truth: np.ndarray | None
+    ground_truth_px: np.ndarray | None
+    combinations: CombinationStep | None = None
+
+    @property
+    def any_fallback(self) -> bool:
+        return any(step.fallback for step in self.joints)
