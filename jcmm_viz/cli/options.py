@@ -1,0 +1,150 @@
+"""Options shared by the commands that track (``track``, the default ``record``, ``bench``).
+
+Each option validates in its callback and raises ``click.BadParameter``; ``tracker_options``
+adds them all, and ``config_from_options`` turns the parsed values into a TrackerConfig.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import click
+
+from jcmm_viz.config import PRESETS, TrackerConfig, preset
+from jcmm_viz.errors import JcmmError
+
+__all__ = ["tracker_options", "config_from_options", "load_clip_or_fail", "TRACKER_KEYS", "report_errors"]
+
+
+def _positive_int(ctx, param, value):
+    if value is not None and value < 1:
+        raise click.BadParameter("must be at least 1")
+    return value
+
+
+def _non_negative(ctx, param, value):
+    if value is not None and not value >= 0:
+        raise click.BadParameter("must be >= 0")
+    return value
+
+
+def _positive(ctx, param, value):
+    if value is not None and not value > 0:
+        raise click.BadParameter("must be > 0")
+    return value
+
+
+def _fraction(ctx, param, value):
+    if value is not None and not 0 <= value <= 1:
+        raise click.BadParameter("must be between 0 and 1")
+    return value
+
+
+def _frame_range(ctx, param, value):
+    if value is None:
+        return None
+    text = value.strip()
+    if ":" not in text:
+        raise click.BadParameter(f"{value!r} is not A:B (e.g. 0:100, 50:, :200)")
+    a, b = text.split(":", 1)
+    try:
+        start = int(a) if a.strip() else 0
+        stop = int(b) if b.strip() else None
+    except ValueError:
+        raise click.BadParameter(f"{value!r} is not A:B with integers") from None
+    if start < 0 or (stop is not None and stop <= start):
+        raise click.BadParameter(f"{value!r} is empty or negative")
+    return (start, stop)
+
+
+_SWITCH = click.Choice(["on", "off"])
+
+
+def _switch(ctx, param, value):
+    return None if value is None else value == "on"
+
+
+# (option name, config field, click kwargs): one per tuning knob.
+_KNOBS = [
+    ("--sigma", "sigma", dict(type=float, callback=_non_negative, help="Diagonal of Sigma in Eqn 9, a variance in mm^2 (paper 40).")),
+    ("--arm-height", "arm_height", dict(type=float, callback=_positive, help="ArmHeight: rectangle height in px (paper 10).")),
+    ("--colour-space", "colour_space", dict(type=click.Choice(["rgb", "hsv"]), help="Histogram colour space.")),
+    ("--likelihood-lambda", "likelihood_lambda", dict(type=float, callback=_positive, help="L = exp(-lambda (1 - BC)).")),
+    ("--end-cap", "end_cap", dict(type=_SWITCH, callback=_switch, help="Score a cap beyond the joint (sees the limb's length).")),
+    ("--end-cap-length", "end_cap_length", dict(type=float, callback=_positive, help="End cap length in px.")),
+    ("--end-cap-weight", "end_cap_weight", dict(type=float, callback=_non_negative, help="End cap lambda.")),
+    ("--speed-model", "speed_model", dict(type=click.Choice(["lsq", "ridge"]), help="Eqn 12 fit: plain least squares or ridge-stabilised.")),
+    ("--speed-window", "speed_window", dict(type=int, callback=_positive_int, help="Past frames the Eqn 12 fit uses.")),
+    ("--ridge", "ridge", dict(type=float, callback=_non_negative, help="Ridge strength of the stabilised speed model.")),
+    ("--max-speed", "max_speed", dict(type=float, callback=_positive, help="Speed cap of the stabilised model, mm/frame.")),
+    ("--depth-branch", "depth_branch", dict(type=_SWITCH, callback=_switch, help="Keep the estimate on one depth branch.")),
+    ("--estimate-on-sphere", "estimate_on_sphere", dict(type=_SWITCH, callback=_switch, help="Put the Eqn 7 mean back on the sphere.")),
+    ("--resample-threshold", "resample_threshold", dict(type=float, callback=_fraction, help="Resample when ESS < this * N.")),
+    ("--track-root", "track_root", dict(type=_SWITCH, callback=_switch, help="Track the root too (Eqn 3) instead of holding it (Eqn 13).")),
+]
+
+TRACKER_KEYS = ("preset", "particles", "algorithm", "seed") + tuple(field for _, field, _ in _KNOBS)
+
+
+def tracker_options(func):
+    """Add ``--sidecar --preset --particles --algorithm --seed --frames`` and every knob."""
+    decorators = [
+        click.option("--sidecar", type=click.Path(dir_okay=False, path_type=Path), help="The JSON sidecar (default: CLIP with .json)."),
+        click.option("--preset", type=click.Choice(sorted(PRESETS)), default="robust", show_default=True, help="paper: the paper as written; robust: tracks."),
+        click.option("--particles", "-n", type=int, callback=_positive_int, help="Particles per joint, N (default 100)."),
+        click.option("--algorithm", type=click.Choice(["jcmm", "spf"]), help="jcmm (joint chain, K*N) or spf (N^K combinations)."),
+        click.option("--seed", type=int, help="Seed for all randomness (default 0)."),
+        click.option("--frames", "frame_range", callback=_frame_range, metavar="A:B", help="Track frames A..B-1 only."),
+    ]
+    decorators += [click.option(name, field, default=None, **kw) for name, field, kw in _KNOBS]
+    for decorator in reversed(decorators):
+        func = decorator(func)
+    return func
+
+
+def config_from_options(options: dict) -> TrackerConfig:
+    """The preset named by ``options['preset']`` with every given knob applied."""
+    values = {k: options.get(k) for k in TRACKER_KEYS if k != "preset"}
+    try:
+        return preset(options.get("preset") or "robust", **values)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
+def load_clip_or_fail(clip_path: Path, sidecar: Path | None):
+    from jcmm_viz.clip import load_clip
+
+    try:
+        return load_clip(clip_path, sidecar)
+    except JcmmError as exc:
+        raise click.ClickException(str(exc)) from None
+
+
+def report_errors(func):
+    """Turn the library's one-line errors into a ClickException (one line, exit 1)."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except JcmmError as exc:
+            raise click.ClickException(str(exc)) from None
+        except OSError as exc:
+            where = f"{exc.filename}: " if exc.filename else ""
+            raise click.ClickException(f"{where}{exc.strerror or exc}") from None
+
+    return wrapper
+
+
+def frame_bounds(frame_range, frame_count: int) -> tuple[int, int]:
+    """Clamp ``--frames`` to the clip; an empty range is a BadParameter."""
+    start, stop = frame_range or (0, None)
+    stop = frame_count if stop is None else min(stop, frame_count)
+    if start >= stop:
+        raise click.BadParameter(f"{start}:{stop} is outside the clip's {frame_count} frames", param_hint="--frames")
+    return start, stop
+
+
+def config_summary(config: TrackerConfig) -> str:
+    return ", ".join(f"{k}={v}" for k, v in config.as_dict().items())

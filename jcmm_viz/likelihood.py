@@ -1,0 +1,373 @@
+"""Section 3.2: the weighted colour histogram of the rectangle between two projected joints.
+
+A *rectangle* runs from the projected parent ``a`` to the projected joint ``b`` (length
+``|b - a|``, the paper's target area) and is ``arm_height`` pixels high. A pixel belongs to it
+when its centre does: with ``d`` the unit direction ``a -> b`` and ``n = (-d_y, d_x)``,
+
+    s = (p - a) . d,   q = (p - a) . n,   inside  <=>  0 <= s <= L  and  |q| <= h,
+
+``h = arm_height / 2``. Its colour bin is counted with the Epanechnikov kernel weight
+``k = max(0, 1 - r^2)``, ``r^2 = ((s - L/2) / (L/2))^2 + (q / h)^2`` (pixels near the centre of
+the rectangle count most, as in kernel-based colour tracking). Histograms are normalised to sum
+to 1 and compared with the Bhattacharyya coefficient ``BC = sum_k sqrt(p_k q_k)``.
+
+Two interchangeable implementations compute the coefficients for M rectangles at once: a
+Numba kernel (the hot path, compiled once and cached on disk) and a plain numpy one that
+enumerates the same pixels row by row; tests check they agree with each other and with a naive
+per-pixel loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "ColourBinner",
+    "AppearanceModel",
+    "rect_corners",
+    "rect_histograms",
+    "bhattacharyya",
+    "HAVE_NUMBA",
+]
+
+try:  # pragma: no cover - exercised when numba is installed (it is a core dependency)
+    import numba
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover
+    numba = None
+    HAVE_NUMBA = False
+
+#: Rectangles shorter than this (px) are treated as this long, along +u.
+MIN_RECT_LENGTH = 1.0
+
+
+# ----------------------------------------------------------------------------- colour bins
+
+
+@dataclass(frozen=True)
+class ColourBinner:
+    """Maps a BGR image to an image of histogram bin indices, once per frame.
+
+    ``rgb``: ``bins^3`` bins on (B, G, R). ``hsv``: ``hs_bins[0] * hs_bins[1]`` hue-saturation
+    bins for the coloured pixels plus ``v_bins`` brightness bins for the dark or grey ones
+    (saturation below ``min_saturation`` or value below ``min_value``), after Perez et al.
+    2002: hue and saturation stay put when the light gets brighter or dimmer.
+    """
+
+    colour_space: str = "hsv"
+    rgb_bins: int = 8
+    hs_bins: tuple[int, int] = (12, 4)
+    v_bins: int = 4
+    min_saturation: int = 40
+    min_value: int = 40
+
+    @property
+    def n_bins(self) -> int:
+        if self.colour_space == "rgb":
+            return self.rgb_bins**3
+        return self.hs_bins[0] * self.hs_bins[1] + max(self.v_bins, 1)
+
+    def __call__(self, bgr: np.ndarray) -> np.ndarray:
+        """``(H, W, 3)`` uint8 BGR -> ``(H, W)`` int32 bin indices."""
+        if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
+            raise ValueError("expected an (H, W, 3) uint8 BGR image")
+        if self.colour_space == "rgb":
+            return self._rgb_lut()[bgr[..., 0], bgr[..., 1], bgr[..., 2]]
+        hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+        return self._hsv_lut()[hsv[..., 0], hsv[..., 1], hsv[..., 2] >> 2]
+
+    def _rgb_lut(self) -> np.ndarray:
+        lut = self.__dict__.get("_rgb")
+        if lut is None:
+            q = (np.arange(256) * self.rgb_bins) // 256
+            b, g, r = np.meshgrid(q, q, q, indexing="ij")
+            lut = ((b * self.rgb_bins + g) * self.rgb_bins + r).astype(np.int32)
+            object.__setattr__(self, "_rgb", lut)
+        return lut
+
+    def _hsv_lut(self) -> np.ndarray:
+        lut = self.__dict__.get("_hsv")
+        if lut is None:
+            nh, ns = self.hs_bins
+            nv = max(self.v_bins, 1)
+            h = np.arange(180)[:, None, None]
+            s = np.arange(256)[None, :, None]
+            v = (np.arange(64) * 4 + 2)[None, None, :]
+            hbin = (h * nh) // 180
+            s_span = 256 - self.min_saturation
+            sbin = np.clip(((s - self.min_saturation) * ns) // s_span, 0, ns - 1)
+            coloured = hbin * ns + sbin
+            grey = nh * ns + np.minimum((v * nv) // 256, nv - 1)
+            is_grey = (s < self.min_saturation) | (v < self.min_value)
+            lut = np.where(is_grey, grey, coloured).astype(np.int32)
+            object.__setattr__(self, "_hsv", lut)
+        return lut
+
+
+# ----------------------------------------------------------------------------- geometry
+
+
+def _frame(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit direction ``(M, 2)``, normal ``(M, 2)`` and length ``(M,)`` of each a -> b."""
+    delta = b - a
+    length = np.hypot(delta[:, 0], delta[:, 1])
+    short = ~(length >= MIN_RECT_LENGTH)
+    safe = np.where(short, 1.0, length)
+    d = delta / safe[:, None]
+    d[short] = (1.0, 0.0)
+    length = np.where(short, MIN_RECT_LENGTH, length)
+    n = np.stack([-d[:, 1], d[:, 0]], axis=1)
+    return d, n, length
+
+
+def rect_corners(a: np.ndarray, b: np.ndarray, height: float) -> np.ndarray:
+    """Corners ``(..., 4, 2)`` of the rectangles ``a -> b`` (``a``, ``b``: ``(..., 2)``).
+
+    Order: ``a + n h``, ``b + n h``, ``b - n h``, ``a - n h`` with ``h = height / 2``.
+    """
+    a, b = np.broadcast_arrays(np.asarray(a, np.float64), np.asarray(b, np.float64))
+    shape = a.shape[:-1]
+    a2, b2 = a.reshape(-1, 2), b.reshape(-1, 2)
+    d, n, length = _frame(a2, b2)
+    b2 = a2 + d * length[:, None]
+    h = 0.5 * height
+    corners = np.stack([a2 + n * h, b2 + n * h, b2 - n * h, a2 - n * h], axis=1)
+    return corners.reshape(*shape, 4, 2)
+
+
+# ----------------------------------------------------------------------------- histograms
+
+
+def _row_spans(a, d, n, length, h, width, height):
+    """Rows and column spans (with a 1 px margin) covering each rectangle, clipped."""
+    corners = np.stack([a + n * h, a + d * length[:, None] + n * h, a + d * length[:, None] - n * h, a - n * h], 1)
+    y0 = np.clip(np.floor(corners[..., 1].min(1)) - 1, 0, height - 1).astype(np.int64)
+    y1 = np.clip(np.ceil(corners[..., 1].max(1)) + 1, 0, height - 1).astype(np.int64)
+    x0 = np.clip(np.floor(corners[..., 0].min(1)) - 1, 0, width - 1).astype(np.int64)
+    x1 = np.clip(np.ceil(corners[..., 0].max(1)) + 1, 0, width - 1).astype(np.int64)
+    return x0, x1, y0, y1
+
+
+def _rect_histograms_numpy(bins, n_bins, a, b, h):
+    height, width = bins.shape
+    m = a.shape[0]
+    d, n, length = _frame(a, b)
+    x0, x1, y0, y1 = _row_spans(a, d, n, length, h, width, height)
+    out = np.zeros((m, n_bins))
+    valid = (x1 >= x0) & (y1 >= y0)
+    # Candidate pixels: the whole clipped bounding box of each rectangle, expanded raggedly
+    # row by row (no Python loop over rectangles).
+    rows = np.where(valid, y1 - y0 + 1, 0)
+    cols = np.where(valid, x1 - x0 + 1, 0)
+    counts = rows * cols
+    total = int(counts.sum())
+    if total == 0:
+        return out
+    rect = np.repeat(np.arange(m), counts)
+    start = np.cumsum(counts) - counts
+    local = np.arange(total) - start[rect]
+    py = y0[rect] + local // cols[rect]
+    px = x0[rect] + local % cols[rect]
+    k = _kernel(px.astype(np.float64), py.astype(np.float64), a[rect], d[rect], n[rect], length[rect], h)
+    keep = k > 0
+    np.add.at(out, (rect[keep], bins[py[keep], px[keep]]), k[keep])
+    return out
+
+
+def _kernel(px, py, a, d, n, length, h):
+    rx = px - a[:, 0]
+    ry = py - a[:, 1]
+    s = rx * d[:, 0] + ry * d[:, 1]
+    q = rx * n[:, 0] + ry * n[:, 1]
+    half = 0.5 * length
+    us = (s - half) / half
+    uq = q / h
+    r2 = us * us + uq * uq
+    inside = (s >= 0.0) & (s <= length) & (np.abs(q) <= h)
+    return np.where(inside & (r2 < 1.0), 1.0 - r2, 0.0)
+
+
+if HAVE_NUMBA:
+
+    @numba.njit(cache=True, nogil=True)
+    def _rect_histograms_numba(bins, n_bins, a, d, n, length, h, x0, x1, y0, y1, out):  # pragma: no cover
+        m = a.shape[0]
+        for i in range(m):
+            ax, ay = a[i, 0], a[i, 1]
+            dx, dy = d[i, 0], d[i, 1]
+            nx, ny = n[i, 0], n[i, 1]
+            L = length[i]
+            half = 0.5 * L
+            for py in range(y0[i], y1[i] + 1):
+                ry = py - ay
+                for px in range(x0[i], x1[i] + 1):
+                    rx = px - ax
+                    s = rx * dx + ry * dy
+                    if s < 0.0 or s > L:
+                        continue
+                    q = rx * nx + ry * ny
+                    if abs(q) > h:
+                        continue
+                    us = (s - half) / half
+                    uq = q / h
+                    r2 = us * us + uq * uq
+                    if r2 < 1.0:
+                        out[i, bins[py, px]] += 1.0 - r2
+        return out
+
+
+def rect_histograms(
+    bins: np.ndarray,
+    n_bins: int,
+    a: np.ndarray,
+    b: np.ndarray,
+    height: float,
+    *,
+    backend: str = "auto",
+) -> np.ndarray:
+    """Unnormalised kernel-weighted histograms ``(M, n_bins)`` of the rectangles ``a -> b``.
+
+    ``bins``: ``(H, W)`` int bin image from :class:`ColourBinner`; ``a``, ``b``: ``(M, 2)``
+    pixels (non-finite rows give empty histograms); ``height``: ArmHeight in pixels.
+    ``backend``: ``numba``, ``numpy`` or ``auto`` (numba when installed).
+    """
+    a = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
+    b = np.ascontiguousarray(b, dtype=np.float64).reshape(-1, 2)
+    if a.shape != b.shape:
+        a, b = (np.ascontiguousarray(x) for x in np.broadcast_arrays(a, b))
+    if height <= 0:
+        raise ValueError("height must be > 0")
+    finite = np.isfinite(a).all(1) & np.isfinite(b).all(1)
+    a = np.where(finite[:, None], a, -1e6)
+    b = np.where(finite[:, None], b, -1e6)
+    h = 0.5 * float(height)
+    if backend == "auto":
+        backend = "numba" if HAVE_NUMBA else "numpy"
+    if backend == "numpy":
+        return _rect_histograms_numpy(bins, n_bins, a, b, h)
+    if backend != "numba" or not HAVE_NUMBA:
+        raise ValueError(f"backend {backend!r} is not available")
+    height_px, width_px = bins.shape
+    d, n, length = _frame(a, b)
+    x0, x1, y0, y1 = _row_spans(a, d, n, length, h, width_px, height_px)
+    out = np.zeros((a.shape[0], n_bins))
+    bins32 = bins if bins.dtype == np.int32 else bins.astype(np.int32)
+    return _rect_histograms_numba(bins32, n_bins, a, d, n, length, h, x0, x1, y0, y1, out)
+
+
+def bhattacharyya(hist: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Bhattacharyya coefficients ``(M,)`` of unnormalised ``(M, B)`` histograms against the
+    normalised reference ``(B,)``; an empty histogram scores 0."""
+    total = hist.sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bc = np.sqrt(hist) @ np.sqrt(ref) / np.sqrt(total)
+    return np.where(total > 0, bc, 0.0)
+
+
+def _normalised(hist: np.ndarray) -> np.ndarray:
+    total = hist.sum()
+    if total <= 0:
+        raise ValueError("empty reference histogram")
+    return hist / total
+
+
+# ----------------------------------------------------------------------------- the model
+
+
+@dataclass(frozen=True, eq=False)
+class AppearanceModel:
+    """Reference histograms from frame 0 and the log-likelihood of rectangles against them.
+
+    ``log L = -lambda (1 - BC(limb, ref))`` and, with the end cap, ``- cap_weight *
+    BC(cap, ref)``: the ``cap_length`` px just beyond the joint must not look like the limb
+    (a rectangle stopping short of the joint matches a normalised histogram as well as the
+    whole one; the cap sees the difference).
+    """
+
+    binner: ColourBinner
+    refs: dict[int, np.ndarray]  # joint -> normalised (B,) histogram of the bone ending at it
+    arm_height: float
+    likelihood_lambda: float
+    end_cap: bool
+    end_cap_length: float
+    end_cap_weight: float
+    backend: str = "auto"
+
+    @classmethod
+    def from_frame(
+        cls,
+        bgr: np.ndarray,
+        pixels: np.ndarray,
+        parents: tuple[int, ...],
+        *,
+        binner: ColourBinner,
+        arm_height: float,
+        likelihood_lambda: float,
+        end_cap: bool,
+        end_cap_length: float,
+        end_cap_weight: float,
+        backend: str = "auto",
+    ) -> AppearanceModel:
+        """Build the references from the frame-0 image and its projected ground truth
+        ``pixels`` ``(K, 2)``: a bone rectangle per child joint, a patch per root."""
+        bins = binner(bgr)
+        refs = {}
+        for j, p in enumerate(parents):
+            a, b = (pixels[p], pixels[j]) if p >= 0 else _patch(pixels[j], arm_height)
+            hist = rect_histograms(bins, binner.n_bins, a[None], b[None], _height(p, arm_height), backend=backend)[0]
+            if hist.sum() <= 0:
+                raise ValueError(f"joint {j}: its frame-0 rectangle lies outside the image")
+            refs[j] = _normalised(hist)
+        return cls(binner, refs, arm_height, likelihood_lambda, end_cap, end_cap_length, end_cap_weight, backend)
+
+    def log_likelihood(
+        self,
+        bins: np.ndarray,
+        joint: int,
+        parent_px: np.ndarray,
+        joint_px: np.ndarray,
+        visible: np.ndarray,
+        root: bool = False,
+    ) -> np.ndarray:
+        """``(M,)`` log-likelihoods of the rectangles ``parent_px -> joint_px`` (``(M, 2)``
+        or ``(2,)`` each); ``-inf`` where not ``visible``. For a root, ``parent_px`` is
+        ignored and a square patch around ``joint_px`` is scored."""
+        joint_px = np.atleast_2d(joint_px)
+        parent_px = np.broadcast_to(parent_px, joint_px.shape)
+        ref = self.refs[joint]
+        nb = self.binner.n_bins
+        if root:
+            a, b = _patch(joint_px, self.arm_height)
+            height = 2.0 * self.arm_height
+        else:
+            a, b = parent_px, joint_px
+            height = self.arm_height
+        hist = rect_histograms(bins, nb, a, b, height, backend=self.backend)
+        ll = -self.likelihood_lambda * (1.0 - bhattacharyya(hist, ref))
+        if self.end_cap and not root:
+            d, _, _ = _frame(np.ascontiguousarray(a, np.float64), np.ascontiguousarray(b, np.float64))
+            cap_end = joint_px + d * self.end_cap_length
+            cap = rect_histograms(bins, nb, joint_px, cap_end, height, backend=self.backend)
+            ll = ll - self.end_cap_weight * bhattacharyya(cap, ref)
+        empty = ~np.isfinite(ll)
+        return np.where(visible & ~empty, ll, -np.inf)
+
+
+def _height(parent: int, arm_height: float) -> float:
+    return arm_height if parent >= 0 else 2.0 * arm_height
+
+
+def _patch(centre: np.ndarray, arm_height: float) -> tuple[np.ndarray, np.ndarray]:
+    """A square ``2 * arm_height`` wide around ``centre``, as a horizontal rectangle."""
+    offset = np.array([arm_height, 0.0])
+    return centre - offset, centre + offset
+
+
+def epanechnikov_mass(length: float, height: float) -> float:
+    """Total kernel weight of a fully visible rectangle (continuous approximation)."""
+    return math.pi / 8.0 * length * height

@@ -1,0 +1,146 @@
+"""Section 3.1 and 3.3: the transition model (Eqn 9), the sphere constraint (Eqn 10) and
+the least-squares speed model (Eqn 11-12), plus systematic resampling.
+
+Reading of the paper used here (docs/tracker.md):
+
+* Eqn 9, ``x_t = x_{t-1} + v_t, v_t ~ N(mu, Sigma)``: ``Sigma = sigma * I`` with ``sigma`` a
+  variance in mm^2 (the paper's "40").
+* Eqn 11: ``v_{i,t}`` is the joint's speed, the difference of its estimates; the speed used to
+  predict frame t is ``mu_t = v_{i,t-1}`` for ``t < 3`` (0 at t = 1).
+* Eqn 12, for ``t >= 3``: per axis, ``mu_t = c . (v_{i,t-1}, v_{F(i),t})`` where ``v_{F(i),t}``
+  is the parent's speed at the current frame (known: the parent is estimated first) and the 2
+  coefficients ``c`` (the paper's alpha, beta, gamma) are fitted by least squares on the pairs
+  ``(v_{i,s-1}, v_{F(i),s}) -> v_{i,s}`` of the last ``window`` frames.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["SpeedModel", "sphere_push", "systematic_resample", "effective_sample_size"]
+
+
+class SpeedModel:
+    """The speed mu of one joint, from the history of its and its parent's estimates.
+
+    ``kind="lsq"``: Eqn 12 fitted by plain least squares (``numpy.linalg.lstsq``, minimum
+    norm when under-determined), as written. ``kind="ridge"``: the fit is shrunk towards
+    ``c = (0, 1)`` ("the child moves with its parent") by ``ridge`` pseudo-samples and the
+    speed's norm is capped at ``max_speed`` mm/frame; with few samples it stays near the
+    prior instead of exploding.
+    """
+
+    def __init__(self, kind: str = "lsq", window: int = 10, ridge: float = 5.0, max_speed: float = np.inf):
+        if kind not in ("lsq", "ridge"):
+            raise ValueError("kind must be lsq or ridge")
+        if window < 2:
+            raise ValueError("window must be at least 2")
+        self.kind = kind
+        self.window = int(window)
+        self.ridge = float(ridge)
+        self.max_speed = float(max_speed)
+        self._own: list[np.ndarray] = []  # v_{i,s} for s = 1, 2, ...
+        self._parent: list[np.ndarray] = []  # v_{F(i),s}
+        self.coefficients = np.zeros((3, 2))
+
+    def update(self, own_speed: np.ndarray, parent_speed: np.ndarray) -> None:
+        """Record ``v_{i,t}`` and ``v_{F(i),t}`` once frame t is estimated (t >= 1)."""
+        self._own.append(np.asarray(own_speed, dtype=np.float64).copy())
+        self._parent.append(np.asarray(parent_speed, dtype=np.float64).copy())
+        keep = self.window + 1
+        if len(self._own) > keep:
+            del self._own[:-keep]
+            del self._parent[:-keep]
+
+    @property
+    def frames_seen(self) -> int:
+        return len(self._own)
+
+    def predict(self, parent_speed: np.ndarray) -> np.ndarray:
+        """mu for the next frame, given the parent's speed ``v_{F(i),t}`` at that frame."""
+        parent_speed = np.asarray(parent_speed, dtype=np.float64)
+        if not self._own:
+            return np.zeros(3)  # Eqn 11, t = 1: v_0 = 0
+        last = self._own[-1]
+        if len(self._own) < 2:  # Eqn 11, t = 2: constant speed
+            mu = last.copy()
+            return self._cap(mu) if self.kind == "ridge" else mu
+        own = np.array(self._own)
+        par = np.array(self._parent)
+        y = own[1:]  # v_{i,s}
+        x_own = own[:-1]  # v_{i,s-1}
+        x_par = par[1:]  # v_{F(i),s}
+        mu = np.empty(3)
+        for axis in range(3):
+            X = np.stack([x_own[:, axis], x_par[:, axis]], axis=1)
+            c = self._fit(X, y[:, axis])
+            self.coefficients[axis] = c
+            mu[axis] = c[0] * last[axis] + c[1] * parent_speed[axis]
+        return self._cap(mu) if self.kind == "ridge" else mu
+
+    def _fit(self, X: np.ndarray, y: np.ndarray) -> np.ndarray:
+        if self.kind == "lsq":
+            return np.linalg.lstsq(X, y, rcond=None)[0]
+        prior = np.array([0.0, 1.0])
+        lam = self.ridge * max(1.0, float(np.mean(X * X)))
+        A = X.T @ X + lam * np.eye(2)
+        return np.linalg.solve(A, X.T @ y + lam * prior)
+
+    def _cap(self, mu: np.ndarray) -> np.ndarray:
+        norm = float(np.linalg.norm(mu))
+        if norm > self.max_speed:
+            mu = mu * (self.max_speed / norm)
+        return mu
+
+
+def sphere_push(points: np.ndarray, centre: np.ndarray, radius: float, *, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Eqn 10: move ``(..., 3)`` points radially onto the sphere ``|x - centre| = radius``.
+
+    ``centre`` broadcasts against ``points``. A point at the centre has no direction: it goes
+    to a direction drawn from ``rng`` (or +x without one).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    offset = points - centre
+    norm = np.linalg.norm(offset, axis=-1, keepdims=True)
+    degenerate = norm[..., 0] < 1e-9
+    if np.any(degenerate):
+        offset = offset.copy()
+        if rng is None:
+            offset[degenerate] = (1.0, 0.0, 0.0)
+        else:
+            offset[degenerate] = rng.standard_normal((int(degenerate.sum()), 3))
+        norm = np.linalg.norm(offset, axis=-1, keepdims=True)
+    return centre + offset * (radius / norm)
+
+
+def effective_sample_size(weights: np.ndarray) -> float:
+    """``1 / sum w^2`` of normalised weights."""
+    return float(1.0 / np.sum(np.square(weights)))
+
+
+def systematic_resample(weights: np.ndarray, m: int, *, rng: np.random.Generator) -> np.ndarray:
+    """Systematic resampling: ``m`` indices into ``weights`` (normalised, ``(N,)``).
+
+    One uniform draw ``u``; index ``i`` is chosen ``floor(m w_i + frac)`` times, within one
+    of ``m w_i``. The indices come out sorted.
+    """
+    weights = np.asarray(weights, dtype=np.float64)
+    if weights.ndim != 1 or weights.size == 0:
+        raise ValueError("weights must be a non-empty 1-D array")
+    cumulative = np.cumsum(weights)
+    cumulative /= cumulative[-1]
+    positions = (rng.random() + np.arange(m)) / m
+    idx = np.searchsorted(cumulative, positions, side="right")
+    return np.minimum(idx, weights.size - 1)
+
+
+def normalise_log_weights(log_w: np.ndarray) -> tuple[np.ndarray, bool]:
+    """``exp(log_w - max)`` normalised; returns ``(weights, ok)``, ``ok`` False when every
+    entry is ``-inf`` or NaN (the weights are then uniform)."""
+    log_w = np.asarray(log_w, dtype=np.float64)
+    finite = np.isfinite(log_w)
+    if not finite.any():
+        return np.full(log_w.shape, 1.0 / log_w.size), False
+    top = log_w[finite].max()
+    w = np.where(finite, np.exp(log_w - top), 0.0)
+    return w / w.sum(), True
