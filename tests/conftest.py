@@ -1,0 +1,130 @@
+"""Shared fixtures: tiny clip bundles rendered on the fly."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+
+from jcmm_viz.camera import Camera
+
+#: Image size of the test clips (width, height).
+CLIP_SIZE = (64, 48)
+#: A right arm in mm, world z up, about 2.5 m in front of the camera.
+ARM_JOINTS = ["right_shoulder", "right_elbow", "right_wrist"]
+ARM_PARENTS = [None, "right_shoulder", "right_elbow"]
+ARM_POSITIONS = [[200.0, 0.0, 1400.0], [260.0, 0.0, 1100.0], [300.0, -200.0, 900.0]]
+
+
+def clip_camera(image_size: tuple[int, int] = CLIP_SIZE) -> Camera:
+    width, height = image_size
+    K = np.array([[60.0, 0.0, (width - 1) / 2], [0.0, 60.0, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    return Camera.look_at(
+        eye=[0.0, -2500.0, 1200.0],
+        target=[0.0, 0.0, 1200.0],
+        up=[0.0, 0.0, 1.0],
+        K=K,
+        image_size=image_size,
+    )
+
+
+@dataclass
+class ClipFiles:
+    """What :func:`make_clip` wrote: the paths and the sidecar dict."""
+
+    video: Path
+    sidecar: Path
+    data: dict[str, Any]
+    camera: Camera
+
+    def write_sidecar(self, data: dict[str, Any] | None = None) -> None:
+        if data is not None:
+            self.data = data
+        self.sidecar.write_text(json.dumps(self.data, indent=1))
+
+
+def write_video(
+    path: Path, frames: int, size: tuple[int, int], draw: Callable[[int], np.ndarray] | None = None
+) -> None:
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, size)
+    assert writer.isOpened()
+    try:
+        for i in range(frames):
+            if draw is None:
+                image = np.full((size[1], size[0], 3), 40 + 20 * i, np.uint8)
+            else:
+                image = draw(i)
+            writer.write(image)
+    finally:
+        writer.release()
+
+
+@pytest.fixture
+def make_clip(tmp_path: Path) -> Callable[..., ClipFiles]:
+    """Factory writing ``<name>.avi`` (MJPG) and ``<name>.json`` into ``tmp_path``.
+
+    ``make_clip(frames=5, joints=..., parents=..., positions=..., mutate=fn, **overrides)``:
+    the ground truth has one complete entry per frame (the arm drifts 10 mm per frame in x);
+    ``overrides`` replace top-level sidecar keys and ``mutate(data)`` may edit the sidecar
+    dict in place before it is written.
+    """
+
+    def make(
+        frames: int = 5,
+        *,
+        name: str = "clip",
+        joints: list[str] | None = None,
+        parents: list[str | None] | None = None,
+        positions: list[list[float]] | None = None,
+        video_size: tuple[int, int] = CLIP_SIZE,
+        mutate: Callable[[dict[str, Any]], None] | None = None,
+        **overrides: Any,
+    ) -> ClipFiles:
+        camera = clip_camera()
+        joints = ARM_JOINTS if joints is None else joints
+        parents = ARM_PARENTS if parents is None else parents
+        base = np.array(ARM_POSITIONS if positions is None else positions, dtype=np.float64)
+        gt = [(base + [10.0 * f, 0.0, 0.0]).tolist() for f in range(frames)]
+
+        def draw(f: int) -> np.ndarray:
+            image = np.full((video_size[1], video_size[0], 3), 90, np.uint8)
+            uv, _ = camera.project(np.array(gt[f]))
+            for j, p in enumerate(parents):
+                if p is not None:
+                    a, b = uv[joints.index(p)], uv[j]
+                    a, b = (tuple(int(round(v)) for v in x) for x in (a, b))
+                    cv2.line(image, a, b, (0, 0, 255), thickness=3)
+            return image
+
+        video = tmp_path / f"{name}.avi"
+        write_video(video, frames, video_size, draw)
+        data: dict[str, Any] = {
+            "schema": "jcmm-clip/1",
+            "video": video.name,
+            "fps": 25.0,
+            "units": "mm",
+            "camera": {
+                "image_size": list(camera.image_size),
+                "K": camera.K.tolist(),
+                "dist": [0.0, 0.0, 0.0, 0.0, 0.0],
+                "R": camera.R.tolist(),
+                "t": camera.t.tolist(),
+            },
+            "joints": list(joints),
+            "parents": list(parents),
+            "ground_truth": gt,
+        }
+        data.update(overrides)
+        if mutate is not None:
+            mutate(data)
+        files = ClipFiles(video=video, sidecar=tmp_path / f"{name}.json", data=data, camera=camera)
+        files.write_sidecar()
+        return files
+
+    return make
