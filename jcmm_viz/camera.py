@@ -176,4 +176,6 @@ class Camera:
         down = np.cross(forward, right)
         R = np.stack([right, down, forward])
         t = -R @ eye
-        return Camera(K=K, R=R, t=t, image_size=image_size, dist=np.zeros(5) if dist is None else dist)
+        return Camera(
+            K=K, R=R, t=t, image_size=image_size, dist=np.zeros(5) if dist is None else dist
+        )

@@ -63,7 +63,9 @@ class ArmModel:
         pixels, in_front = camera.project(reference_pose)
         if not in_front.all():
             raise TrackingError("a frame-0 joint is behind the camera")
-        binner = ColourBinner(config.colour_space, config.rgb_bins, tuple(config.hs_bins), config.v_bins)
+        binner = ColourBinner(
+            config.colour_space, config.rgb_bins, tuple(config.hs_bins), config.v_bins
+        )
         appearance = AppearanceModel.from_frame(
             reference_image,
             pixels,
@@ -83,7 +85,13 @@ class ArmModel:
 class _FilterBase:
     """What JCMMPF and SPF share: the RNG, the per-joint speed models, the estimate history."""
 
-    def __init__(self, model: ArmModel, config: TrackerConfig, *, rng: np.random.Generator | int | None = None):
+    def __init__(
+        self,
+        model: ArmModel,
+        config: TrackerConfig,
+        *,
+        rng: np.random.Generator | int | None = None,
+    ):
         self.model = model
         self.config = config
         self.rng = np.random.default_rng(config.seed if rng is None else rng)
@@ -105,7 +113,9 @@ class _FilterBase:
         p = self.model.skeleton.parents[joint]
         return estimate[p] if p >= 0 else np.full(3, np.nan)
 
-    def _predict(self, joint: int, particles: np.ndarray, parent_speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _predict(
+        self, joint: int, particles: np.ndarray, parent_speed: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         mu = self.speed[joint].predict(parent_speed) if self.t > 0 else np.zeros(3)
         noise = self.rng.standard_normal(particles.shape) * self._std
         return particles + mu + noise, mu
@@ -141,11 +151,20 @@ class _FilterBase:
         """
         cfg = self.config
         if cfg.depth_branch and np.isfinite(radius):
-            centres = np.broadcast_to(centre, particles.shape) if particle_centres is None else particle_centres
+            centres = (
+                np.broadcast_to(centre, particles.shape)
+                if particle_centres is None
+                else particle_centres
+            )
             to_cam = particles - self._cam_centre
             side = np.einsum("ij,ij->i", particles - centres, to_cam) >= 0.0  # True: far side
             far_weight = float(weights[side].sum())
-            prev_far = float(np.dot(self.estimate[joint] - centre, self.estimate[joint] - self._cam_centre)) >= 0.0
+            prev_far = (
+                float(
+                    np.dot(self.estimate[joint] - centre, self.estimate[joint] - self._cam_centre)
+                )
+                >= 0.0
+            )
             keep_far = far_weight > 0.5 if abs(far_weight - 0.5) > 0.1 else prev_far
             flip = side != keep_far
             if flip.any():
@@ -153,7 +172,9 @@ class _FilterBase:
                 ray = to_cam[flip]
                 dist = np.linalg.norm(ray, axis=1)
                 direction = ray / dist[:, None]
-                other = 2.0 * np.einsum("ij,ij->i", direction, centres[flip] - self._cam_centre) - dist
+                other = (
+                    2.0 * np.einsum("ij,ij->i", direction, centres[flip] - self._cam_centre) - dist
+                )
                 particles[flip] = self._cam_centre + direction * other[:, None]
         estimate = weights @ particles
         if cfg.estimate_on_sphere and np.isfinite(radius):
@@ -170,13 +191,26 @@ class JCMMPF(_FilterBase):
     falls under ``resample_threshold * N``.
     """
 
-    def __init__(self, model: ArmModel, config: TrackerConfig, *, rng: np.random.Generator | int | None = None):
+    def __init__(
+        self,
+        model: ArmModel,
+        config: TrackerConfig,
+        *,
+        rng: np.random.Generator | int | None = None,
+    ):
         super().__init__(model, config, rng=rng)
         n = config.particles
         self.particles = {j: np.repeat(model.start_pose[j][None], n, axis=0) for j in self.tracked}
         self.weights = {j: np.full(n, 1.0 / n) for j in self.tracked}
 
-    def step(self, frame: int, image: np.ndarray, *, time: float = 0.0, ground_truth: np.ndarray | None = None) -> FrameEvent:
+    def step(
+        self,
+        frame: int,
+        image: np.ndarray,
+        *,
+        time: float = 0.0,
+        ground_truth: np.ndarray | None = None,
+    ) -> FrameEvent:
         model, cfg, cam = self.model, self.config, self.model.camera
         sk = model.skeleton
         bins = model.appearance.binner(image)
@@ -203,7 +237,9 @@ class JCMMPF(_FilterBase):
             else:
                 centre_uv = uv
                 ll = model.appearance.log_likelihood(bins, j, uv, uv, visible, root=True)
-                rects = rect_corners(uv - (cfg.arm_height, 0), uv + (cfg.arm_height, 0), 2 * cfg.arm_height)
+                rects = rect_corners(
+                    uv - (cfg.arm_height, 0), uv + (cfg.arm_height, 0), 2 * cfg.arm_height
+                )
             if self.t == 0:  # the start frame: the pose is given, nothing to weigh yet
                 weights, ok = np.full(len(ll), 1.0 / len(ll)), True
             else:
@@ -219,7 +255,9 @@ class JCMMPF(_FilterBase):
             else:
                 est, scored = self._branch_estimate(j, pushed, weights, centre, radius)
             if not np.all(np.isfinite(est)):
-                raise TrackingError(f"the estimate of {sk.joints[j]} became non-finite at frame {frame}")
+                raise TrackingError(
+                    f"the estimate of {sk.joints[j]} became non-finite at frame {frame}"
+                )
             ess = effective_sample_size(weights)
             resampled = ess < cfg.resample_threshold * cfg.particles
             if resampled:
@@ -273,7 +311,13 @@ class SPF(_FilterBase):
     over the other joints' particles); the combination weights are in ``combinations``.
     """
 
-    def __init__(self, model: ArmModel, config: TrackerConfig, *, rng: np.random.Generator | int | None = None):
+    def __init__(
+        self,
+        model: ArmModel,
+        config: TrackerConfig,
+        *,
+        rng: np.random.Generator | int | None = None,
+    ):
         super().__init__(model, config, rng=rng)
         n, k = config.particles, len(self.tracked)
         if float(n) ** k > config.max_combinations:
@@ -285,7 +329,14 @@ class SPF(_FilterBase):
         self.combination_index = np.ascontiguousarray(grids)  # (C, K)
         self.axis = {j: a for a, j in enumerate(self.tracked)}
 
-    def step(self, frame: int, image: np.ndarray, *, time: float = 0.0, ground_truth: np.ndarray | None = None) -> FrameEvent:
+    def step(
+        self,
+        frame: int,
+        image: np.ndarray,
+        *,
+        time: float = 0.0,
+        ground_truth: np.ndarray | None = None,
+    ) -> FrameEvent:
         model, cfg, cam = self.model, self.config, self.model.camera
         sk = model.skeleton
         n = cfg.particles
@@ -325,7 +376,9 @@ class SPF(_FilterBase):
                 vis = self._visible(uv, front) & self._visible(cuv, cfront)
                 ll = model.appearance.log_likelihood(bins, j, cuv, uv, vis)
             else:  # parent held: only N distinct positions
-                own = sphere_push(predicted[j], self.estimate[p], float(model.bone_lengths[j]), rng=self.rng)
+                own = sphere_push(
+                    predicted[j], self.estimate[p], float(model.bone_lengths[j]), rng=self.rng
+                )
                 uv_n, front_n = cam.project(own)
                 cuv, cfront = cam.project(self.estimate[p])
                 vis_n = self._visible(uv_n, front_n) & bool(cfront) & bool(cam.in_image(cuv))
@@ -382,7 +435,9 @@ class SPF(_FilterBase):
                 cuv = cam.project(centre)[0]
                 rects = rect_corners(np.broadcast_to(cuv, uv.shape), uv, cfg.arm_height)
             else:
-                rects = rect_corners(uv - (cfg.arm_height, 0), uv + (cfg.arm_height, 0), 2 * cfg.arm_height)
+                rects = rect_corners(
+                    uv - (cfg.arm_height, 0), uv + (cfg.arm_height, 0), 2 * cfg.arm_height
+                )
             vis_any = np.zeros(n, bool)
             np.logical_or.at(vis_any, idx[:, a], per_joint_visible[j])
             steps[j] = JointStep(
@@ -459,7 +514,9 @@ def make_filter(model: ArmModel, config: TrackerConfig) -> JCMMPF | SPF:
     return (SPF if config.algorithm == "spf" else JCMMPF)(model, config)
 
 
-def track(clip, config: TrackerConfig, *, start: int = 0, stop: int | None = None) -> Iterator[tuple[FrameEvent, np.ndarray]]:
+def track(
+    clip, config: TrackerConfig, *, start: int = 0, stop: int | None = None
+) -> Iterator[tuple[FrameEvent, np.ndarray]]:
     """Track ``clip`` (a :class:`jcmm_viz.clip.Clip`) over frames ``[start, stop)``.
 
     Yields ``(event, image)`` per frame, the image being the decoded BGR frame. The appearance
@@ -488,5 +545,7 @@ def track(clip, config: TrackerConfig, *, start: int = 0, stop: int | None = Non
         yield from frames
 
     for index, image in all_frames():
-        event = tracker.step(index, image, time=index / clip.fps, ground_truth=clip.ground_truth_at(index))
+        event = tracker.step(
+            index, image, time=index / clip.fps, ground_truth=clip.ground_truth_at(index)
+        )
         yield event, image

@@ -6,10 +6,11 @@ when its centre does: with ``d`` the unit direction ``a -> b`` and ``n = (-d_y, 
 
     s = (p - a) . d,   q = (p - a) . n,   inside  <=>  0 <= s <= L  and  |q| <= h,
 
-``h = arm_height / 2``. Its colour bin is counted with the Epanechnikov kernel weight
-``k = max(0, 1 - r^2)``, ``r^2 = ((s - L/2) / (L/2))^2 + (q / h)^2`` (pixels near the centre of
-the rectangle count most, as in kernel-based colour tracking). Histograms are normalised to sum
-to 1 and compared with the Bhattacharyya coefficient ``BC = sum_k sqrt(p_k q_k)``.
+``h = arm_height / 2``. Its colour bin is counted with the Epanechnikov weight across the
+limb, ``k = 1 - (q / h)^2`` (pixels on the bone's axis count most, its edges least), and
+uniformly along it: a kernel along the length too would make the far end, the part that
+locates the joint, count for nothing. Histograms are normalised to sum to 1 and compared with
+the Bhattacharyya coefficient ``BC = sum_k sqrt(p_k q_k)``.
 
 Two interchangeable implementations compute the coefficients for M rectangles at once: a
 Numba kernel (the hot path, compiled once and cached on disk) and a plain numpy one that
@@ -19,7 +20,6 @@ per-pixel loop.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cv2
@@ -145,7 +145,9 @@ def rect_corners(a: np.ndarray, b: np.ndarray, height: float) -> np.ndarray:
 
 def _row_spans(a, d, n, length, h, width, height):
     """Rows and column spans (with a 1 px margin) covering each rectangle, clipped."""
-    corners = np.stack([a + n * h, a + d * length[:, None] + n * h, a + d * length[:, None] - n * h, a - n * h], 1)
+    corners = np.stack(
+        [a + n * h, a + d * length[:, None] + n * h, a + d * length[:, None] - n * h, a - n * h], 1
+    )
     y0 = np.clip(np.floor(corners[..., 1].min(1)) - 1, 0, height - 1).astype(np.int64)
     y1 = np.clip(np.ceil(corners[..., 1].max(1)) + 1, 0, height - 1).astype(np.int64)
     x0 = np.clip(np.floor(corners[..., 0].min(1)) - 1, 0, width - 1).astype(np.int64)
@@ -173,7 +175,9 @@ def _rect_histograms_numpy(bins, n_bins, a, b, h):
     local = np.arange(total) - start[rect]
     py = y0[rect] + local // cols[rect]
     px = x0[rect] + local % cols[rect]
-    k = _kernel(px.astype(np.float64), py.astype(np.float64), a[rect], d[rect], n[rect], length[rect], h)
+    k = _kernel(
+        px.astype(np.float64), py.astype(np.float64), a[rect], d[rect], n[rect], length[rect], h
+    )
     keep = k > 0
     np.add.at(out, (rect[keep], bins[py[keep], px[keep]]), k[keep])
     return out
@@ -184,25 +188,23 @@ def _kernel(px, py, a, d, n, length, h):
     ry = py - a[:, 1]
     s = rx * d[:, 0] + ry * d[:, 1]
     q = rx * n[:, 0] + ry * n[:, 1]
-    half = 0.5 * length
-    us = (s - half) / half
     uq = q / h
-    r2 = us * us + uq * uq
     inside = (s >= 0.0) & (s <= length) & (np.abs(q) <= h)
-    return np.where(inside & (r2 < 1.0), 1.0 - r2, 0.0)
+    return np.where(inside, 1.0 - uq * uq, 0.0)
 
 
 if HAVE_NUMBA:
 
     @numba.njit(cache=True, nogil=True)
-    def _rect_histograms_numba(bins, n_bins, a, d, n, length, h, x0, x1, y0, y1, out):  # pragma: no cover
+    def _rect_histograms_numba(
+        bins, n_bins, a, d, n, length, h, x0, x1, y0, y1, out
+    ):  # pragma: no cover
         m = a.shape[0]
         for i in range(m):
             ax, ay = a[i, 0], a[i, 1]
             dx, dy = d[i, 0], d[i, 1]
             nx, ny = n[i, 0], n[i, 1]
             L = length[i]
-            half = 0.5 * L
             for py in range(y0[i], y1[i] + 1):
                 ry = py - ay
                 for px in range(x0[i], x1[i] + 1):
@@ -213,11 +215,8 @@ if HAVE_NUMBA:
                     q = rx * nx + ry * ny
                     if abs(q) > h:
                         continue
-                    us = (s - half) / half
                     uq = q / h
-                    r2 = us * us + uq * uq
-                    if r2 < 1.0:
-                        out[i, bins[py, px]] += 1.0 - r2
+                    out[i, bins[py, px]] += 1.0 - uq * uq
         return out
 
 
@@ -319,11 +318,22 @@ class AppearanceModel:
         refs = {}
         for j, p in enumerate(parents):
             a, b = (pixels[p], pixels[j]) if p >= 0 else _patch(pixels[j], arm_height)
-            hist = rect_histograms(bins, binner.n_bins, a[None], b[None], _height(p, arm_height), backend=backend)[0]
+            hist = rect_histograms(
+                bins, binner.n_bins, a[None], b[None], _height(p, arm_height), backend=backend
+            )[0]
             if hist.sum() <= 0:
                 raise ValueError(f"joint {j}: its frame-0 rectangle lies outside the image")
             refs[j] = _normalised(hist)
-        return cls(binner, refs, arm_height, likelihood_lambda, end_cap, end_cap_length, end_cap_weight, backend)
+        return cls(
+            binner,
+            refs,
+            arm_height,
+            likelihood_lambda,
+            end_cap,
+            end_cap_length,
+            end_cap_weight,
+            backend,
+        )
 
     def log_likelihood(
         self,
@@ -350,7 +360,9 @@ class AppearanceModel:
         hist = rect_histograms(bins, nb, a, b, height, backend=self.backend)
         ll = -self.likelihood_lambda * (1.0 - bhattacharyya(hist, ref))
         if self.end_cap and not root:
-            d, _, _ = _frame(np.ascontiguousarray(a, np.float64), np.ascontiguousarray(b, np.float64))
+            d, _, _ = _frame(
+                np.ascontiguousarray(a, np.float64), np.ascontiguousarray(b, np.float64)
+            )
             cap_end = joint_px + d * self.end_cap_length
             cap = rect_histograms(bins, nb, joint_px, cap_end, height, backend=self.backend)
             ll = ll - self.end_cap_weight * bhattacharyya(cap, ref)
@@ -368,6 +380,6 @@ def _patch(centre: np.ndarray, arm_height: float) -> tuple[np.ndarray, np.ndarra
     return centre - offset, centre + offset
 
 
-def epanechnikov_mass(length: float, height: float) -> float:
+def kernel_mass(length: float, height: float) -> float:
     """Total kernel weight of a fully visible rectangle (continuous approximation)."""
-    return math.pi / 8.0 * length * height
+    return 2.0 / 3.0 * length * height

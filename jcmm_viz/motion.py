@@ -30,7 +30,9 @@ class SpeedModel:
     prior instead of exploding.
     """
 
-    def __init__(self, kind: str = "lsq", window: int = 10, ridge: float = 5.0, max_speed: float = np.inf):
+    def __init__(
+        self, kind: str = "lsq", window: int = 10, ridge: float = 5.0, max_speed: float = np.inf
+    ):
         if kind not in ("lsq", "ridge"):
             raise ValueError("kind must be lsq or ridge")
         if window < 2:
@@ -93,7 +95,9 @@ class SpeedModel:
         return mu
 
 
-def sphere_push(points: np.ndarray, centre: np.ndarray, radius: float, *, rng: np.random.Generator | None = None) -> np.ndarray:
+def sphere_push(
+    points: np.ndarray, centre: np.ndarray, radius: float, *, rng: np.random.Generator | None = None
+) -> np.ndarray:
     """Eqn 10: move ``(..., 3)`` points radially onto the sphere ``|x - centre| = radius``.
 
     ``centre`` broadcasts against ``points``. A point at the centre has no direction: it goes

@@ -47,7 +47,7 @@ class Skeleton:
         if len(parents) != len(joints):
             raise ValueError(f"{len(joints)} joints but {len(parents)} parents")
         ids = []
-        for name, parent in zip(joints, parents):
+        for name, parent in zip(joints, parents, strict=True):
             if parent is None:
                 ids.append(-1)
             elif parent not in index:

@@ -14,7 +14,13 @@ import click
 from jcmm_viz.config import PRESETS, TrackerConfig, preset
 from jcmm_viz.errors import JcmmError
 
-__all__ = ["tracker_options", "config_from_options", "load_clip_or_fail", "TRACKER_KEYS", "report_errors"]
+__all__ = [
+    "tracker_options",
+    "config_from_options",
+    "load_clip_or_fail",
+    "TRACKER_KEYS",
+    "report_errors",
+]
 
 
 def _positive_int(ctx, param, value):
@@ -67,21 +73,98 @@ def _switch(ctx, param, value):
 
 # (option name, config field, click kwargs): one per tuning knob.
 _KNOBS = [
-    ("--sigma", "sigma", dict(type=float, callback=_non_negative, help="Diagonal of Sigma in Eqn 9, a variance in mm^2 (paper 40).")),
-    ("--arm-height", "arm_height", dict(type=float, callback=_positive, help="ArmHeight: rectangle height in px (paper 10).")),
-    ("--colour-space", "colour_space", dict(type=click.Choice(["rgb", "hsv"]), help="Histogram colour space.")),
-    ("--likelihood-lambda", "likelihood_lambda", dict(type=float, callback=_positive, help="L = exp(-lambda (1 - BC)).")),
-    ("--end-cap", "end_cap", dict(type=_SWITCH, callback=_switch, help="Score a cap beyond the joint (sees the limb's length).")),
-    ("--end-cap-length", "end_cap_length", dict(type=float, callback=_positive, help="End cap length in px.")),
-    ("--end-cap-weight", "end_cap_weight", dict(type=float, callback=_non_negative, help="End cap lambda.")),
-    ("--speed-model", "speed_model", dict(type=click.Choice(["lsq", "ridge"]), help="Eqn 12 fit: plain least squares or ridge-stabilised.")),
-    ("--speed-window", "speed_window", dict(type=int, callback=_positive_int, help="Past frames the Eqn 12 fit uses.")),
-    ("--ridge", "ridge", dict(type=float, callback=_non_negative, help="Ridge strength of the stabilised speed model.")),
-    ("--max-speed", "max_speed", dict(type=float, callback=_positive, help="Speed cap of the stabilised model, mm/frame.")),
-    ("--depth-branch", "depth_branch", dict(type=_SWITCH, callback=_switch, help="Keep the estimate on one depth branch.")),
-    ("--estimate-on-sphere", "estimate_on_sphere", dict(type=_SWITCH, callback=_switch, help="Put the Eqn 7 mean back on the sphere.")),
-    ("--resample-threshold", "resample_threshold", dict(type=float, callback=_fraction, help="Resample when ESS < this * N.")),
-    ("--track-root", "track_root", dict(type=_SWITCH, callback=_switch, help="Track the root too (Eqn 3) instead of holding it (Eqn 13).")),
+    (
+        "--sigma",
+        "sigma",
+        dict(
+            type=float,
+            callback=_non_negative,
+            help="Diagonal of Sigma in Eqn 9, a variance in mm^2 (paper 40).",
+        ),
+    ),
+    (
+        "--arm-height",
+        "arm_height",
+        dict(type=float, callback=_positive, help="ArmHeight: rectangle height in px (paper 10)."),
+    ),
+    (
+        "--colour-space",
+        "colour_space",
+        dict(type=click.Choice(["rgb", "hsv"]), help="Histogram colour space."),
+    ),
+    (
+        "--likelihood-lambda",
+        "likelihood_lambda",
+        dict(type=float, callback=_positive, help="L = exp(-lambda (1 - BC))."),
+    ),
+    (
+        "--end-cap",
+        "end_cap",
+        dict(
+            type=_SWITCH,
+            callback=_switch,
+            help="Score a cap beyond the joint (sees the limb's length).",
+        ),
+    ),
+    (
+        "--end-cap-length",
+        "end_cap_length",
+        dict(type=float, callback=_positive, help="End cap length in px."),
+    ),
+    (
+        "--end-cap-weight",
+        "end_cap_weight",
+        dict(type=float, callback=_non_negative, help="End cap lambda."),
+    ),
+    (
+        "--speed-model",
+        "speed_model",
+        dict(
+            type=click.Choice(["lsq", "ridge"]),
+            help="Eqn 12 fit: plain least squares or ridge-stabilised.",
+        ),
+    ),
+    (
+        "--speed-window",
+        "speed_window",
+        dict(type=int, callback=_positive_int, help="Past frames the Eqn 12 fit uses."),
+    ),
+    (
+        "--ridge",
+        "ridge",
+        dict(
+            type=float, callback=_non_negative, help="Ridge strength of the stabilised speed model."
+        ),
+    ),
+    (
+        "--max-speed",
+        "max_speed",
+        dict(type=float, callback=_positive, help="Speed cap of the stabilised model, mm/frame."),
+    ),
+    (
+        "--depth-branch",
+        "depth_branch",
+        dict(type=_SWITCH, callback=_switch, help="Keep the estimate on one depth branch."),
+    ),
+    (
+        "--estimate-on-sphere",
+        "estimate_on_sphere",
+        dict(type=_SWITCH, callback=_switch, help="Put the Eqn 7 mean back on the sphere."),
+    ),
+    (
+        "--resample-threshold",
+        "resample_threshold",
+        dict(type=float, callback=_fraction, help="Resample when ESS < this * N."),
+    ),
+    (
+        "--track-root",
+        "track_root",
+        dict(
+            type=_SWITCH,
+            callback=_switch,
+            help="Track the root too (Eqn 3) instead of holding it (Eqn 13).",
+        ),
+    ),
 ]
 
 TRACKER_KEYS = ("preset", "particles", "algorithm", "seed") + tuple(field for _, field, _ in _KNOBS)
@@ -90,12 +173,38 @@ TRACKER_KEYS = ("preset", "particles", "algorithm", "seed") + tuple(field for _,
 def tracker_options(func):
     """Add ``--sidecar --preset --particles --algorithm --seed --frames`` and every knob."""
     decorators = [
-        click.option("--sidecar", type=click.Path(dir_okay=False, path_type=Path), help="The JSON sidecar (default: CLIP with .json)."),
-        click.option("--preset", type=click.Choice(sorted(PRESETS)), default="robust", show_default=True, help="paper: the paper as written; robust: tracks."),
-        click.option("--particles", "-n", type=int, callback=_positive_int, help="Particles per joint, N (default 100)."),
-        click.option("--algorithm", type=click.Choice(["jcmm", "spf"]), help="jcmm (joint chain, K*N) or spf (N^K combinations)."),
+        click.option(
+            "--sidecar",
+            type=click.Path(dir_okay=False, path_type=Path),
+            help="The JSON sidecar (default: CLIP with .json).",
+        ),
+        click.option(
+            "--preset",
+            type=click.Choice(sorted(PRESETS)),
+            default="robust",
+            show_default=True,
+            help="paper: the paper as written; robust: tracks.",
+        ),
+        click.option(
+            "--particles",
+            "-n",
+            type=int,
+            callback=_positive_int,
+            help="Particles per joint, N (default 100).",
+        ),
+        click.option(
+            "--algorithm",
+            type=click.Choice(["jcmm", "spf"]),
+            help="jcmm (joint chain, K*N) or spf (N^K combinations).",
+        ),
         click.option("--seed", type=int, help="Seed for all randomness (default 0)."),
-        click.option("--frames", "frame_range", callback=_frame_range, metavar="A:B", help="Track frames A..B-1 only."),
+        click.option(
+            "--frames",
+            "frame_range",
+            callback=_frame_range,
+            metavar="A:B",
+            help="Track frames A..B-1 only.",
+        ),
     ]
     decorators += [click.option(name, field, default=None, **kw) for name, field, kw in _KNOBS]
     for decorator in reversed(decorators):
@@ -142,7 +251,9 @@ def frame_bounds(frame_range, frame_count: int) -> tuple[int, int]:
     start, stop = frame_range or (0, None)
     stop = frame_count if stop is None else min(stop, frame_count)
     if start >= stop:
-        raise click.BadParameter(f"{start}:{stop} is outside the clip's {frame_count} frames", param_hint="--frames")
+        raise click.BadParameter(
+            f"{start}:{stop} is outside the clip's {frame_count} frames", param_hint="--frames"
+        )
     return start, stop
 
 

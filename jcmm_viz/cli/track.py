@@ -1,0 +1,108 @@
+"""``jcmm-viz track``: track a clip and print a table like the paper's Table 1."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from jcmm_viz.cli.options import (
+    config_from_options,
+    frame_bounds,
+    load_clip_or_fail,
+    report_errors,
+    tracker_options,
+)
+
+__all__ = ["track", "format_table", "progress_observer", "write_metrics"]
+
+
+def format_table(result, clip=None) -> str:
+    """The per-joint Mean/Std per axis (Eqn 14/15) and the 3D, pixel and lost figures."""
+    cfg = result.config
+    summary = result.metrics.summary()
+    name = Path(clip.video_path).name if clip is not None else ""
+    lines = [
+        f"{name}  algorithm={cfg.algorithm} preset={cfg.preset} N={cfg.particles} seed={cfg.seed} "
+        f"frames={result.frames}",
+        f"{'joint':<16} {'':>5} {'X':>9} {'Y':>9} {'Z':>9}   {'3D mean':>8} {'3D max':>8} {'px':>7} {'lost':>6}",
+    ]
+    for joint, m in summary.items():
+        lines.append(
+            f"{joint:<16} {'Mean':>5} {m.mean[0]:9.2f} {m.mean[1]:9.2f} {m.mean[2]:9.2f}   "
+            f"{m.mean_3d:8.1f} {m.max_3d:8.1f} {m.mean_px:7.2f} {100 * m.lost_fraction:5.1f}%"
+        )
+        lines.append(f"{'':<16} {'Std':>5} {m.std[0]:9.2f} {m.std[1]:9.2f} {m.std[2]:9.2f}")
+    ms = result.ms_per_frame
+    lines.append(
+        f"time per frame: {ms['tracking']:.2f} ms tracking (median), {ms['total']:.2f} ms total"
+    )
+    return "\n".join(lines)
+
+
+def progress_observer(total: int, label: str = "tracking"):
+    """A progress bar on a terminal; ``None`` (nothing) otherwise."""
+    if not sys.stderr.isatty():
+        return None
+    bar = click.progressbar(length=total, label=label, file=sys.stderr)
+    bar.__enter__()
+
+    def observer(event, image):
+        bar.update(1)
+        if bar.pos >= total:
+            bar.__exit__(None, None, None)
+
+    observer.close = lambda: bar.__exit__(None, None, None)  # type: ignore[attr-defined]
+    return observer
+
+
+def write_metrics(path: Path, document: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_text(json.dumps(document, indent=2, allow_nan=False, default=float) + "\n")
+        tmp.replace(path)
+    except (OSError, ValueError) as exc:
+        tmp.unlink(missing_ok=True)
+        raise click.ClickException(
+            f"{path}: cannot write metrics ({getattr(exc, 'strerror', None) or exc})"
+        ) from None
+
+
+@click.command(
+    epilog="""\b
+Examples:
+  jcmm-viz track recordings/sample.avi
+  jcmm-viz track clip.avi --preset paper --particles 200 --metrics out.json
+  jcmm-viz track clip.avi --algorithm spf -n 30 --frames 0:100
+"""
+)
+@click.argument("clip", type=click.Path(dir_okay=False, path_type=Path))
+@tracker_options
+@click.option(
+    "--metrics",
+    "metrics_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the metrics as JSON here.",
+)
+@report_errors
+def track(clip: Path, sidecar, frame_range, metrics_path, **options) -> None:
+    """Track CLIP (video + JSON sidecar) and print the accuracy table."""
+    from jcmm_viz.pipeline import run
+
+    config = config_from_options(options)
+    bundle = load_clip_or_fail(clip, sidecar)
+    start, stop = frame_bounds(frame_range, bundle.frame_count)
+    progress = progress_observer(stop - start)
+    observers = [progress] if progress else []
+    result = run(
+        bundle, config, start=start, stop=stop, observers=observers, catch=(KeyboardInterrupt,)
+    )
+    if progress is not None:
+        progress.close()
+    click.echo(format_table(result, bundle))
+    if metrics_path is not None:
+        write_metrics(metrics_path, result.as_dict(Path(bundle.video_path).name))
+    if result.interrupted is not None:
+        raise click.ClickException(f"interrupted after {result.frames} frames")
