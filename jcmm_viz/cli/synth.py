@@ -1,0 +1,115 @@
+"""``jcmm-viz synth OUT_DIR``: render a synthetic clip bundle with full ground truth."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import click
+
+from jcmm_viz.errors import JcmmError
+
+MOTION_CHOICES = ("mixed", "depth", "across", "fast")
+
+
+def _frames(ctx: click.Context, param: click.Parameter, value: int) -> int:
+    if value < 3:
+        raise click.BadParameter(f"must be at least 3, got {value}")
+    return value
+
+
+def _seed(ctx: click.Context, param: click.Parameter, value: int) -> int:
+    if value < 0:
+        raise click.BadParameter(f"must be a non-negative integer, got {value}")
+    return value
+
+
+def _noise(ctx: click.Context, param: click.Parameter, value: float) -> float:
+    if not math.isfinite(value) or value < 0:
+        raise click.BadParameter(f"must be a finite number >= 0, got {value}")
+    return value
+
+
+def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
+    if not value or value.startswith(".") or any(sep in value for sep in ("/", "\\")):
+        raise click.BadParameter(
+            f"must be a plain file stem (no '/', not starting with '.'), got {value!r}"
+        )
+    return value
+
+
+@click.command(
+    "synth",
+    epilog="""Examples:
+
+\b
+  jcmm-viz synth out/
+  jcmm-viz synth out/ --frames 100 --seed 3 --motion depth
+  jcmm-viz synth recordings --frames 100 --seed 0 --motion mixed --name sample
+""",
+)
+@click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "--frames",
+    type=int,
+    default=150,
+    show_default=True,
+    callback=_frames,
+    help="Number of frames (>= 3) at 25 fps.",
+)
+@click.option(
+    "--seed",
+    type=int,
+    default=0,
+    show_default=True,
+    callback=_seed,
+    help="Seed of the motion, camera jitter, bone lengths, background and noise.",
+)
+@click.option(
+    "--noise",
+    type=float,
+    default=2.0,
+    show_default=True,
+    callback=_noise,
+    help="Gaussian pixel noise sigma in grey levels (>= 0).",
+)
+@click.option(
+    "--motion",
+    type=click.Choice(MOTION_CHOICES),
+    default="mixed",
+    show_default=True,
+    help="mixed: all components; depth: mostly toward/away from the camera; "
+    "across: mostly in the image plane; fast: quicker components, 1.5 m/s peak.",
+)
+@click.option(
+    "--name",
+    default="clip",
+    show_default=True,
+    callback=_name,
+    help="File stem: writes NAME.avi and NAME.json.",
+)
+def synth(out_dir: Path, frames: int, seed: int, noise: float, motion: str, name: str) -> None:
+    """Render a synthetic right-arm clip bundle into OUT_DIR (created if missing).
+
+    Writes OUT_DIR/NAME.avi (MJPG, 640x480, 25 fps) and OUT_DIR/NAME.json (the jcmm-clip/1
+    sidecar: camera calibration and per-frame 3D ground truth of shoulder, elbow and wrist
+    in mm), then prints the two paths. The same options give the same files.
+    """
+    from jcmm_viz.synth import write_clip
+
+    try:
+        video, sidecar = write_clip(
+            out_dir, frames=frames, seed=seed, noise=noise, motion=motion, name=name
+        )
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        where = exc.filename or out_dir
+        raise click.ClickException(f"cannot write the clip to {where}: {reason}") from None
+    except (JcmmError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from None
+    click.echo(str(video))
+    click.echo(str(sidecar))
+
+
+if __name__ == "__main__":  # python -m jcmm_viz.cli.synth OUT_DIR ...
+    synth()

@@ -1,0 +1,847 @@
+"""Synthetic clip bundles with full ground truth: a rendered right arm seen by a calibrated camera.
+
+A bundle is ``<name>.avi`` (MJPG, 640x480, 25 fps) plus the sidecar ``<name>.json``
+(schema ``jcmm-clip/1``: camera, joint names and parents, per-frame 3D ground truth in mm, and
+an informational ``synth`` key that readers ignore). The video is written by OpenCV's built-in
+MJPEG writer (``cv2.CAP_OPENCV_MJPEG``), which honours ``cv2.VIDEOWRITER_PROP_QUALITY``
+(:data:`VIDEO_QUALITY`); the default FFmpeg backend ignores it.
+
+Scene (HumanEva-like scale; world Z up, mm). The subject stands at the origin facing the camera
+(facing -y); the subject's right is -x, and the right shoulder sits at about (-180, 0, 1400),
+fixed in space for the whole clip (the tracker holds the root at its frame-0 position). The
+camera stands about 3.5 m away, near (300, -3500, 1300), looking at about (-150, 0, 1150),
+with fx = fy ~ 1000 px, the principal point near the image centre and a little lens
+distortion (k1 ~ -0.05, k2 ~ 0.01, tiny p1, p2). :func:`synth_camera` jitters all of these a
+little with the seed.
+
+Appearance, chosen so that every tracked joint is observable:
+
+* right upper arm: a short shirt sleeve of saturated blue (:data:`COLOURS` ``"sleeve"``),
+  shoulder to elbow, capsule radius 45 mm;
+* right forearm: bare skin, elbow to wrist, radius 38 mm;
+* right hand: a green glove, radius 40 mm, reaching 90 mm beyond the wrist, so the skin/glove
+  boundary marks the wrist and the forearm's far end can be seen (and scored) in the image;
+* torso: a purple vest (distinct from sleeve, skin and glove); a skin-coloured head with dark
+  hair; a static left arm (blue sleeve, bare forearm and bare hand) and dark trousers;
+* background: seeded low-frequency colour blobs plus finer clutter (rectangles, ellipses,
+  lines), all of low saturation, so no limb colour appears in it.
+
+Limbs are capsules drawn by projecting sampled 3D surface points with the :class:`Camera`
+(distortion included), so the drawing agrees with the calibration. Each capsule is split into
+short pieces along its axis and a few bands across its width (simple cylinder shading from a
+fixed light); every piece is a flat polygon with its own camera-frame depth and all pieces are
+painted far to near (painter's algorithm). The static body is painted once into a base image
+with a per-pixel depth map; each frame paints the moving arm and keeps an arm pixel only where
+it is nearer than the static body. Per frame, a slow global brightness drift (within +-15%
+over the clip), a light optical blur and Gaussian pixel noise of ``noise`` grey levels follow.
+
+Motion: the arm is parametrised by shoulder flexion (forward, toward the camera), shoulder
+abduction (sideways, away from the body), humeral rotation (positive = internal, bringing a
+bent forearm across the body) and elbow flexion (0 = straight). Each angle is a base plus a
+sum of 2-3 seeded sinusoids (frequencies drawn from 0.15-0.6 Hz, 0.35-0.6 Hz for ``fast``)
+whose amplitudes keep it inside its anatomical range (elbow [10, 130] deg, flexion [-10, 80],
+abduction [5, 80], rotation [-90, 70]). Time is then rescaled (angles evaluated at
+``t / time_stretch``) so the clip's peak wrist speed (finite differences x fps) meets the
+preset's target, 1.35 m/s (``fast``: 1.5 m/s), and never exceeds it: a faster motion is slowed
+down; a slower one is sped up, but at most 2x, so a few seeds peak lower (down to ~0.8 m/s).
+Trajectories whose elbow, wrist or hand leave the image (40 px margin) or whose forearm or
+hand run into the body are damped (amplitudes x 0.85) and retried.
+Presets (:data:`MOTIONS`): ``mixed`` (all components), ``depth`` (mostly toward and away from
+the camera), ``across`` (mostly in the image plane), ``fast`` (smaller, quicker components at
+1.5 m/s peak).
+
+Everything is deterministic for a seed: each concern draws from its own
+``np.random.default_rng([seed, stream])`` sub-stream (frame ``i``'s noise from
+``[seed, stream, i]``), never from the global RNG.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import os
+import statistics
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from jcmm_viz.camera import Camera
+
+__all__ = [
+    "JOINTS",
+    "PARENTS",
+    "MOTIONS",
+    "COLOURS",
+    "SCHEMA",
+    "arm_trajectory",
+    "synth_camera",
+    "render_frames",
+    "write_clip",
+    "sidecar_dict",
+]
+
+SCHEMA = "jcmm-clip/1"
+SYNTH_VERSION = 1
+JOINTS = ("right_shoulder", "right_elbow", "right_wrist")
+PARENTS = (None, "right_shoulder", "right_elbow")
+IMAGE_SIZE = (640, 480)
+#: MJPG quality (cv2.VIDEOWRITER_PROP_QUALITY, 0-100) of OpenCV's built-in MJPEG writer. Its
+#: scale is not libjpeg's: 80 gives ~7 MB per 100 noisy frames; 22 gives ~2.8 MB at ~38 dB
+#: PSNR, about what libjpeg reaches at quality 70 (the FFmpeg backend ignores this property).
+VIDEO_QUALITY = 22
+
+#: The right shoulder of the canonical subject (world mm); the static body is built around it.
+SHOULDER = np.array([-180.0, 0.0, 1400.0])
+SHOULDER.setflags(write=False)
+#: Capsule radii (mm) of the right arm and the glove's reach beyond the wrist.
+UPPER_ARM_RADIUS = 45.0
+FOREARM_RADIUS = 38.0
+HAND_RADIUS = 40.0
+HAND_LENGTH = 90.0
+
+#: BGR base colours (before shading, drift and noise).
+COLOURS: dict[str, tuple[int, int, int]] = {
+    "sleeve": (200, 80, 20),  # saturated blue, hue ~108 (OpenCV 0-180)
+    "skin": (105, 145, 205),  # hue ~12, saturation ~125
+    "glove": (40, 185, 45),  # saturated green, hue ~61
+    "vest": (150, 40, 120),  # purple, hue ~142
+    "trousers": (62, 56, 52),
+    "hair": (30, 36, 48),
+}
+
+# Sub-stream ids of np.random.default_rng([seed, stream]).
+_STREAM_BODY = 1
+_STREAM_MOTION = 2
+_STREAM_CAMERA = 3
+_STREAM_BACKGROUND = 4
+_STREAM_DRIFT = 5
+_STREAM_NOISE = 6
+
+# World directions of the subject (facing -y, right is -x).
+_DOWN = np.array([0.0, 0.0, -1.0])
+_FORWARD = np.array([0.0, -1.0, 0.0])
+_LATERAL = np.array([-1.0, 0.0, 0.0])  # away from the body on the right side
+
+#: Anatomical limits (degrees) of (flexion, abduction, rotation, elbow flexion).
+ANGLE_LIMITS = ((-10.0, 80.0), (5.0, 80.0), (-90.0, 70.0), (10.0, 130.0))
+
+
+@dataclass(frozen=True)
+class _Motion:
+    """A preset: per angle (centre, amplitude) in degrees, frequency range, target peak."""
+
+    angles: tuple[tuple[float, float], ...]
+    freq: tuple[float, float]
+    peak_speed: float  # m/s
+
+
+#: Motion presets (angles: flexion, abduction, rotation, elbow flexion).
+MOTIONS: dict[str, _Motion] = {
+    "mixed": _Motion(((35.0, 30.0), (30.0, 22.0), (0.0, 30.0), (70.0, 50.0)), (0.15, 0.6), 1.35),
+    "depth": _Motion(((38.0, 36.0), (15.0, 6.0), (-5.0, 10.0), (70.0, 55.0)), (0.15, 0.6), 1.35),
+    "across": _Motion(((8.0, 6.0), (40.0, 30.0), (-75.0, 12.0), (65.0, 45.0)), (0.15, 0.6), 1.35),
+    "fast": _Motion(((35.0, 24.0), (30.0, 18.0), (0.0, 24.0), (70.0, 40.0)), (0.35, 0.6), 1.5),
+}
+#: The largest allowed speed-up of the time axis when a motion is slower than its target.
+_MAX_SPEEDUP = 2.0
+#: Candidate start times (s of motion time) tried until frame 0 shows both limbs clearly.
+_START_STEP = 0.35
+_START_TRIES = 30
+_IMAGE_MARGIN = 40.0
+#: Static parts the moving forearm and hand must not run into.
+_SOLID_PARTS = ("torso_r", "torso_c", "torso_l", "hips", "neck", "head", "left_upper", "left_fore")
+
+
+def _check_seed(seed: int) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def _rng(seed: int, *stream: int) -> np.random.Generator:
+    return np.random.default_rng([_check_seed(seed), *stream])
+
+
+# --------------------------------------------------------------------------------------------
+# Camera
+
+
+def synth_camera(seed: int = 0) -> Camera:
+    """The synthetic camera: 640x480, fx = fy ~ 1000, about 3.5 m in front of the subject."""
+    rng = _rng(seed, _STREAM_CAMERA)
+    eye = np.array([300.0, -3500.0, 1300.0]) + rng.uniform(-1, 1, 3) * [60.0, 100.0, 50.0]
+    target = np.array([-150.0, 0.0, 1150.0]) + rng.uniform(-1, 1, 3) * [25.0, 0.0, 25.0]
+    f = 1000.0 + rng.uniform(-25.0, 25.0)
+    fy = f * (1.0 + rng.uniform(-0.002, 0.002))
+    width, height = IMAGE_SIZE
+    cx = (width - 1) / 2 + rng.uniform(-4.0, 4.0)
+    cy = (height - 1) / 2 + rng.uniform(-4.0, 4.0)
+    K = np.array([[f, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    dist = np.array(
+        [
+            -0.05 + rng.uniform(-0.01, 0.01),
+            0.01 + rng.uniform(-0.004, 0.004),
+            rng.uniform(-5e-4, 5e-4),
+            rng.uniform(-5e-4, 5e-4),
+            0.0,
+        ]
+    )
+    return Camera.look_at(eye, target, [0.0, 0.0, 1.0], K, IMAGE_SIZE, dist)
+
+
+# --------------------------------------------------------------------------------------------
+# Motion
+
+
+def _arm_from_angles(angles: np.ndarray, lengths: tuple[float, float]) -> np.ndarray:
+    """``(F, 4)`` degrees (flexion, abduction, rotation, elbow) -> ``(F, 3, 3)`` joints in mm."""
+    f, a, r, e = np.deg2rad(angles).T
+    D, Fw, L = _DOWN, _FORWARD, _LATERAL
+    # Abduction rotates about the forward axis (down -> lateral), then flexion about the
+    # lateral axis (down -> forward). The same rotation carries the local frame.
+    cf, sf, ca, sa = np.cos(f), np.sin(f), np.cos(a), np.sin(a)
+    d = (ca * cf)[:, None] * D + (ca * sf)[:, None] * Fw + sa[:, None] * L
+    p0 = cf[:, None] * Fw - sf[:, None] * D  # forward, carried by the flexion
+    lat = ca[:, None] * L - (sa * cf)[:, None] * D - (sa * sf)[:, None] * Fw
+    medial = -lat
+    p = np.cos(r)[:, None] * p0 + np.sin(r)[:, None] * medial  # humeral rotation about d
+    fore = np.cos(e)[:, None] * d + np.sin(e)[:, None] * p
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    fore /= np.linalg.norm(fore, axis=1, keepdims=True)
+    shoulder = np.broadcast_to(SHOULDER, d.shape)
+    elbow = shoulder + lengths[0] * d
+    wrist = elbow + lengths[1] * fore
+    return np.stack([shoulder, elbow, wrist], axis=1)
+
+
+def _sinusoids(rng: np.random.Generator, motion: _Motion) -> list[np.ndarray]:
+    """Per angle a ``(k, 3)`` array of (amplitude deg, frequency Hz, phase rad), k in {2, 3}."""
+    comps = []
+    lo_f, hi_f = motion.freq
+    for (centre, amp), (lo, hi) in zip(motion.angles, ANGLE_LIMITS, strict=True):
+        assert lo <= centre - amp and centre + amp <= hi, "preset leaves the anatomical range"
+        k = int(rng.integers(2, 4))
+        # One frequency per stratum so the components differ.
+        edges = np.linspace(lo_f, hi_f, k + 1)
+        freqs = rng.uniform(edges[:-1], edges[1:])
+        weights = rng.uniform(0.5, 1.0, k)
+        amps = amp * weights / weights.sum()
+        phases = rng.uniform(0.0, 2 * np.pi, k)
+        comps.append(np.stack([amps, rng.permutation(freqs), phases], axis=1))
+    return comps
+
+
+def _angles(comps: list[np.ndarray], motion: _Motion, t: np.ndarray, gain: float) -> np.ndarray:
+    out = np.empty((t.size, len(comps)))
+    for i, (c, (centre, _)) in enumerate(zip(comps, motion.angles, strict=True)):
+        amps, freqs, phases = c.T
+        out[:, i] = centre + gain * (amps * np.sin(2 * np.pi * freqs * t[:, None] + phases)).sum(
+            axis=1
+        )
+    return out
+
+
+def _peak_speed(joints: np.ndarray, fps: float) -> float:
+    """Peak wrist speed in m/s (finite differences x fps)."""
+    if joints.shape[0] < 2:
+        return 0.0
+    v = np.linalg.norm(np.diff(joints[:, 2], axis=0), axis=1) * fps / 1000.0
+    return float(v.max())
+
+
+def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    denom = float(ab @ ab)
+    s = np.zeros(points.shape[:-1]) if denom == 0 else np.clip((points - a) @ ab / denom, 0, 1)
+    return np.linalg.norm(points - (a + s[..., None] * ab), axis=-1)
+
+
+def _pose_ok(joints: np.ndarray, camera: Camera) -> bool:
+    """Elbow, wrist and hand tip in the image (with margin); forearm and hand clear the body."""
+    elbow, wrist = joints[:, 1], joints[:, 2]
+    fore = wrist - elbow
+    fore = fore / np.linalg.norm(fore, axis=1, keepdims=True)
+    tip = wrist + HAND_LENGTH * fore
+    pts = np.stack([elbow, wrist, tip], axis=1)
+    cam = camera.world_to_camera(pts)
+    if np.any(cam[..., 2] < 500.0):
+        return False
+    uv, _ = camera.project(pts)
+    if not np.all(camera.in_image(uv, margin=_IMAGE_MARGIN)):
+        return False
+    # Samples from the elbow to the hand tip against the torso, hips, neck, head, left arm.
+    s = np.linspace(0.0, 1.0, 8)
+    samples = elbow[:, None] + s[None, :, None] * (tip - elbow)[:, None]  # (F, 8, 3)
+    radius = np.where(s < 0.7, FOREARM_RADIUS, HAND_RADIUS)
+    for part in _body_parts(joints[0, 0]):
+        if part.name in _SOLID_PARTS:
+            dist = _segment_distance(samples, part.a, part.b)
+            if np.any(dist < part.radius + radius - 10.0):
+                return False
+    return True
+
+
+def _bone_lengths(seed: int) -> tuple[float, float]:
+    rng = _rng(seed, _STREAM_BODY)
+    return 290.0 + float(rng.uniform(-12.0, 12.0)), 270.0 + float(rng.uniform(-12.0, 12.0))
+
+
+def _fit_time(
+    comps: list[np.ndarray],
+    preset: _Motion,
+    t0: np.ndarray,
+    gain: float,
+    lengths: tuple[float, float],
+    fps: float,
+    start: float = 0.0,
+) -> tuple[np.ndarray, float, float]:
+    """Rescale time so the clip's peak wrist speed meets the preset's target.
+
+    The angles are evaluated at ``start + t0 / stretch``: ``stretch > 1`` slows the motion down,
+    ``stretch < 1`` (at most :data:`_MAX_SPEEDUP` times faster) speeds up a motion that is
+    slower than the target. The peak is re-measured after each step (it depends on which
+    part of the motion the clip window sees) and never ends above the target.
+    Returns ``(joints, stretch, peak m/s)``.
+    """
+    target = preset.peak_speed
+    stretch = 1.0
+    joints = _arm_from_angles(_angles(comps, preset, start + t0, gain), lengths)
+    peak = _peak_speed(joints, fps)
+    for step in range(60):
+        if peak <= 0.0:
+            break
+        ratio = peak / target
+        if ratio <= 1.0 and (ratio > 0.995 or stretch <= 1.0 / _MAX_SPEEDUP):
+            break
+        # Overshoot a little after many steps so the loop cannot hover just above the target.
+        stretch = max(stretch * ratio * (1.0 + 1e-3 * (step >= 20)), 1.0 / _MAX_SPEEDUP)
+        joints = _arm_from_angles(_angles(comps, preset, start + t0 / stretch, gain), lengths)
+        peak = _peak_speed(joints, fps)
+    if peak > target:  # pragma: no cover - the loop converges long before
+        raise RuntimeError("could not bring the wrist speed under the target")
+    return joints, stretch, peak
+
+
+def _first_frame_clear(joints: np.ndarray, camera: Camera) -> bool:
+    """Frame 0 shows both limbs: neither points at the camera, the forearm and hand do not
+    cover the upper arm in the image, and no static body part hides either limb's middle or
+    the wrist. (Trackers take their appearance models from frame 0.)"""
+    s, e, w = joints
+    fore = (w - e) / np.linalg.norm(w - e)
+    tip = w + HAND_LENGTH * fore
+    f = float(camera.K[0, 0])
+    cam = camera.world_to_camera(np.stack([s, e, w]))
+    eye = camera.centre_world
+
+    def px(mm: float, depth: float) -> float:
+        return mm * f / depth
+
+    uv, _ = camera.project(np.stack([s, e, w]))
+    for (a, b), (za, zb) in (((0, 1), (cam[0, 2], cam[1, 2])), ((1, 2), (cam[1, 2], cam[2, 2]))):
+        full = px(float(np.linalg.norm(joints[b] - joints[a])), 0.5 * (za + zb))
+        if np.linalg.norm(uv[b] - uv[a]) < 0.6 * full:
+            return False
+    k = np.linspace(0.0, 1.0, 16)[:, None]
+    upper = s + k * 0.65 * (e - s)
+    lower = e + 0.35 * (w - e) + k * (tip - e - 0.35 * (w - e))
+    uv_u, _ = camera.project(upper)
+    uv_l, _ = camera.project(lower)
+    gap = np.linalg.norm(uv_u[:, None] - uv_l[None], axis=-1).min()
+    if gap < px(UPPER_ARM_RADIUS + HAND_RADIUS, float(cam[1, 2])) + 3.0:
+        return False
+    steps = np.linspace(60.0, 900.0, 43)[:, None]
+    for point in ((s + e) / 2, (e + w) / 2, w):
+        ray = (eye - point) / np.linalg.norm(eye - point)
+        line = point + steps * ray
+        for part in _body_parts(s):
+            if part.name in _SOLID_PARTS or part.name == "girdle":
+                if np.any(_segment_distance(line, part.a, part.b) < part.radius):
+                    return False
+    return True
+
+
+def _trajectory_info(frames: int, seed: int, motion: str, fps: float) -> tuple[np.ndarray, dict]:
+    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
+        raise ValueError(f"frames must be a positive integer, got {frames!r}")
+    if motion not in MOTIONS:
+        raise ValueError(f"unknown motion {motion!r}; choose from {', '.join(MOTIONS)}")
+    if not (math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be positive, got {fps!r}")
+    preset = MOTIONS[motion]
+    lengths = _bone_lengths(seed)
+    comps = _sinusoids(_rng(seed, _STREAM_MOTION), preset)
+    camera = synth_camera(seed)
+    t0 = np.arange(frames) / fps
+    gain = 1.0
+    for _ in range(40):
+        fallback = None
+        for k in range(_START_TRIES):
+            start = _START_STEP * k
+            joints, stretch, peak = _fit_time(comps, preset, t0, gain, lengths, fps, start)
+            if not _pose_ok(joints, camera):
+                continue
+            if fallback is None:
+                fallback = (joints, stretch, peak, start)
+            if _first_frame_clear(joints[0], camera):
+                break
+        else:
+            if fallback is None:
+                gain *= 0.85
+                continue
+            joints, stretch, peak, start = fallback
+        break
+    else:  # pragma: no cover - the preset centres are valid poses
+        raise RuntimeError("could not find a valid arm motion")
+    names = ("flexion", "abduction", "rotation", "elbow_flexion")
+    info = {
+        "bone_lengths_mm": [lengths[0], lengths[1]],
+        "start_s": start,
+        "time_stretch": stretch,
+        "amplitude_gain": gain,
+        "peak_wrist_speed_m_s": peak,
+        "angles_deg": {
+            name: {"base": centre, "components": (c * [gain, 1.0, 1.0]).tolist()}
+            for name, (centre, _), c in zip(names, preset.angles, comps, strict=True)
+        },
+    }
+    return joints, info
+
+
+def arm_trajectory(
+    frames: int, *, seed: int = 0, motion: str = "mixed", fps: float = 25.0
+) -> np.ndarray:
+    """The synthetic right-arm motion: ``(frames, 3, 3)`` shoulder, elbow, wrist in world mm.
+
+    Pure and deterministic. The shoulder is fixed, both bone lengths are constant, and the
+    peak wrist speed is the preset's target (1.35 m/s; 1.5 m/s for ``fast``), never above
+    1.5 m/s.
+    """
+    return _trajectory_info(frames, seed, motion, fps)[0]
+
+
+# --------------------------------------------------------------------------------------------
+# Rendering
+
+
+@dataclass(frozen=True)
+class _Part:
+    name: str
+    a: np.ndarray
+    b: np.ndarray
+    radius: float
+    colour: tuple[int, int, int]
+    cap_a: bool = True
+    cap_b: bool = True
+
+
+def _body_parts(shoulder: np.ndarray) -> list[_Part]:
+    """The static body, placed so the right shoulder is at ``shoulder``."""
+    o = np.asarray(shoulder, dtype=np.float64) - SHOULDER
+    c = COLOURS
+
+    def part(name, a, b, radius, colour, cap_a=True, cap_b=True):
+        return _Part(name, np.add(a, o), np.add(b, o), radius, colour, cap_a, cap_b)
+
+    lw = np.array([215.0, -95.0, 880.0])  # left wrist
+    le = np.array([205.0, -20.0, 1120.0])  # left elbow
+    fore = (lw - le) / np.linalg.norm(lw - le)
+    return [
+        part("torso_r", [-55.0, 0.0, 1020.0], [-55.0, 0.0, 1290.0], 105.0, c["vest"]),
+        part("torso_l", [55.0, 0.0, 1020.0], [55.0, 0.0, 1290.0], 105.0, c["vest"]),
+        part("torso_c", [0.0, 0.0, 1030.0], [0.0, 0.0, 1280.0], 106.0, c["vest"]),
+        part("girdle", [-135.0, 0.0, 1385.0], [135.0, 0.0, 1385.0], 60.0, c["vest"]),
+        part("hips", [-95.0, 0.0, 965.0], [95.0, 0.0, 965.0], 95.0, c["trousers"]),
+        part("thigh_r", [-95.0, 0.0, 930.0], [-100.0, -10.0, 500.0], 75.0, c["trousers"]),
+        part("thigh_l", [95.0, 0.0, 930.0], [100.0, -10.0, 500.0], 75.0, c["trousers"]),
+        part("shin_r", [-100.0, -10.0, 500.0], [-105.0, 10.0, 90.0], 55.0, c["trousers"]),
+        part("shin_l", [100.0, -10.0, 500.0], [105.0, 10.0, 90.0], 55.0, c["trousers"]),
+        part("neck", [0.0, 5.0, 1430.0], [0.0, 5.0, 1530.0], 50.0, c["skin"]),
+        part("hair", [0.0, 30.0, 1640.0], [0.0, 30.0, 1640.0], 100.0, c["hair"]),
+        part("head", [0.0, 0.0, 1615.0], [0.0, 0.0, 1615.0], 100.0, c["skin"]),
+        part("left_upper", [180.0, 0.0, 1400.0], le, UPPER_ARM_RADIUS, c["sleeve"]),
+        part("left_fore", le, lw, FOREARM_RADIUS, c["skin"], cap_b=False),
+        part("left_hand", lw, lw + 50.0 * fore, HAND_RADIUS, c["skin"], cap_a=False),
+    ]
+
+
+def _arm_parts(joints: np.ndarray) -> list[_Part]:
+    """The moving right arm for one frame's ``(3, 3)`` joints."""
+    s, e, w = joints
+    fore = w - e
+    n = np.linalg.norm(fore)
+    fore = fore / n if n > 0 else _DOWN
+    tip = w + (HAND_LENGTH - HAND_RADIUS) * fore
+    c = COLOURS
+    return [
+        _Part("upper_arm", s, e, UPPER_ARM_RADIUS, c["sleeve"]),
+        _Part("forearm", e, w, FOREARM_RADIUS, c["skin"], cap_b=False),
+        _Part("hand", w, tip, HAND_RADIUS, c["glove"], cap_a=False),
+    ]
+
+
+#: The light (world direction toward it): from the front, above, and the subject's left.
+_LIGHT = np.array([0.35, -1.0, 0.55]) / np.linalg.norm([0.35, -1.0, 0.55])
+_AMBIENT = 0.42
+
+
+@dataclass
+class _Polys:
+    """Flat quads: world vertices ``(P, 4, 3)``, shade ``(P,)``, colour ``(P, 3)``."""
+
+    verts: np.ndarray
+    shade: np.ndarray
+    colour: np.ndarray
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _perp_basis(axis: np.ndarray, view: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``w`` across the axis and the view; ``n`` perpendicular to the axis, toward the viewer.
+
+    ``axis`` is one unit vector, ``view`` ``(..., 3)`` (need not be unit).
+    """
+    w = np.cross(axis, view)
+    norm = np.linalg.norm(w, axis=-1, keepdims=True)
+    fallback = np.cross(axis, [0.0, 0.0, 1.0])
+    if np.linalg.norm(fallback) < 1e-6:
+        fallback = np.cross(axis, [1.0, 0.0, 0.0])
+    fallback = fallback / np.linalg.norm(fallback)
+    w = np.where(norm > 1e-9, w / np.maximum(norm, 1e-12), fallback)
+    n = np.cross(w, axis)
+    flip = np.sum(n * view, axis=-1, keepdims=True) < 0
+    return w, np.where(flip, -n, n)
+
+
+def _grid_quads(surf: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A ``(M, N, 3)`` grid of surface points -> ``(Q, 4, 3)`` quads and ``(Q, 3)`` normals."""
+    quad = np.stack([surf[:-1, :-1], surf[1:, :-1], surf[1:, 1:], surf[:-1, 1:]], axis=2)
+    qn = normals[:-1, :-1] + normals[1:, :-1] + normals[1:, 1:] + normals[:-1, 1:]
+    return quad.reshape(-1, 4, 3), _unit(qn.reshape(-1, 3))
+
+
+def _tessellate(part: _Part, eye: np.ndarray, piece_mm: float, bands: int, rings: int) -> _Polys:
+    """Split a capsule's visible surface into flat quads: cylinder pieces x bands, and a
+    hemisphere (facing the camera) at each capped end."""
+    r = part.radius
+    axis = part.b - part.a
+    length = float(np.linalg.norm(axis))
+    verts, normals = [], []
+    if length > 1e-6:
+        axis = axis / length
+        m = max(1, int(math.ceil(length / piece_mm)))
+        P = part.a + np.linspace(0.0, 1.0, m + 1)[:, None] * (part.b - part.a)  # (m+1, 3)
+        w, n = _perp_basis(axis, eye - P)
+        theta = np.linspace(-np.pi / 2, np.pi / 2, bands + 1)
+        nrm = np.sin(theta)[None, :, None] * w[:, None] + np.cos(theta)[None, :, None] * n[:, None]
+        q, qn = _grid_quads(P[:, None] + r * nrm, nrm)
+        verts.append(q)
+        normals.append(qn)
+        caps = [e for e, on in ((part.a, part.cap_a), (part.b, part.cap_b)) if on]
+    else:
+        axis = np.array([0.0, 0.0, 1.0])
+        caps = [part.a]
+    sectors = 12
+    phi = np.linspace(0.0, 2 * np.pi, sectors + 1)
+    alpha = np.linspace(0.0, np.pi / 2, rings + 1)  # 0 faces the camera, pi/2 the silhouette
+    for centre in caps:
+        u = _unit(eye - centre)
+        e1, e2 = _perp_basis(u, axis if abs(u @ axis) < 0.99 else np.array([0.0, 0.0, 1.0]))
+        ring = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2  # (S+1, 3)
+        nrm = np.cos(alpha)[:, None, None] * u + np.sin(alpha)[:, None, None] * ring[None]
+        q, qn = _grid_quads(centre + r * nrm, nrm)
+        verts.append(q)
+        normals.append(qn)
+    V = np.concatenate(verts, axis=0)
+    N = np.concatenate(normals, axis=0)
+    shade = _AMBIENT + (1.0 - _AMBIENT) * np.clip(N @ _LIGHT, 0.0, None)
+    colour = np.broadcast_to(np.asarray(part.colour, dtype=np.float64), (V.shape[0], 3))
+    return _Polys(V, shade, colour)
+
+
+def _polys(parts: list[_Part], eye: np.ndarray, piece_mm: float, bands: int, rings: int) -> _Polys:
+    items = [_tessellate(p, eye, piece_mm, bands, rings) for p in parts]
+    return _Polys(
+        np.concatenate([p.verts for p in items]),
+        np.concatenate([p.shade for p in items]),
+        np.concatenate([p.colour for p in items]),
+    )
+
+
+#: Tessellation (piece length mm, bands across, cap rings): fine for the static body (painted
+#: once per clip), coarser for the moving arm (painted every frame).
+_STATIC_DETAIL = (12.0, 16, 10)
+_ARM_DETAIL = (15.0, 10, 6)
+_SHIFT = 4  # sub-pixel bits for cv2 polygon filling
+_MAX_PX = 30000.0
+
+
+def _paint(polys: _Polys, camera: Camera, image: np.ndarray, depth: np.ndarray) -> None:
+    """Paint flat polygons far to near into ``image`` (BGR uint8) and ``depth`` (float32)."""
+    cam = camera.world_to_camera(polys.verts)
+    z = cam[..., 2].mean(axis=1)
+    uv, in_front = camera.project(polys.verts)
+    ok = in_front.all(axis=1) & np.isfinite(uv).all(axis=(1, 2))
+    ok &= (np.abs(uv) < _MAX_PX).all(axis=(1, 2))
+    order = np.argsort(-z, kind="stable")
+    order = order[ok[order]]
+    pts = np.rint((uv - 0.0) * (1 << _SHIFT)).astype(np.int32)
+    colours = np.clip(polys.colour * polys.shade[:, None], 0, 255)
+    for i in order:
+        p = pts[i]
+        col = colours[i]
+        cv2.fillConvexPoly(
+            image, p, (float(col[0]), float(col[1]), float(col[2])), cv2.LINE_8, _SHIFT
+        )
+        cv2.fillConvexPoly(depth, p, (float(z[i]),), cv2.LINE_8, _SHIFT)
+
+
+def _background(seed: int, size: tuple[int, int]) -> np.ndarray:
+    """A textured, low-saturation background: colour blobs plus finer clutter."""
+    width, height = size
+    rng = _rng(seed, _STREAM_BACKGROUND)
+
+    def muted(n: int) -> np.ndarray:
+        hsv = np.stack(
+            [
+                rng.uniform(0, 180, n),
+                rng.uniform(8, 45, n),
+                rng.uniform(70, 200, n),
+            ],
+            axis=1,
+        )
+        hsv = np.clip(np.rint(hsv), 0, [179, 255, 255]).astype(np.uint8)
+        return cv2.cvtColor(hsv[None], cv2.COLOR_HSV2BGR)[0].astype(np.float64)
+
+    coarse = muted(6 * 8).reshape(6, 8, 3).astype(np.float32)
+    img = cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC)
+    medium = muted(15 * 20).reshape(15, 20, 3).astype(np.float32)
+    medium = cv2.resize(medium, (width, height), interpolation=cv2.INTER_CUBIC)
+    img = 0.75 * img + 0.25 * medium
+    img = np.clip(img, 0, 255).astype(np.uint8)
+    cols = muted(160)
+    for k in range(160):
+        col = tuple(float(v) for v in cols[k])
+        kind = rng.integers(0, 3)
+        x, y = (int(v) for v in rng.integers(0, [width, height]))
+        if kind == 0:
+            w, h = (int(v) for v in rng.integers(4, 40, 2))
+            cv2.rectangle(img, (x, y), (x + w, y + h), col, -1)
+        elif kind == 1:
+            ax = (int(rng.integers(3, 25)), int(rng.integers(3, 25)))
+            cv2.ellipse(img, (x, y), ax, float(rng.uniform(0, 180)), 0, 360, col, -1)
+        else:
+            x2, y2 = x + int(rng.integers(-60, 61)), y + int(rng.integers(-60, 61))
+            cv2.line(img, (x, y), (x2, y2), col, int(rng.integers(1, 4)), cv2.LINE_AA)
+    return cv2.GaussianBlur(img, (3, 3), 0.8)
+
+
+@functools.cache
+def _normal_table() -> np.ndarray:
+    """65536 standard-normal quantiles (float32, unit variance): ``table[uint16]`` is a
+    Gaussian sample (tails cut at 4.3 sigma), three times faster than ``standard_normal``."""
+    inv = statistics.NormalDist().inv_cdf
+    n = 1 << 16
+    table = np.array([inv((k + 0.5) / n) for k in range(n)])
+    table /= table.std()
+    table.setflags(write=False)
+    return table.astype(np.float32)
+
+
+def _check_trajectory(trajectory: np.ndarray) -> np.ndarray:
+    traj = np.asarray(trajectory, dtype=np.float64)
+    if traj.ndim != 3 or traj.shape[1:] != (3, 3) or traj.shape[0] < 1:
+        raise ValueError(f"trajectory must have shape (frames, 3, 3), got {traj.shape}")
+    if not np.all(np.isfinite(traj)):
+        raise ValueError("trajectory contains non-finite values")
+    return traj
+
+
+def _drift(seed: int, frames: int) -> np.ndarray:
+    """Per-frame brightness factors: a slow drift within +-15% over the clip."""
+    rng = _rng(seed, _STREAM_DRIFT)
+    cycles = rng.uniform(0.6, 1.2)
+    phase = rng.uniform(0, 2 * np.pi)
+    x = np.arange(frames) / max(frames - 1, 1)
+    return 1.0 + 0.15 * np.sin(2 * np.pi * cycles * x + phase)
+
+
+def render_frames(
+    trajectory: np.ndarray, camera: Camera, *, seed: int = 0, noise: float = 2.0
+) -> Iterator[np.ndarray]:
+    """Render one BGR uint8 frame ``(height, width, 3)`` per ``(3, 3)`` pose, lazily.
+
+    ``trajectory`` is ``(F, 3, 3)`` shoulder, elbow, wrist in world mm (synthetic or from
+    motion capture); the static body is placed around the frame-0 shoulder, the subject facing
+    -y. Deterministic for a seed (background, drift and noise all derive from it).
+    """
+    traj = _check_trajectory(trajectory)
+    seed = _check_seed(seed)
+    noise = float(noise)
+    if not (math.isfinite(noise) and noise >= 0):
+        raise ValueError(f"noise must be a non-negative number, got {noise!r}")
+    return _render(traj, camera, seed, noise)
+
+
+def _render(traj: np.ndarray, camera: Camera, seed: int, noise: float) -> Iterator[np.ndarray]:
+    width, height = camera.image_size
+    eye = camera.centre_world
+    base = _background(seed, (width, height))
+    static_depth = np.full((height, width), np.inf, np.float32)
+    _paint(_polys(_body_parts(traj[0, 0]), eye, *_STATIC_DETAIL), camera, base, static_depth)
+    drift = _drift(seed, traj.shape[0])
+    noise_table = _normal_table() * np.float32(noise)
+    arm_img = np.empty_like(base)
+    arm_depth = np.empty_like(static_depth)
+    for i, joints in enumerate(traj):
+        arm_depth.fill(np.inf)
+        _paint(_polys(_arm_parts(joints), eye, *_ARM_DETAIL), camera, arm_img, arm_depth)
+        frame = base.copy()
+        mask = arm_depth < static_depth
+        frame[mask] = arm_img[mask]
+        frame = cv2.GaussianBlur(frame, (3, 3), 0.6)
+        out = frame.astype(np.float32)
+        out *= np.float32(drift[i])
+        if noise > 0:
+            rng = _rng(seed, _STREAM_NOISE, i)
+            index = np.frombuffer(rng.bytes(2 * out.size), dtype=np.uint16).reshape(out.shape)
+            out += noise_table[index]
+        out += np.float32(0.5)
+        np.clip(out, 0.0, 255.0, out=out)
+        yield out.astype(np.uint8)
+
+
+# --------------------------------------------------------------------------------------------
+# Bundles
+
+
+def _camera_dict(camera: Camera) -> dict:
+    return {
+        "image_size": [int(camera.width), int(camera.height)],
+        "K": camera.K.tolist(),
+        "dist": camera.dist.tolist(),
+        "R": camera.R.tolist(),
+        "t": camera.t.tolist(),
+    }
+
+
+def sidecar_dict(
+    video_name: str, camera: Camera, trajectory: np.ndarray, fps: float, synth: dict
+) -> dict:
+    """The ``jcmm-clip/1`` sidecar as a dict (key order as written)."""
+    return {
+        "schema": SCHEMA,
+        "video": video_name,
+        "fps": float(fps),
+        "units": "mm",
+        "camera": _camera_dict(camera),
+        "joints": list(JOINTS),
+        "parents": list(PARENTS),
+        "ground_truth": np.asarray(trajectory, dtype=np.float64).tolist(),
+        "synth": synth,
+    }
+
+
+def _dumps(data: dict) -> str:
+    """JSON with one top-level key per line and one ground-truth frame per line."""
+    lines = []
+    for key, value in data.items():
+        if key == "ground_truth":
+            rows = ",\n  ".join(json.dumps(frame) for frame in value)
+            text = f"[\n  {rows}\n ]" if value else "[]"
+        else:
+            text = json.dumps(value)
+        lines.append(f" {json.dumps(key)}: {text}")
+    return "{\n" + ",\n".join(lines) + "\n}\n"
+
+
+def write_clip(
+    out_dir: str | os.PathLike,
+    *,
+    frames: int = 150,
+    seed: int = 0,
+    noise: float = 2.0,
+    motion: str = "mixed",
+    name: str = "clip",
+    trajectory: np.ndarray | None = None,
+    fps: float = 25.0,
+) -> tuple[Path, Path]:
+    """Render and write ``out_dir/<name>.avi`` and ``out_dir/<name>.json``; create ``out_dir``.
+
+    With ``trajectory`` (``(F, 3, 3)`` world mm, e.g. from motion capture) that motion is
+    rendered instead of :func:`arm_trajectory` and ``frames``/``motion`` are ignored.
+    Returns ``(video, sidecar)``. Raises ``OSError`` when the files cannot be written and
+    ``ValueError`` for bad arguments. Both files are written under temporary names and moved
+    into place, so a failure leaves no half-written bundle.
+    """
+    if not name or any(sep in name for sep in ("/", "\\")) or name.startswith("."):
+        raise ValueError(f"name must be a plain file stem, got {name!r}")
+    seed = _check_seed(seed)
+    noise = float(noise)
+    if not (math.isfinite(noise) and noise >= 0):
+        raise ValueError(f"noise must be a non-negative number, got {noise!r}")
+    camera = synth_camera(seed)
+    synth: dict = {"seed": seed, "noise": noise}
+    if trajectory is None:
+        traj, info = _trajectory_info(frames, seed, motion, fps)
+        synth["motion"] = motion
+    else:
+        traj = _check_trajectory(trajectory)
+        synth["motion"] = "external"
+        info = {"peak_wrist_speed_m_s": _peak_speed(traj, fps)}
+    synth.update(
+        {
+            "version": SYNTH_VERSION,
+            "frames": int(traj.shape[0]),
+            **info,
+            "radii_mm": {
+                "upper_arm": UPPER_ARM_RADIUS,
+                "forearm": FOREARM_RADIUS,
+                "hand": HAND_RADIUS,
+            },
+            "hand_length_mm": HAND_LENGTH,
+            "colours_bgr": {k: list(v) for k, v in COLOURS.items()},
+            "brightness_drift": 0.15,
+            "video_quality": VIDEO_QUALITY,
+        }
+    )
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    video = out / f"{name}.avi"
+    sidecar = out / f"{name}.json"
+    tmp_video = out / f".{name}.tmp.avi"
+    tmp_sidecar = out / f".{name}.tmp.json"
+    width, height = camera.image_size
+    # OpenCV's own MJPEG writer: unlike the FFmpeg backend it honours the quality setting.
+    writer = cv2.VideoWriter(
+        str(tmp_video),
+        cv2.CAP_OPENCV_MJPEG,
+        cv2.VideoWriter_fourcc(*"MJPG"),
+        float(fps),
+        (width, height),
+    )
+    try:
+        if not writer.isOpened():
+            raise OSError(f"cannot open {tmp_video} for writing")
+        if not writer.set(cv2.VIDEOWRITER_PROP_QUALITY, VIDEO_QUALITY):
+            raise OSError(f"{tmp_video}: the MJPEG writer refused quality {VIDEO_QUALITY}")
+        for image in _render(traj, camera, seed, noise):
+            writer.write(image)
+        writer.release()
+        text = _dumps(sidecar_dict(video.name, camera, traj, fps, synth))
+        tmp_sidecar.write_text(text, encoding="utf-8")
+        os.replace(tmp_video, video)
+        os.replace(tmp_sidecar, sidecar)
+    finally:
+        writer.release()
+        for tmp in (tmp_video, tmp_sidecar):
+            try:
+                tmp.unlink()
+            except OSError:
+                pass
+    return video, sidecar
