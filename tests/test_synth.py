@@ -282,3 +282,15 @@ def test_cli_reports_an_unwritable_out_dir(tmp_path: Path) -> None:
     assert result.exit_code == 1
     assert result.output.strip() == _one_error_line(result.output)
     assert str(blocker / "out") in result.output
+
+
+def test_the_clip_reader_loads_a_written_bundle(tmp_path: Path) -> None:
+    clip_module = pytest.importorskip("jcmm_viz.clip")
+    video, _ = synth.write_clip(tmp_path, frames=3, seed=4, motion="across")
+    clip = clip_module.load_clip(video)
+    assert clip.frame_count == 3 and clip.fps == 25.0
+    np.testing.assert_array_equal(
+        clip.ground_truth, synth.arm_trajectory(3, seed=4, motion="across")
+    )
+    np.testing.assert_array_equal(clip.camera.K, synth.synth_camera(4).K)
+    assert sum(1 for _ in clip.frames(0, 3)) == 3
