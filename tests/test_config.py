@@ -1,0 +1,151 @@
+"""Unit tests of jcmm_viz.config: presets, the ablation switches, validation."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from jcmm_viz.config import PRESETS, ROBUST_SWITCHES, TrackerConfig, preset
+
+#: Where robust departs from the paper (docs/tracker.md's ablation table).
+EXPECTED_SWITCHES = {
+    "sigma",
+    "colour_space",
+    "end_cap",
+    "speed_model",
+    "depth_branch",
+    "estimate_on_sphere",
+}
+
+
+def test_presets_exist() -> None:
+    assert set(PRESETS) == {"paper", "robust"}
+    assert PRESETS["paper"].preset == "paper"
+    assert PRESETS["robust"].preset == "robust"
+    assert preset("paper") == PRESETS["paper"]
+    assert preset("robust") == PRESETS["robust"] == TrackerConfig()
+
+
+def test_paper_preset_follows_the_paper() -> None:
+    cfg = preset("paper")
+    assert cfg.sigma == 40.0  # "the value of constant is 40"
+    assert cfg.arm_height == 10.0  # "ArmHeight=10"
+    assert cfg.colour_space == "rgb"
+    assert cfg.speed_model == "lsq"
+    assert cfg.end_cap is False
+    assert cfg.depth_branch is False
+    assert cfg.estimate_on_sphere is False
+    assert cfg.algorithm == "jcmm"
+    assert cfg.track_root is False
+
+
+def test_robust_preset_values() -> None:
+    cfg = preset("robust")
+    assert cfg.sigma == 400.0
+    assert cfg.colour_space == "hsv"
+    assert cfg.speed_model == "ridge"
+    assert cfg.end_cap is True
+    assert cfg.depth_branch is True
+    assert cfg.estimate_on_sphere is True
+    assert cfg.max_speed == 60.0
+
+
+def test_robust_switches_list_exactly_the_differing_fields() -> None:
+    paper, robust = PRESETS["paper"], PRESETS["robust"]
+    differing = {
+        f.name
+        for f in dataclasses.fields(TrackerConfig)
+        if getattr(paper, f.name) != getattr(robust, f.name)
+    }
+    assert set(ROBUST_SWITCHES) == EXPECTED_SWITCHES
+    assert set(ROBUST_SWITCHES) == differing - {"preset"}
+    assert len(ROBUST_SWITCHES) == len(set(ROBUST_SWITCHES))
+    # Flipping every switch turns one preset into the other (but for the label).
+    flipped = paper.replace(**{name: getattr(robust, name) for name in ROBUST_SWITCHES})
+    assert flipped == robust.replace(preset="paper")
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("algorithm", "kalman"),
+        ("particles", 0),
+        ("particles", -5),
+        ("sigma", -1.0),
+        ("sigma", float("nan")),
+        ("arm_height", 0.0),
+        ("arm_height", -10.0),
+        ("colour_space", "lab"),
+        ("speed_model", "kalman"),
+        ("speed_window", 1),
+        ("resample_threshold", -0.1),
+        ("resample_threshold", 1.5),
+        ("branch_share", 1.0),
+        ("branch_share", -0.01),
+        ("likelihood_lambda", 0.0),
+        ("rgb_bins", 0),
+        ("hs_bins", (0, 4)),
+        ("hs_bins", (12, 0)),
+        ("v_bins", -1),
+    ],
+)
+def test_invalid_values_raise(field: str, value) -> None:
+    with pytest.raises(ValueError):
+        TrackerConfig(**{field: value})
+    with pytest.raises(ValueError):
+        preset("paper", **{field: value})
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("sigma", 0.0),
+        ("resample_threshold", 0.0),
+        ("resample_threshold", 1.0),
+        ("branch_share", 0.0),
+        ("speed_window", 2),
+        ("v_bins", 0),
+        ("particles", 1),
+    ],
+)
+def test_boundary_values_are_accepted(field: str, value) -> None:
+    assert getattr(TrackerConfig(**{field: value}), field) == value
+
+
+def test_preset_overrides_ignore_none() -> None:
+    cfg = preset("paper", sigma=None, particles=250, speed_model=None, end_cap=True)
+    assert cfg.sigma == 40.0
+    assert cfg.speed_model == "lsq"
+    assert cfg.particles == 250
+    assert cfg.end_cap is True
+    assert cfg.preset == "paper"
+    # The stored presets are not modified.
+    assert PRESETS["paper"].particles == 100 and PRESETS["paper"].end_cap is False
+    # False and 0 are real overrides, not "unset".
+    cfg = preset("robust", end_cap=False, seed=0, sigma=0.0)
+    assert cfg.end_cap is False and cfg.sigma == 0.0
+
+
+def test_preset_rejects_unknown_names() -> None:
+    with pytest.raises(ValueError, match=r"unknown preset 'fast'.*paper, robust"):
+        preset("fast")
+    with pytest.raises(ValueError, match="unknown preset"):
+        preset("Paper")
+
+
+def test_preset_unknown_override_field_is_a_type_error() -> None:
+    # dataclasses.replace raises TypeError for a field that does not exist.
+    with pytest.raises(TypeError):
+        preset("paper", sigmaa=3.0)
+
+
+def test_config_is_frozen_and_serialisable() -> None:
+    cfg = preset("robust")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.sigma = 1.0  # type: ignore[misc]
+    data = cfg.as_dict()
+    assert data["hs_bins"] == [12, 4]
+    assert data["sigma"] == 400.0 and data["preset"] == "robust"
+    assert set(data) == {f.name for f in dataclasses.fields(TrackerConfig)}
+    assert TrackerConfig(**{**data, "hs_bins": tuple(data["hs_bins"])}) == cfg
