@@ -1,0 +1,951 @@
+"""Rerun recordings of a tracking run: the only module of jcmm-viz that imports ``rerun``.
+
+A :class:`Recorder` is a pipeline observer (``recorder(event, image)``): it logs each frame's
+particles, constraint spheres, rectangles, estimate, ground truth, video frame and error
+series as soon as the tracker produced them, so memory stays flat however long the clip.
+:meth:`Recorder.finish` writes the summary (the Table-1-style metrics, the config, the
+versions) and :meth:`Recorder.close` flushes the stream and moves the file into place.
+
+A :class:`Recording` owns the ``rerun.RecordingStream`` and its sinks: a ``.rrd`` file that is
+written under a temporary name beside the target and renamed when closed (so an existing
+recording is never left half-overwritten), and optionally a live viewer (spawned or
+connected). Several recorders can share one recording under different roots (``jcmm/``,
+``spf/``) for ``--compare``. The entity layout is documented in docs/recording.md.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import secrets
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+
+from jcmm_viz import __version__
+from jcmm_viz.config import TrackerConfig
+from jcmm_viz.errors import JcmmError
+from jcmm_viz.events import FrameEvent
+
+__all__ = [
+    "APPLICATION_ID",
+    "Recording",
+    "Recorder",
+    "RecordingError",
+    "make_blueprint",
+    "summary_markdown",
+    "versions",
+    "RERUN_VERSION",
+]
+
+APPLICATION_ID = "jcmm_viz"
+#: Where ``--spawn`` streams to: the viewer's default gRPC port on this machine.
+DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
+RERUN_VERSION = rr.__version__
+
+#: Class ids of the annotation context on ``world``.
+CLASS_GROUND_TRUTH = 0
+CLASS_ESTIMATE = 1
+#: Estimate classes of the ``--compare`` roots (their own colours); other roots use 1.
+ROOT_CLASSES = {"jcmm": 2, "spf": 3}
+_CLASS_INFO = [
+    (CLASS_GROUND_TRUTH, "ground truth", (40, 220, 40)),
+    (CLASS_ESTIMATE, "estimate", (255, 150, 0)),
+    (ROOT_CLASSES["jcmm"], "estimate JCMMPF", (255, 150, 0)),
+    (ROOT_CLASSES["spf"], "estimate SPF", (255, 60, 60)),
+]
+
+#: One colour per joint (sphere, rectangles, series), cycled; apart from the estimate's
+#: orange and the ground truth's green.
+JOINT_COLOURS = np.array(
+    [
+        (140, 140, 255),
+        (255, 90, 200),
+        (0, 210, 255),
+        (230, 230, 70),
+        (190, 120, 255),
+        (255, 170, 130),
+    ],
+    dtype=np.uint8,
+)
+#: Per-axis error series (hidden at first; click them in the legend); the 3D series takes
+#: the joint's colour.
+_AXIS_COLOURS = [(240, 110, 110), (110, 210, 110), (120, 150, 255)]
+
+
+def _weight_lut() -> np.ndarray:
+    """(256, 4) RGBA from light (blue, translucent) to heavy (yellow, then red, opaque).
+
+    Every colour stays bright enough to be seen on the viewer's dark background and on the
+    video frame.
+    """
+    anchors = np.array(
+        [(60, 110, 255), (0, 200, 230), (120, 230, 80), (255, 215, 0), (255, 60, 20)], dtype=float
+    )
+    x = np.linspace(0.0, 1.0, len(anchors))
+    t = np.linspace(0.0, 1.0, 256)
+    rgb = np.stack([np.interp(t, x, anchors[:, c]) for c in range(3)], axis=1)
+    alpha = np.interp(t, [0.0, 1.0], [150.0, 255.0])[:, None]
+    return np.round(np.hstack([rgb, alpha])).astype(np.uint8)
+
+
+_LUT = _weight_lut()
+#: Particle radii: 3D in mm from the lightest to the heaviest; 2D in image pixels.
+RADIUS_3D_MM = (4.0, 16.0)
+RADIUS_2D_PX = 2.5
+#: JPEG quality of the logged video frames (about 20 KB a 640x480 frame).
+JPEG_QUALITY = 70
+
+
+class RecordingError(JcmmError):
+    """The recording cannot be written (one line naming the path)."""
+
+
+def versions() -> dict[str, str]:
+    """The versions that made a recording: jcmm-viz, rerun-sdk and the numeric stack."""
+
+    def dist(name: str) -> str:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    return {
+        "jcmm_viz": __version__,
+        "rerun_sdk": RERUN_VERSION,
+        "numpy": np.__version__,
+        "opencv": cv2.__version__,
+        "numba": dist("numba"),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+    }
+
+
+def _norm_root(root: str) -> str:
+    root = root.strip("/")
+    return f"{root}/" if root else ""
+
+
+def _root_name(root: str) -> str:
+    return root.strip("/")
+
+
+def _root_label(root: str) -> str:
+    name = _root_name(root)
+    return {"jcmm": "JCMMPF", "spf": "SPF"}.get(name, name)
+
+
+# ---------------------------------------------------------------------------------------------
+# Blueprint
+
+
+def _eye(clip) -> rrb.EyeControls3D | None:
+    """A 3D eye beside the camera, turned 35 degrees about the vertical, looking at the arm."""
+    gt0 = clip.ground_truth_at(0)
+    if gt0 is None:
+        return None
+    target = np.nanmean(gt0, axis=0)
+    offset = clip.camera.centre_world - target
+    a = np.deg2rad(35.0)
+    rot = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    offset = rot @ offset * 0.25
+    offset[2] += 0.15 * np.linalg.norm(offset)
+    return rrb.EyeControls3D(
+        position=(target + offset).tolist(), look_target=target.tolist(), eye_up=[0.0, 0.0, 1.0]
+    )
+
+
+def make_blueprint(
+    clip=None, roots: Sequence[str] = ("",), *, fps: float | None = None
+) -> rrb.Blueprint:
+    """The default layout: 3D view(s), the camera view, error and ESS series, the summary.
+
+    With one root ``""`` the classic layout; with several roots (``--compare``) one 3D view per
+    root side by side. Timeline ``frame``, paused (at the first frame).
+    """
+    roots = [_norm_root(r) for r in roots]
+    eye = _eye(clip) if clip is not None else None
+    # Side by side, the camera view shows both trackers' particles and estimates; their
+    # rectangles would hide each other, so they start hidden (tick them in the blueprint panel).
+    hidden_2d = [f"- /world/camera/image/{r}rects/**" for r in roots] if len(roots) > 1 else []
+
+    def view3d(root: str) -> rrb.Spatial3DView:
+        name = f"3D {_root_label(root)}" if root else "3D"
+        contents = ["/world/**"] + ([f"/{root}world/**"] if root else [])
+        contents += [
+            f"- /world/camera/image/{other}**" for other in roots if other and other != root
+        ]
+        return rrb.Spatial3DView(name=name, origin="/world", contents=contents, eye_controls=eye)
+
+    def series(kind: str, title: str) -> list[rrb.TimeSeriesView]:
+        return [
+            rrb.TimeSeriesView(
+                name=f"{title} {_root_label(r)}".strip(), origin=f"/{r}metrics/{kind}"
+            )
+            for r in roots
+        ]
+
+    def summaries() -> list[rrb.TextDocumentView]:
+        return [
+            rrb.TextDocumentView(name=f"Summary {_root_label(r)}".strip(), origin=f"/{r}summary")
+            for r in roots
+        ]
+
+    camera = rrb.Spatial2DView(
+        name="Camera",
+        origin="/world/camera/image",
+        contents=["/world/camera/image/**", *hidden_2d],
+    )
+    if len(roots) == 1:
+        top = rrb.Horizontal(view3d(roots[0]), camera, column_shares=[3, 2])
+        bottom = rrb.Horizontal(
+            *series("error", "Error (mm)"),
+            rrb.Tabs(*series("ess", "ESS"), *series("flags", "Resampled / fallback")),
+            *summaries(),
+            column_shares=[2, 2, 2],
+        )
+    else:
+        top = rrb.Horizontal(*[view3d(r) for r in roots], camera)
+        bottom = rrb.Horizontal(
+            rrb.Tabs(*series("error", "Error (mm)")),
+            rrb.Tabs(*series("ess", "ESS"), *series("flags", "Resampled / fallback")),
+            rrb.Tabs(*summaries()),
+        )
+    return rrb.Blueprint(
+        rrb.Vertical(top, bottom, row_shares=[3, 2]),
+        rrb.TimePanel(timeline="frame", play_state="paused", fps=fps, state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        collapse_panels=False,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# The recording (stream + sinks + temporary file)
+
+
+class Recording:
+    """A ``RecordingStream`` writing ``path`` (and optionally a live viewer).
+
+    The file is written as ``.<name>.<random>.tmp`` beside ``path`` and renamed to ``path`` by
+    :meth:`close`, so a reader never sees a half-written file under the final name. An
+    unwritable ``path`` raises :class:`RecordingError` at once. ``spawn`` starts a Rerun viewer
+    and streams to it live; ``connect`` streams to a running viewer at that URL (e.g.
+    ``rerun+http://127.0.0.1:9876/proxy``). ``path=None`` with a viewer writes no file.
+
+    Usable as a context manager; leaving it (even by an exception) flushes and closes the
+    stream, keeping what was logged.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike | None,
+        *,
+        blueprint: rrb.Blueprint | None = None,
+        spawn: bool = False,
+        connect: str | None = None,
+        recording_name: str | None = None,
+    ) -> None:
+        self.path = None if path is None else Path(os.fspath(path))
+        self.temp_path: Path | None = None
+        self.closed = False
+        #: The clip's SHA-256 digests, computed once by the first recorder.
+        self.digests: dict[str, str] | None = None
+        if self.path is None and not spawn and connect is None:
+            raise ValueError("a Recording needs a path, spawn=True or a connect URL")
+        if self.path is not None:
+            self.temp_path = _reserve_temp(self.path)
+        try:
+            self.stream = rr.RecordingStream(APPLICATION_ID, send_properties=True)
+            sinks: list[Any] = []
+            if self.temp_path is not None:
+                sinks.append(rr.FileSink(str(self.temp_path)))
+            if spawn:
+                try:
+                    rr.spawn(connect=False, recording=self.stream, hide_welcome_screen=True)
+                except Exception as exc:
+                    raise RecordingError(f"cannot start the Rerun viewer: {exc}") from None
+                connect = connect or DEFAULT_VIEWER_URL
+            if connect is not None:
+                try:
+                    sinks.append(rr.GrpcSink(connect))
+                except Exception as exc:
+                    raise RecordingError(f"--connect {connect}: {exc}") from None
+            self.stream.set_sinks(*sinks)
+            if blueprint is not None:
+                self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
+            if recording_name:
+                self.stream.send_recording_name(recording_name)
+        except BaseException:
+            self._discard()
+            raise
+
+    def _discard(self) -> None:
+        if self.temp_path is not None:
+            self.temp_path.unlink(missing_ok=True)
+        self.closed = True
+
+    def close(self) -> Path | None:
+        """Flush, end the stream (writing the file's footer) and rename it into place.
+
+        Returns the final path (None without a file). Safe to call twice.
+        """
+        if self.closed:
+            return self.path
+        self.closed = True
+        try:
+            self.stream.flush()
+        finally:
+            self.stream.disconnect()
+        if self.temp_path is not None and self.path is not None:
+            try:
+                os.replace(self.temp_path, self.path)
+            except OSError as exc:
+                self.temp_path.unlink(missing_ok=True)
+                raise RecordingError(
+                    f"{self.path}: cannot write the recording ({exc.strerror or exc})"
+                ) from None
+        return self.path
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+
+def _reserve_temp(path: Path) -> Path:
+    """Create the temporary file beside ``path``, or fail with one clear line."""
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise RecordingError(f"{path}: is a directory, not a recording file")
+    if not parent.is_dir():
+        why = "is not a directory" if parent.exists() else "does not exist"
+        raise RecordingError(f"{path}: cannot write the recording: {parent} {why}")
+    for _ in range(100):
+        temp = parent / f".{path.name}.{secrets.token_hex(4)}.tmp"
+        try:
+            fd = os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise RecordingError(
+                f"{path}: cannot write the recording ({exc.strerror or exc})"
+            ) from None
+        os.close(fd)
+        return temp
+    raise RecordingError(f"{path}: cannot find a free temporary name beside it")
+
+
+# ---------------------------------------------------------------------------------------------
+# The observer
+
+
+class Recorder:
+    """Log a tracking run into a Rerun recording, frame by frame (a pipeline observer).
+
+    Each call keeps the frame's event (and starts encoding its JPEG on a worker thread); every
+    ``batch`` frames (or ``max_delay`` seconds) the kept frames are sent with one
+    ``send_columns`` call per entity, which keeps the cost per frame and the memory small and
+    flat. :meth:`finish` and :meth:`close` send what is still kept, so a run stopped part-way
+    records every frame it processed.
+
+    Args:
+        sink: a path (a :class:`Recording` with the default blueprint is made and owned) or a
+            :class:`Recording` shared with other recorders (then closing it is the caller's).
+        clip: the :class:`jcmm_viz.clip.Clip` being tracked.
+        config: the tracker's configuration (stored as a recording property).
+        video: log each frame as a JPEG (``--no-video``: False).
+        root: a prefix for this tracker's entities (``"jcmm"``, ``"spf"``); ``""`` for one.
+        shared: log the things trackers share (camera, video, ground truth, the clip's and
+            the software's properties); one recorder of a recording does it.
+        command: the command line (default ``sys.argv``).
+        jpeg_quality: JPEG quality of the video frames.
+        batch, max_delay: send the kept frames when there are ``batch`` of them or the
+            oldest is ``max_delay`` seconds old (what a live viewer lags behind by).
+        spawn, connect: see :class:`Recording` (only when ``sink`` is a path).
+    """
+
+    def __init__(
+        self,
+        sink: str | os.PathLike | Recording,
+        clip,
+        config: TrackerConfig,
+        *,
+        video: bool = True,
+        root: str = "",
+        shared: bool = True,
+        command: Sequence[str] | str | None = None,
+        jpeg_quality: int = JPEG_QUALITY,
+        batch: int = 16,
+        max_delay: float = 0.5,
+        spawn: bool = False,
+        connect: str | None = None,
+    ) -> None:
+        self.clip = clip
+        self.config = config
+        self.video = bool(video)
+        self.root = _norm_root(root)
+        self.shared = shared
+        self.jpeg_params = [int(cv2.IMWRITE_JPEG_QUALITY), int(jpeg_quality)]
+        if command is None:
+            command = sys.argv
+        self.command = command if isinstance(command, str) else shlex.join(command)
+        self.batch = max(1, int(batch))
+        self.max_delay = float(max_delay)
+        self.frames = 0
+        self.first_frame: int | None = None
+        self.last_frame: int | None = None
+        self.finished = False
+        self._kept: list[_Frame] = []
+        self._kept_since = 0.0
+        self._encoder: ThreadPoolExecutor | None = None
+        if isinstance(sink, Recording):
+            self.recording, self._owns = sink, False
+        else:
+            self.recording = Recording(
+                sink,
+                blueprint=make_blueprint(clip, (self.root,), fps=clip.fps),
+                spawn=spawn,
+                connect=connect,
+                recording_name=Path(clip.video_path).name,
+            )
+            self._owns = True
+        self.rec = self.recording.stream
+        sk = clip.skeleton
+        self.joints = sk.joints
+        r = self.root
+        self._paths = {
+            "estimate": f"{r}world/estimate",
+            "estimate_px": f"world/camera/image/{r}estimate",
+            "flags": f"{r}metrics/flags",
+            "log": f"{r}log",
+            "summary": f"{r}summary",
+        }
+        self._p3d = [f"{r}world/particles/{j}" for j in sk.joints]
+        self._sphere = [f"{r}world/constraints/{j}" for j in sk.joints]
+        self._p2d = [f"world/camera/image/{r}particles/{j}" for j in sk.joints]
+        self._rects = [f"world/camera/image/{r}rects/{j}" for j in sk.joints]
+        self._error = [f"{r}metrics/error/{j}" for j in sk.joints]
+        self._ess = [f"{r}metrics/ess/{j}" for j in sk.joints]
+        self._tracked: list[int] | None = None
+        try:
+            if self.recording.digests is None:
+                self.recording.digests = clip.sha256()
+            self.digests = self.recording.digests
+            self._log_static()
+            if self.shared and self.video:
+                self._encoder = ThreadPoolExecutor(1, thread_name_prefix="jcmm-viz-jpeg")
+        except BaseException:
+            self.close()
+            raise
+
+    # -- static things, once ---------------------------------------------------------------
+    def _log_static(self) -> None:
+        rec, clip, cam, sk = self.rec, self.clip, self.clip.camera, self.clip.skeleton
+        keypoint_ids = np.arange(len(sk.joints), dtype=np.uint16)
+        keypoints = [rr.AnnotationInfo(id=i, label=n) for i, n in enumerate(sk.joints)]
+        bones = [(int(p), int(c)) for p, c in sk.bones]
+        context = rr.AnnotationContext(
+            [
+                rr.ClassDescription(
+                    info=rr.AnnotationInfo(id=cid, label=label, color=colour),
+                    keypoint_annotations=keypoints,
+                    keypoint_connections=bones,
+                )
+                for cid, label, colour in _CLASS_INFO
+            ]
+        )
+        if self.root:  # annotation contexts apply to the subtree they are logged on
+            rec.log(f"{self.root}world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, context, static=True)
+        if self.shared:
+            rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, context, static=True)
+            rec.log(
+                "world/camera",
+                rr.Transform3D(
+                    translation=cam.t, mat3x3=cam.R, relation=rr.TransformRelation.ChildFromParent
+                ),
+                static=True,
+            )
+            gt0 = clip.ground_truth_at(0)
+            distance = 1000.0
+            if gt0 is not None:
+                depth = cam.world_to_camera(np.nan_to_num(gt0))[:, 2]
+                distance = float(max(100.0, 0.3 * np.median(depth)))
+            rec.log(
+                "world/camera/image",
+                rr.Pinhole(
+                    image_from_camera=cam.K,
+                    resolution=list(cam.image_size),
+                    camera_xyz=rr.ViewCoordinates.RDF,
+                    image_plane_distance=distance,
+                ),
+                rr.DynamicArchetype(
+                    "Camera", components={"distortion": np.asarray(cam.dist, dtype=np.float64)}
+                ),
+                static=True,
+            )
+            for path, radius in (
+                ("world/ground_truth", 12.0),
+                ("world/camera/image/ground_truth", -4.0),
+            ):
+                kind = rr.Points3D if path == "world/ground_truth" else rr.Points2D
+                rec.log(
+                    path,
+                    kind.from_fields(
+                        class_ids=[CLASS_GROUND_TRUTH],
+                        keypoint_ids=keypoint_ids,
+                        radii=[radius],
+                        show_labels=path == "world/ground_truth",
+                    ),
+                    static=True,
+                )
+            digests = self.digests
+            rec.send_property(
+                "clip",
+                rr.AnyValues(
+                    video=Path(clip.video_path).name,
+                    sidecar=Path(clip.sidecar_path).name,
+                    frame_count=int(clip.frame_count),
+                    fps=float(clip.fps),
+                    video_sha256=digests["video"],
+                    sidecar_sha256=digests["sidecar"],
+                    joints=list(sk.joints),
+                    image_size=list(cam.image_size),
+                ),
+            )
+            rec.send_property("software", rr.AnyValues(**versions()))
+            rec.send_property("command", rr.AnyValues(command_line=self.command, cwd=os.getcwd()))
+        name = _root_name(self.root)
+        rec.send_property(
+            f"tracker_{name}" if name else "tracker", rr.AnyValues(**self.config.as_dict())
+        )
+        cls = [ROOT_CLASSES.get(name, CLASS_ESTIMATE)]
+        rec.log(
+            self._paths["estimate"],
+            rr.Points3D.from_fields(
+                class_ids=cls, keypoint_ids=keypoint_ids, radii=[14.0], show_labels=False
+            ),
+            static=True,
+        )
+        rec.log(
+            self._paths["estimate_px"],
+            rr.Points2D.from_fields(
+                class_ids=cls, keypoint_ids=keypoint_ids, radii=[-5.0], show_labels=False
+            ),
+            static=True,
+        )
+        for k, j in enumerate(sk.joints):
+            colour = JOINT_COLOURS[k % len(JOINT_COLOURS)]
+            names = [f"{j} x", f"{j} y", f"{j} z", f"{j} 3D"]
+            rec.log(
+                self._error[k],
+                rr.SeriesLines(
+                    names=names,
+                    colors=[*_AXIS_COLOURS, colour],
+                    widths=[1.0, 1.0, 1.0, 2.0],
+                    visible_series=[False, False, False, True],
+                ),
+                static=True,
+            )
+            rec.log(self._ess[k], rr.SeriesLines(names=[f"{j} ESS"], colors=[colour]), static=True)
+            rec.log(self._p2d[k], rr.Points2D.from_fields(radii=[RADIUS_2D_PX]), static=True)
+            rec.log(self._rects[k], rr.LineStrips2D.from_fields(radii=[-0.75]), static=True)
+            rec.log(
+                self._sphere[k],
+                rr.Ellipsoids3D.from_fields(
+                    colors=[(*colour, 90)],
+                    fill_mode=rr.components.FillMode.MajorWireframe,
+                    line_radii=[-0.6],
+                ),
+                static=True,
+            )
+
+    def _log_tracked_static(self, event: FrameEvent) -> None:
+        """The flag series' names, once the tracked joints are known (first frame)."""
+        self._tracked = [s.joint for s in event.joints if s.n_particles > 0]
+        names, colours, markers = [], [], []
+        for j in self._tracked:
+            names += [f"{self.joints[j]} resampled", f"{self.joints[j]} fallback"]
+            colours += [JOINT_COLOURS[j % len(JOINT_COLOURS)], (220, 0, 0)]
+            markers += ["circle", "cross"]
+        if names:
+            self.rec.log(
+                self._paths["flags"],
+                rr.SeriesPoints(
+                    names=names,
+                    colors=colours,
+                    markers=markers,
+                    marker_sizes=[2.0, 4.0] * len(self._tracked),
+                ),
+                static=True,
+            )
+
+    # -- per frame ---------------------------------------------------------------------------
+    def __call__(self, event: FrameEvent, image: np.ndarray | None) -> None:
+        if self.recording.closed:
+            raise RecordingError("the recording is closed")
+        if self._kept and (
+            len(self._kept) >= self.batch or time.monotonic() - self._kept_since > self.max_delay
+        ):
+            self.flush()
+        if self._tracked is None:
+            self._log_tracked_static(event)
+        jpeg = None
+        if self._encoder is not None and image is not None:
+            jpeg = self._encoder.submit(_encode_jpeg, image, self.jpeg_params)
+        if event.any_fallback:
+            which = ", ".join(s.name for s in event.joints if s.fallback)
+            self.rec.set_time("frame", sequence=event.frame)
+            self.rec.set_time("time", duration=event.time)
+            self.rec.log(
+                self._paths["log"],
+                rr.TextLog(
+                    f"frame {event.frame}: every particle of {which} scored zero; fallback",
+                    level="WARN",
+                ),
+            )
+        if not self._kept:
+            self._kept_since = time.monotonic()
+        # One append per frame: a Ctrl-C lands before or after it, never half-way.
+        self._kept.append(_Frame(event, jpeg))
+        self.frames += 1
+        if self.first_frame is None:
+            self.first_frame = event.frame
+        self.last_frame = event.frame
+
+    def flush(self) -> None:
+        """Send the kept frames (one ``send_columns`` per entity)."""
+        kept = self._kept
+        if not kept or self.recording.closed:
+            return
+        send = self.rec.send_columns
+
+        def index(rows: list[_Frame]) -> list[rr.TimeColumn]:
+            return [
+                rr.TimeColumn("frame", sequence=[r.event.frame for r in rows]),
+                rr.TimeColumn("time", duration=[r.event.time for r in rows]),
+            ]
+
+        every = index(kept)
+        if self.shared:
+            with_image = [r for r in kept if r.jpeg is not None]
+            if with_image:
+                blobs = [r.jpeg.result() for r in with_image]
+                keep = [b is not None for b in blobs]
+                rows = [r for r, k in zip(with_image, keep, strict=True) if k]
+                if rows:
+                    send(
+                        "world/camera/image",
+                        index(rows),
+                        rr.EncodedImage.columns(
+                            blob=[b for b in blobs if b is not None],
+                            media_type=[rr.MediaType.JPEG] * len(rows),
+                        ),
+                    )
+            with_gt = [r for r in kept if r.event.ground_truth is not None]
+            if with_gt:
+                k = len(self.joints)
+                gt = np.concatenate([r.event.ground_truth for r in with_gt])
+                gt_px = np.concatenate([r.event.ground_truth_px for r in with_gt])
+                send(
+                    "world/ground_truth",
+                    index(with_gt),
+                    rr.Points3D.columns(positions=gt).partition([k] * len(with_gt)),
+                )
+                send(
+                    "world/camera/image/ground_truth",
+                    index(with_gt),
+                    rr.Points2D.columns(positions=gt_px).partition([k] * len(with_gt)),
+                )
+        k = len(self.joints)
+        est = np.concatenate([r.event.estimate for r in kept])
+        est_px = np.concatenate([r.event.estimate_px for r in kept])
+        send(
+            self._paths["estimate"],
+            every,
+            rr.Points3D.columns(positions=est).partition([k] * len(kept)),
+        )
+        send(
+            self._paths["estimate_px"],
+            every,
+            rr.Points2D.columns(positions=est_px).partition([k] * len(kept)),
+        )
+        for j in self._tracked or ():
+            self._send_joint(j, kept, every)
+        if self._tracked:
+            flags = np.array(
+                [
+                    [
+                        f
+                        for j in self._tracked
+                        for f in (r.event.joints[j].resampled, r.event.joints[j].fallback)
+                    ]
+                    for r in kept
+                ],
+                dtype=np.float64,
+            )
+            send(self._paths["flags"], every, rr.Scalars.columns(scalars=flags))
+        with_gt = [r for r in kept if r.event.ground_truth is not None]
+        if with_gt:
+            diff = np.stack([r.event.estimate - r.event.ground_truth for r in with_gt])  # (F, K, 3)
+            errors = np.concatenate([diff, np.linalg.norm(diff, axis=2, keepdims=True)], axis=2)
+            known = np.isfinite(errors).all(axis=2)
+            for j in range(k):
+                rows = [r for r, ok in zip(with_gt, known[:, j], strict=True) if ok]
+                if rows:
+                    send(
+                        self._error[j],
+                        index(rows),
+                        rr.Scalars.columns(scalars=errors[known[:, j], j]),
+                    )
+        self._kept = []
+
+    def _send_joint(self, j: int, kept: list[_Frame], every: list[rr.TimeColumn]) -> None:
+        send = self.rec.send_columns
+        steps = [r.event.joints[j] for r in kept]
+        counts = [s.n_particles for s in steps]
+        if not sum(counts):
+            return
+        w = np.concatenate([s.weights for s in steps])
+        starts = np.cumsum([0, *counts[:-1]])
+        top = np.repeat(np.maximum.reduceat(w, starts), counts)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rel = np.where(top > 0, w / top, 1.0)
+        rel = np.clip(np.nan_to_num(rel, nan=1.0), 0.0, 1.0)
+        colours = _LUT[(rel * 255.0).astype(np.uint8)]
+        lo, hi = RADIUS_3D_MM
+        points = rr.Points3D.columns(
+            positions=np.concatenate([s.particles for s in steps]),
+            colors=colours,
+            radii=(lo + (hi - lo) * rel).astype(np.float32),
+        )
+        extra = rr.DynamicArchetype.columns(
+            "Particle",
+            components={
+                "weight": pa.array(w),
+                "log_likelihood": pa.array(
+                    np.concatenate([s.log_likelihoods for s in steps]).astype(np.float32)
+                ),
+                "visible": pa.array(np.concatenate([s.visible for s in steps])),
+            },
+        )
+        send(self._p3d[j], every, [*points.partition(counts), *extra.partition(counts)])
+        send(
+            self._p2d[j],
+            every,
+            rr.Points2D.columns(
+                positions=np.concatenate([s.projected for s in steps]), colors=colours
+            ).partition(counts),
+        )
+        strip_colours = np.empty((len(w), 4), np.uint8)
+        strip_colours[:, :3] = JOINT_COLOURS[j % len(JOINT_COLOURS)]
+        strip_colours[:, 3] = (25.0 + 200.0 * rel).astype(np.uint8)
+        rects = np.concatenate([s.rects for s in steps])
+        send(
+            self._rects[j],
+            every,
+            rr.LineStrips2D.columns(strips=_closed_strips(rects), colors=strip_colours).partition(
+                counts
+            ),
+        )
+        ess = np.array([s.ess for s in steps], dtype=np.float64)
+        send(self._ess[j], every, rr.Scalars.columns(scalars=ess))
+        spheres = [i for i, s in enumerate(steps) if np.isfinite(s.sphere_radius)]
+        if spheres:
+            rows = [kept[i] for i in spheres]
+            radius = np.array([steps[i].sphere_radius for i in spheres])
+            send(
+                self._sphere[j],
+                [
+                    rr.TimeColumn("frame", sequence=[r.event.frame for r in rows]),
+                    rr.TimeColumn("time", duration=[r.event.time for r in rows]),
+                ],
+                rr.Ellipsoids3D.columns(
+                    centers=np.stack([steps[i].sphere_centre for i in spheres]),
+                    half_sizes=np.repeat(radius[:, None], 3, axis=1),
+                ),
+            )
+
+    # -- the end -----------------------------------------------------------------------------
+    def finish(self, result=None, *, error: BaseException | None = None) -> None:
+        """Send what is kept and write the summary (markdown) from a pipeline ``RunResult``."""
+        if self.recording.closed:
+            return
+        self.flush()
+        text = summary_markdown(
+            result,
+            self.clip,
+            self.config,
+            root=_root_name(self.root),
+            command=self.command,
+            frames=(self.first_frame, self.last_frame, self.frames),
+            error=error,
+            digests=self.digests,
+        )
+        self.rec.log(
+            self._paths["summary"],
+            rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN),
+            static=True,
+        )
+        self.finished = True
+
+    def close(self) -> Path | None:
+        """Send what is kept; close the recording if this recorder owns it; return its path."""
+        try:
+            if not self.recording.closed:
+                self.flush()
+        finally:
+            if self._encoder is not None:
+                self._encoder.shutdown(wait=True, cancel_futures=True)
+                self._encoder = None
+            path = self.recording.close() if self._owns else self.recording.path
+        return path
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            if not self.finished and exc is not None and not self.recording.closed:
+                self.finish(None, error=exc)
+        finally:
+            self.close()
+
+
+class _Frame:
+    """A frame kept until the next send: its event and its JPEG (a future, or None)."""
+
+    __slots__ = ("event", "jpeg")
+
+    def __init__(self, event: FrameEvent, jpeg: Future | None) -> None:
+        self.event = event
+        self.jpeg = jpeg
+
+
+def _encode_jpeg(image: np.ndarray, params: list[int]) -> bytes | None:
+    ok, data = cv2.imencode(".jpg", image, params)
+    return data.tobytes() if ok else None
+
+
+_STRIP_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+
+
+def _closed_strips(rects: np.ndarray) -> pa.Array:
+    """(M, 4, 2) corners -> M closed 5-point strips as one Arrow array (no per-strip loop)."""
+    m = len(rects)
+    closed = np.concatenate([rects, rects[:, :1]], axis=1).astype(np.float32).reshape(-1)
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(closed), type=_STRIP_TYPE.value_type)
+    offsets = pa.array(np.arange(0, 5 * m + 1, 5, dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, inner, type=_STRIP_TYPE)
+
+
+# ---------------------------------------------------------------------------------------------
+# The summary
+
+
+def _fmt(value: float, digits: int = 1) -> str:
+    return "–" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
+
+
+def summary_markdown(
+    result,
+    clip,
+    config: TrackerConfig,
+    *,
+    root: str = "",
+    command: str = "",
+    frames: tuple[int | None, int | None, int] = (None, None, 0),
+    error: BaseException | None = None,
+    digests: dict[str, str] | None = None,
+) -> str:
+    """The recording's summary: Table-1-style metrics, timing, config, clip, versions."""
+    first, last, count = frames
+    algorithm = {"jcmm": "JCMMPF", "spf": "SPF"}.get(config.algorithm, config.algorithm)
+    title = f"# {Path(clip.video_path).name}: {algorithm}" + (f" (`{root}/`)" if root else "")
+    span = f"frames {first}–{last}" if first is not None else "no frames"
+    lines = [
+        title,
+        "",
+        f"{algorithm}, preset `{config.preset}`, N = {config.particles} particles per joint, "
+        f"seed {config.seed}; {span} ({count} recorded of the clip's {clip.frame_count}).",
+        "",
+    ]
+    interrupted = error if error is not None else getattr(result, "interrupted", None)
+    if interrupted is not None:
+        reason = (
+            "Ctrl-C"
+            if isinstance(interrupted, KeyboardInterrupt)
+            else f"{type(interrupted).__name__}: {interrupted}"
+        )
+        lines += [
+            f"**Interrupted after {count} frames** ({reason}); the figures cover those frames.",
+            "",
+        ]
+    if result is not None:
+        summary = result.metrics.summary()
+        lines += [
+            "## Accuracy",
+            "",
+            "Mean absolute error per axis and its standard deviation (Eqn 14/15), mm; the start "
+            "frame is excluded. px: mean reprojection error; lost: 3D error over 100 mm.",
+            "",
+            "| joint | mean X | mean Y | mean Z | std X | std Y | std Z | 3D mean | 3D max | px | lost | frames |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        ]
+        for joint, m in summary.items():
+            lines.append(
+                f"| {joint} | {' | '.join(_fmt(v) for v in m.mean)} | {' | '.join(_fmt(v) for v in m.std)} "
+                f"| {_fmt(m.mean_3d)} | {_fmt(m.max_3d)} | {_fmt(m.mean_px, 2)} | {100 * m.lost_fraction:.1f}% | {m.frames} |"
+            )
+        if not summary:
+            lines.append("| (no frame with ground truth after the start) | | | | | | | | | | | |")
+        ms = result.ms_per_frame
+        lines += [
+            "",
+            f"Time per frame: {_fmt(ms['tracking'], 2)} ms tracking (median), "
+            f"{_fmt(ms['total'], 2)} ms in all (recording included).",
+            "",
+        ]
+    lines += ["## Tracker configuration", "", "| option | value |", "|---|---|"]
+    lines += [f"| {k} | `{v}` |" for k, v in config.as_dict().items()]
+    digests = _digests(clip) if digests is None else digests
+    lines += [
+        "",
+        "## Clip",
+        "",
+        "| | |",
+        "|---|---|",
+        f"| video | `{Path(clip.video_path).name}` |",
+        f"| sidecar | `{Path(clip.sidecar_path).name}` |",
+        f"| frames | {clip.frame_count} at {clip.fps:g} fps |",
+        f"| video SHA-256 | `{digests.get('video', '?')}` |",
+        f"| sidecar SHA-256 | `{digests.get('sidecar', '?')}` |",
+        "",
+        "## Software",
+        "",
+        "| | |",
+        "|---|---|",
+    ]
+    lines += [f"| {k} | `{v}` |" for k, v in versions().items()]
+    lines += ["", "## Command", "", "```", command or "(unknown)", "```", ""]
+    lines += [f"Written {time.strftime('%Y-%m-%d %H:%M:%S %z')}.", ""]
+    return "\n".join(lines)
+
+
+def _digests(clip) -> dict[str, str]:
+    try:
+        return clip.sha256()
+    except (OSError, JcmmError):
+        return {}
