@@ -1,0 +1,194 @@
+"""``jcmm-viz CLIP`` (the default command): track CLIP and record the run for the Rerun viewer.
+
+The recording is written frame by frame under a temporary name beside the target and renamed
+at the end; an error or Ctrl-C part-way still leaves a valid ``.rrd`` with every frame
+processed. See docs/recording.md for what the recording holds.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from jcmm_viz.cli.options import (
+    config_from_options,
+    frame_bounds,
+    load_clip_or_fail,
+    report_errors,
+    tracker_options,
+)
+from jcmm_viz.errors import JcmmError
+
+__all__ = ["record", "INTERRUPTED_EXIT"]
+
+#: Exit status after Ctrl-C (128 + SIGINT), as shells report it.
+INTERRUPTED_EXIT = 130
+
+
+def _table(result, clip) -> str:
+    try:
+        from jcmm_viz.cli.track import format_table
+    except ImportError:  # pragma: no cover - track.py is part of the package
+        return _simple_table(result)
+    return format_table(result, clip)
+
+
+def _simple_table(result) -> str:
+    lines = [f"{'joint':<16} {'mean X|Y|Z':>24} {'std X|Y|Z':>24} {'3D':>7} {'px':>6} {'lost':>6}"]
+    for joint, m in result.metrics.summary().items():
+        mean = "|".join(f"{v:.1f}" for v in m.mean)
+        std = "|".join(f"{v:.1f}" for v in m.std)
+        lines.append(
+            f"{joint:<16} {mean:>24} {std:>24} {m.mean_3d:7.1f} {m.mean_px:6.2f} {100 * m.lost_fraction:5.1f}%"
+        )
+    return "\n".join(lines)
+
+
+def _progress(total: int, label: str):
+    try:
+        from jcmm_viz.cli.track import progress_observer
+    except ImportError:  # pragma: no cover
+        return None
+    return progress_observer(total, label)
+
+
+def _check_spf(config, clip) -> None:
+    """Refuse an SPF run that would need too many combinations, before anything is written."""
+    sk = clip.skeleton
+    k = sum(1 for p in sk.parents if p != -1 or config.track_root)
+    if float(config.particles) ** k > config.max_combinations:
+        raise click.BadParameter(
+            f"SPF needs {config.particles}^{k} = {config.particles**k} combinations, over the "
+            f"limit of {config.max_combinations}; use fewer particles",
+            param_hint="--particles",
+        )
+
+
+def _target(clip_path: Path, output: Path | None, bundle) -> Path:
+    target = output if output is not None else clip_path.with_suffix(".rrd")
+    inputs = {Path(bundle.video_path).resolve(), Path(bundle.sidecar_path).resolve()}
+    if target.resolve() in inputs:
+        raise click.BadParameter(
+            f"{target} is an input of the clip; choose another output", param_hint="-o"
+        )
+    return target
+
+
+def _size(path: Path) -> str:
+    try:
+        return f"{path.stat().st_size / 2**20:.1f} MiB"
+    except OSError:
+        return "?"
+
+
+@click.command(
+    epilog="""\b
+Examples:
+  jcmm-viz recordings/sample.avi                 # writes recordings/sample.rrd
+  jcmm-viz clip.avi -o /tmp/run.rrd --particles 200 --no-video
+  jcmm-viz clip.avi --spawn                      # watch it live in the Rerun viewer
+  jcmm-viz clip.avi --compare -n 50              # JCMMPF and SPF side by side
+  rerun recordings/sample.rrd                    # open a recording later
+"""
+)
+@click.argument("clip", type=click.Path(dir_okay=False, path_type=Path))
+@tracker_options
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    help="Write the recording here (default: CLIP with the suffix .rrd, beside it).",
+)
+@click.option("--no-video", is_flag=True, help="Leave the video frames out (a much smaller file).")
+@click.option("--spawn", is_flag=True, help="Also open a Rerun viewer and stream to it live.")
+@click.option(
+    "--connect",
+    metavar="URL",
+    help="Also stream live to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy.",
+)
+@click.option(
+    "--compare",
+    is_flag=True,
+    help="Track with JCMMPF and SPF into one recording (roots jcmm/ and spf/), shown side by side.",
+)
+@report_errors
+def record(
+    clip: Path, sidecar, frame_range, output, no_video, spawn, connect, compare, **options
+) -> None:
+    """Track CLIP and write a Rerun recording of everything the tracker did (CLIP.rrd).
+
+    Takes every option of `jcmm-viz track`. Open the result with `rerun CLIP.rrd`.
+    """
+    from jcmm_viz.pipeline import run
+    from jcmm_viz.recording import Recorder, Recording, make_blueprint
+
+    config = config_from_options(options)
+    if compare and options.get("algorithm"):
+        raise click.UsageError("--compare runs both algorithms; leave out --algorithm")
+    bundle = load_clip_or_fail(clip, sidecar)
+    start, stop = frame_bounds(frame_range, bundle.frame_count)
+    target = _target(clip, output, bundle)
+    if compare:
+        configs = [
+            ("jcmm", config.replace(algorithm="jcmm")),
+            ("spf", config.replace(algorithm="spf")),
+        ]
+    else:
+        configs = [("", config)]
+    for _, cfg in configs:
+        if cfg.algorithm == "spf":
+            _check_spf(cfg, bundle)
+
+    recording = Recording(
+        target,
+        blueprint=make_blueprint(bundle, [root for root, _ in configs], fps=bundle.fps),
+        spawn=spawn,
+        connect=connect,
+        recording_name=Path(bundle.video_path).name,
+    )
+    results = []
+    with recording:
+        for i, (root, cfg) in enumerate(configs):
+            with Recorder(
+                recording,
+                bundle,
+                cfg,
+                video=not no_video,
+                root=root,
+                shared=i == 0,
+                command=sys.argv,
+            ) as recorder:
+                label = f"recording {root or cfg.algorithm}"
+                progress = _progress(stop - start, label)
+                observers = [recorder] + ([progress] if progress else [])
+                result = run(
+                    bundle,
+                    cfg,
+                    start=start,
+                    stop=stop,
+                    observers=observers,
+                    catch=(KeyboardInterrupt, JcmmError),
+                )
+                if progress is not None:
+                    progress.close()
+                recorder.finish(result)
+            results.append((root, result))
+            if result.interrupted is not None:
+                break
+    path = recording.path
+
+    for root, result in results:
+        if root:
+            click.echo(f"[{root}/]")
+        click.echo(_table(result, bundle))
+    click.echo(f"wrote {path} ({_size(path)})")
+    root, last = results[-1]
+    stopped = last.interrupted
+    if isinstance(stopped, KeyboardInterrupt):
+        where = f" ({root})" if root else ""
+        click.echo(f"interrupted after {last.frames} frames{where}; wrote {path}", err=True)
+        sys.exit(INTERRUPTED_EXIT)
+    if stopped is not None:
+        raise click.ClickException(f"{stopped} (stopped after {last.frames} frames; wrote {path})")
