@@ -38,7 +38,7 @@ def _as_points(points: np.ndarray) -> np.ndarray:
     return points
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Camera:
     """Intrinsics ``K`` (3, 3), distortion ``dist`` (5,), extrinsics ``R`` (3, 3), ``t`` (3,).
 
@@ -52,10 +52,11 @@ class Camera:
     dist: np.ndarray = field(default_factory=lambda: np.zeros(5))
 
     def __post_init__(self) -> None:
-        K = np.asarray(self.K, dtype=np.float64)
-        R = np.asarray(self.R, dtype=np.float64)
-        t = np.asarray(self.t, dtype=np.float64).reshape(-1)
-        dist = np.asarray(self.dist, dtype=np.float64).reshape(-1)
+        # Copies: the camera freezes its arrays and must not freeze or follow the caller's.
+        K = np.array(self.K, dtype=np.float64)
+        R = np.array(self.R, dtype=np.float64)
+        t = np.array(self.t, dtype=np.float64).reshape(-1)
+        dist = np.array(self.dist, dtype=np.float64).reshape(-1)
         if K.shape != (3, 3) or R.shape != (3, 3) or t.shape != (3,):
             raise ValueError("K and R must be 3x3 and t of length 3")
         if dist.size > 5:

@@ -32,7 +32,12 @@ class TrackerConfig:
             brightness bins for the unsaturated pixels; steady under lighting change).
         rgb_bins: bins per channel in ``rgb``.
         hs_bins: (hue, saturation) bins in ``hsv``; ``v_bins`` for dark or grey pixels.
-        likelihood_lambda: L = exp(-lambda * (1 - Bhattacharyya coefficient)).
+        score: how a rectangle's histogram is compared with frame 0: ``bhattacharyya``
+            (the paper: ``L = exp(-lambda (1 - BC))`` against the normalised reference) or
+            ``log_odds`` (``log L = lambda * sum_pixels k * log(p_limb / p_image) / height``:
+            each pixel's colour counts for or against the limb, so the score grows with the
+            length of limb covered and falls past the joint).
+        likelihood_lambda: the lambda of either score.
         end_cap: score a cap beyond the joint too: it should not look like the limb but like
             what lay beyond the joint at frame 0 (sees the limb's length, fixes foreshortening).
         end_cap_length: the cap's length in pixels.
@@ -49,6 +54,9 @@ class TrackerConfig:
             back when the evidence turns.
         branch_share: the fraction of particles reseeded into the mirrored branch per frame.
         estimate_on_sphere: put the Eqn 7 mean back onto the sphere (it falls inside).
+        refine_layers: extra annealing-style layers per joint and frame: resample, jitter
+            by ``sqrt(sigma) * refine_shrink^layer`` and score again (0 in the paper).
+        refine_shrink: how much each layer shrinks the jitter.
         resample_threshold: resample when ESS < threshold * N.
         max_combinations: SPF refuses more combinations than this.
     """
@@ -58,14 +66,15 @@ class TrackerConfig:
     seed: int = 0
     preset: str = "robust"
     track_root: bool = False
-    sigma: float = 400.0
+    sigma: float = 1600.0
     arm_height: float = 10.0
     colour_space: Literal["rgb", "hsv"] = "hsv"
     rgb_bins: int = 8
     hs_bins: tuple[int, int] = (12, 4)
     v_bins: int = 4
-    likelihood_lambda: float = 20.0
-    end_cap: bool = True
+    score: Literal["bhattacharyya", "log_odds"] = "log_odds"
+    likelihood_lambda: float = 0.03
+    end_cap: bool = False
     end_cap_length: float = 8.0
     end_cap_weight: float = 20.0
     speed_model: Literal["lsq", "ridge"] = "ridge"
@@ -75,6 +84,8 @@ class TrackerConfig:
     depth_branch: bool = True
     branch_share: float = 0.1
     estimate_on_sphere: bool = True
+    refine_layers: int = 0
+    refine_shrink: float = 0.5
     resample_threshold: float = 0.5
     max_combinations: int = 2_000_000
 
@@ -85,11 +96,19 @@ class TrackerConfig:
             (self.sigma >= 0, "sigma must be >= 0"),
             (self.arm_height > 0, "arm_height must be > 0"),
             (self.colour_space in ("rgb", "hsv"), "colour_space must be rgb or hsv"),
+            (
+                self.score in ("bhattacharyya", "log_odds"),
+                "score must be bhattacharyya or log_odds",
+            ),
             (self.speed_model in ("lsq", "ridge"), "speed_model must be lsq or ridge"),
             (self.speed_window >= 2, "speed_window must be at least 2"),
             (0 <= self.resample_threshold <= 1, "resample_threshold must be in [0, 1]"),
             (0 <= self.branch_share < 1, "branch_share must be in [0, 1)"),
             (self.likelihood_lambda > 0, "likelihood_lambda must be > 0"),
+            (self.refine_layers >= 0, "refine_layers must be >= 0"),
+            (0 < self.refine_shrink <= 1, "refine_shrink must be in (0, 1]"),
+            (self.max_speed > 0 and self.ridge >= 0, "max_speed must be > 0, ridge >= 0"),
+            (self.end_cap_length > 0 and self.end_cap_weight >= 0, "bad end cap"),
             (self.rgb_bins >= 1 and min(self.hs_bins) >= 1 and self.v_bins >= 0, "bad bins"),
         ]
         for ok, message in checks:
@@ -109,10 +128,13 @@ _PAPER = TrackerConfig(
     preset="paper",
     sigma=40.0,
     colour_space="rgb",
+    score="bhattacharyya",
+    likelihood_lambda=20.0,
     end_cap=False,
     speed_model="lsq",
     depth_branch=False,
     estimate_on_sphere=False,
+    refine_layers=0,
 )
 _ROBUST = TrackerConfig(preset="robust")
 

@@ -76,6 +76,7 @@ class ArmModel:
             end_cap=config.end_cap,
             end_cap_length=config.end_cap_length,
             end_cap_weight=config.end_cap_weight,
+            score=config.score,
         )
         lengths = skeleton.bone_lengths(reference_pose)
         start = reference_pose if start_pose is None else np.asarray(start_pose, dtype=np.float64)
@@ -203,6 +204,23 @@ class JCMMPF(_FilterBase):
         self.particles = {j: np.repeat(model.start_pose[j][None], n, axis=0) for j in self.tracked}
         self.weights = {j: np.full(n, 1.0 / n) for j in self.tracked}
 
+    def _score(self, bins: np.ndarray, j: int, points: np.ndarray, centre: np.ndarray):
+        """Project ``points`` of joint j and score their rectangles from the parent's
+        estimate ``centre`` (a patch for a root): ``(uv, visible, log_lik, rects)``."""
+        cam, cfg, model = self.model.camera, self.config, self.model
+        uv, in_front = cam.project(points)
+        visible = self._visible(uv, in_front)
+        if model.skeleton.parents[j] >= 0:
+            centre_uv, centre_front = cam.project(centre)
+            visible &= bool(centre_front) and bool(cam.in_image(centre_uv))
+            ll = model.appearance.log_likelihood(bins, j, centre_uv, uv, visible)
+            rects = rect_corners(np.broadcast_to(centre_uv, uv.shape), uv, cfg.arm_height)
+        else:
+            ll = model.appearance.log_likelihood(bins, j, uv, uv, visible, root=True)
+            h = cfg.arm_height
+            rects = rect_corners(uv - (h, 0), uv + (h, 0), 2 * h)
+        return uv, visible, ll, rects
+
     def step(
         self,
         frame: int,
@@ -227,23 +245,23 @@ class JCMMPF(_FilterBase):
             centre = estimate[p] if p >= 0 else np.full(3, np.nan)
             radius = float(model.bone_lengths[j]) if p >= 0 else np.nan
             pushed = sphere_push(predicted, centre, radius, rng=self.rng) if p >= 0 else predicted
-            uv, in_front = cam.project(pushed)
-            visible = self._visible(uv, in_front)
-            if p >= 0:
-                centre_uv, centre_front = cam.project(centre)
-                visible &= bool(centre_front) and bool(cam.in_image(centre_uv))
-                ll = model.appearance.log_likelihood(bins, j, centre_uv, uv, visible)
-                rects = rect_corners(np.broadcast_to(centre_uv, uv.shape), uv, cfg.arm_height)
-            else:
-                centre_uv = uv
-                ll = model.appearance.log_likelihood(bins, j, uv, uv, visible, root=True)
-                rects = rect_corners(
-                    uv - (cfg.arm_height, 0), uv + (cfg.arm_height, 0), 2 * cfg.arm_height
-                )
+            uv, visible, ll, rects = self._score(bins, j, pushed, centre)
             if self.t == 0:  # the start frame: the pose is given, nothing to weigh yet
                 weights, ok = np.full(len(ll), 1.0 / len(ll)), True
             else:
                 weights, ok = normalise_log_weights(np.log(self.weights[j]) + ll)
+                for layer in range(cfg.refine_layers if ok else 0):
+                    # Annealing-style refinement: resample, jitter less, re-score.
+                    idx = systematic_resample(weights, cfg.particles, rng=self.rng)
+                    scale = self._std * cfg.refine_shrink ** (layer + 1)
+                    jittered = pushed[idx] + self.rng.standard_normal(pushed.shape) * scale
+                    pushed = (
+                        sphere_push(jittered, centre, radius, rng=self.rng) if p >= 0 else jittered
+                    )
+                    uv, visible, ll, rects = self._score(bins, j, pushed, centre)
+                    weights, ok = normalise_log_weights(ll)
+                    if not ok:
+                        weights, ok = np.full(len(ll), 1.0 / len(ll)), True
             fallback = not ok
             if self.t == 0:
                 est, scored = model.start_pose[j].copy(), pushed

@@ -77,16 +77,17 @@ class ColourBinner:
         if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
             raise ValueError("expected an (H, W, 3) uint8 BGR image")
         if self.colour_space == "rgb":
-            return self._rgb_lut()[bgr[..., 0], bgr[..., 1], bgr[..., 2]]
+            lut = self._rgb_lut()
+            return lut[0][bgr[..., 0]] + lut[1][bgr[..., 1]] + lut[2][bgr[..., 2]]
         hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
         return self._hsv_lut()[hsv[..., 0], hsv[..., 1], hsv[..., 2] >> 2]
 
     def _rgb_lut(self) -> np.ndarray:
+        """Per-channel tables ``(3, 256)`` whose sum is the bin of a (B, G, R) pixel."""
         lut = self.__dict__.get("_rgb")
         if lut is None:
             q = (np.arange(256) * self.rgb_bins) // 256
-            b, g, r = np.meshgrid(q, q, q, indexing="ij")
-            lut = ((b * self.rgb_bins + g) * self.rgb_bins + r).astype(np.int32)
+            lut = np.stack([q * self.rgb_bins**2, q * self.rgb_bins, q]).astype(np.int32)
             object.__setattr__(self, "_rgb", lut)
         return lut
 
@@ -283,9 +284,10 @@ class AppearanceModel:
     """Reference histograms from frame 0 and the log-likelihood of rectangles against them.
 
     ``log L = -lambda (1 - BC(limb, ref))`` and, with the end cap, ``- cap_weight *
-    BC(cap, ref)``: the ``cap_length`` px just beyond the joint must not look like the limb
+    BC(cap, ref)``: a ``cap_length`` px rectangle beyond the joint must not look like the limb
     (a rectangle stopping short of the joint matches a normalised histogram as well as the
-    whole one; the cap sees the difference).
+    whole one; the cap sees the difference). The cap starts ``cap_gaps[j]`` px past the joint:
+    a limb's silhouette runs on past its joint by about its half-width, measured at frame 0.
     """
 
     binner: ColourBinner
@@ -296,6 +298,10 @@ class AppearanceModel:
     end_cap_length: float
     end_cap_weight: float
     backend: str = "auto"
+    cap_gaps: dict[int, float] | None = None
+    log_odds: dict[int, np.ndarray] | None = None  # joint -> (B,) limb vs image, when used
+    score: str = "bhattacharyya"
+    end_offsets: dict[int, float] | None = None  # joint -> px the limb colour runs past it
 
     @classmethod
     def from_frame(
@@ -311,9 +317,16 @@ class AppearanceModel:
         end_cap_length: float,
         end_cap_weight: float,
         backend: str = "auto",
+        score: str = "bhattacharyya",
     ) -> AppearanceModel:
         """Build the references from the frame-0 image and its projected ground truth
-        ``pixels`` ``(K, 2)``: a bone rectangle per child joint, a patch per root."""
+        ``pixels`` ``(K, 2)``: a bone rectangle per child joint, a patch per root.
+
+        ``score="log_odds"`` also builds, per bone, the log-odds of each colour bin between
+        the bone's middle (20-80% of its length, clear of the neighbouring limbs) and the
+        whole frame-0 image; see :meth:`log_likelihood`."""
+        if score not in ("bhattacharyya", "log_odds"):
+            raise ValueError("score must be bhattacharyya or log_odds")
         bins = binner(bgr)
         refs = {}
         for j, p in enumerate(parents):
@@ -324,6 +337,47 @@ class AppearanceModel:
             if hist.sum() <= 0:
                 raise ValueError(f"joint {j}: its frame-0 rectangle lies outside the image")
             refs[j] = _normalised(hist)
+        gaps = {
+            j: _half_width(bins, binner.n_bins, pixels[p], pixels[j], refs[j], backend)
+            for j, p in enumerate(parents)
+            if p >= 0
+        }
+        odds = None
+        if score == "log_odds":
+            image_hist = np.bincount(bins.ravel(), minlength=binner.n_bins).astype(np.float64)
+            background = _smoothed(image_hist)
+            odds = {}
+            for j, p in enumerate(parents):
+                if p < 0:
+                    odds[j] = _log_odds(refs[j], background)
+                    continue
+                a, b = pixels[p], pixels[j]
+                inner = rect_histograms(
+                    bins,
+                    binner.n_bins,
+                    (a + 0.2 * (b - a))[None],
+                    (a + 0.8 * (b - a))[None],
+                    arm_height,
+                    backend=backend,
+                )[0]
+                if inner.sum() <= 0:
+                    inner = refs[j]
+                odds[j] = _log_odds(inner, background)
+        offsets = None
+        if score == "log_odds":
+            # Where the limb's colour ends along its axis, relative to the joint, at frame 0:
+            # a rounded sleeve runs on past the elbow, an oblique glove starts before the wrist.
+            offsets = {}
+            steps = np.arange(-END_OFFSET_RANGE, END_OFFSET_RANGE + 0.5, 1.0)
+            for j, p in enumerate(parents):
+                if p < 0:
+                    continue
+                d, _, _ = _frame(pixels[p][None], pixels[j][None])
+                ends = pixels[j] + steps[:, None] * d
+                hist = rect_histograms(
+                    bins, binner.n_bins, pixels[p][None], ends, arm_height, backend=backend
+                )
+                offsets[j] = float(steps[np.argmax(hist @ odds[j])])
         return cls(
             binner,
             refs,
@@ -333,6 +387,10 @@ class AppearanceModel:
             end_cap_length,
             end_cap_weight,
             backend,
+            gaps,
+            odds,
+            score,
+            offsets,
         )
 
     def log_likelihood(
@@ -358,16 +416,68 @@ class AppearanceModel:
             a, b = parent_px, joint_px
             height = self.arm_height
         hist = rect_histograms(bins, nb, a, b, height, backend=self.backend)
-        ll = -self.likelihood_lambda * (1.0 - bhattacharyya(hist, ref))
+        if self.score == "log_odds":
+            # Summed (not averaged) evidence in px of limb: a rectangle stopping short of the
+            # joint misses limb pixels, one running past it collects non-limb ones.
+            if not root and self.end_offsets:
+                d, _, _ = _frame(
+                    np.ascontiguousarray(a, np.float64), np.ascontiguousarray(b, np.float64)
+                )
+                hist = rect_histograms(
+                    bins, nb, a, b + d * self.end_offsets[joint], height, backend=self.backend
+                )
+            ll = self.likelihood_lambda * (hist @ self.log_odds[joint]) / height
+        else:
+            ll = -self.likelihood_lambda * (1.0 - bhattacharyya(hist, ref))
         if self.end_cap and not root:
             d, _, _ = _frame(
                 np.ascontiguousarray(a, np.float64), np.ascontiguousarray(b, np.float64)
             )
-            cap_end = joint_px + d * self.end_cap_length
-            cap = rect_histograms(bins, nb, joint_px, cap_end, height, backend=self.backend)
+            gap = self.cap_gaps.get(joint, 0.0) if self.cap_gaps else 0.0
+            cap_start = joint_px + d * gap
+            cap_end = joint_px + d * (gap + self.end_cap_length)
+            cap = rect_histograms(bins, nb, cap_start, cap_end, height, backend=self.backend)
             ll = ll - self.end_cap_weight * bhattacharyya(cap, ref)
         empty = ~np.isfinite(ll)
         return np.where(visible & ~empty, ll, -np.inf)
+
+
+def _half_width(bins, n_bins, a, b, ref, backend, max_px: int = 40, strip: float = 2.0) -> float:
+    """Half-width in px of the limb ``a -> b`` in the frame-0 image: how far from the axis
+    thin strips parallel to it still look like the limb (BC >= 0.5), the mean of both sides."""
+    d, n, _ = _frame(a[None], b[None])
+    offsets = np.arange(1, max_px + 1, dtype=np.float64)
+    sides = []
+    for sign in (1.0, -1.0):
+        shift = sign * offsets[:, None] * n
+        hist = rect_histograms(bins, n_bins, a + shift, b + shift, strip, backend=backend)
+        like = bhattacharyya(hist, ref) >= 0.5
+        sides.append(float(np.argmin(like)) if not like.all() else float(max_px))
+    return 0.5 * (sides[0] + sides[1])
+
+
+#: The search range (px) for where a limb's colour ends around its joint at frame 0.
+END_OFFSET_RANGE = 20.0
+
+#: Bound on a colour bin's log-odds, so one rare colour cannot dominate a rectangle.
+LOG_ODDS_CLIP = 3.0
+
+
+#: Share of the image's colours mixed into a limb's colour model: a colour never seen on the
+#: limb gets log-odds log(LIMB_MIX), not the -inf (or, with additive smoothing of a small
+#: sample, the spurious positive value) it would otherwise have.
+LIMB_MIX = 0.05
+
+
+def _smoothed(hist: np.ndarray, alpha: float = 1.0) -> np.ndarray:
+    """Additively smoothed, normalised histogram (no empty bins)."""
+    return (hist + alpha) / (hist.sum() + alpha * hist.size)
+
+
+def _log_odds(limb_hist: np.ndarray, background: np.ndarray) -> np.ndarray:
+    """Per-bin ``log(p_limb / p_image)``, clipped to +-LOG_ODDS_CLIP."""
+    limb = (1.0 - LIMB_MIX) * _normalised(limb_hist) + LIMB_MIX * background
+    return np.clip(np.log(limb / background), -LOG_ODDS_CLIP, LOG_ODDS_CLIP)
 
 
 def _height(parent: int, arm_height: float) -> float:

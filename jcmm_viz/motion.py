@@ -135,7 +135,8 @@ def systematic_resample(weights: np.ndarray, m: int, *, rng: np.random.Generator
     cumulative /= cumulative[-1]
     positions = (rng.random() + np.arange(m)) / m
     idx = np.searchsorted(cumulative, positions, side="right")
-    return np.minimum(idx, weights.size - 1)
+    # A position that rounds to 1.0 must land on the last particle with weight, not past it.
+    return np.minimum(idx, np.flatnonzero(weights > 0)[-1])
 
 
 def normalise_log_weights(log_w: np.ndarray) -> tuple[np.ndarray, bool]:

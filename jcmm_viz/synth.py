@@ -48,7 +48,10 @@ Trajectories whose elbow, wrist or hand leave the image (40 px margin) or whose 
 hand run into the body are damped (amplitudes x 0.85) and retried.
 Presets (:data:`MOTIONS`): ``mixed`` (all components), ``depth`` (mostly toward and away from
 the camera), ``across`` (mostly in the image plane), ``fast`` (smaller, quicker components at
-1.5 m/s peak).
+1.5 m/s peak), ``frontal`` (the arm held out to the side, less elbow flexion, and every frame checked for
+self-occlusion and a limb pointing at the camera: the paper's setting, "made in the front to
+reduce the self-occlusions"; the wrist still moves 250-300 mm towards and away from the
+camera).
 
 Everything is deterministic for a seed: each concern draws from its own
 ``np.random.default_rng([seed, stream])`` sub-stream (frame ``i``'s noise from
@@ -137,6 +140,8 @@ class _Motion:
     angles: tuple[tuple[float, float], ...]
     freq: tuple[float, float]
     peak_speed: float  # m/s
+    #: Every frame like frame 0 (no self-occlusion, no limb pointing at the camera).
+    frontal: bool = False
 
 
 #: Motion presets (angles: flexion, abduction, rotation, elbow flexion).
@@ -145,6 +150,9 @@ MOTIONS: dict[str, _Motion] = {
     "depth": _Motion(((38.0, 36.0), (15.0, 6.0), (-5.0, 10.0), (70.0, 55.0)), (0.15, 0.6), 1.35),
     "across": _Motion(((8.0, 6.0), (40.0, 30.0), (-75.0, 12.0), (65.0, 45.0)), (0.15, 0.6), 1.35),
     "fast": _Motion(((35.0, 24.0), (30.0, 18.0), (0.0, 24.0), (70.0, 40.0)), (0.35, 0.6), 1.5),
+    "frontal": _Motion(
+        ((35.0, 30.0), (45.0, 20.0), (-30.0, 25.0), (50.0, 35.0)), (0.15, 0.6), 1.35, frontal=True
+    ),
 }
 #: The largest allowed speed-up of the time axis when a motion is slower than its target.
 _MAX_SPEEDUP = 2.0
@@ -260,8 +268,36 @@ def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nd
     return np.linalg.norm(points - (a + s[..., None] * ab), axis=-1)
 
 
-def _pose_ok(joints: np.ndarray, camera: Camera) -> bool:
-    """Elbow, wrist and hand tip in the image (with margin); forearm and hand clear the body."""
+def _frontal_ok(joints: np.ndarray, camera: Camera) -> bool:
+    """Every frame as readable as frame 0 must be: no limb foreshortened under 40% of its
+    length, and the forearm and hand never over the upper arm in the image."""
+    s, e, w = joints[:, 0], joints[:, 1], joints[:, 2]
+    f = float(camera.K[0, 0])
+    cam = camera.world_to_camera(joints)
+    uv, _ = camera.project(joints)
+    for a, b in ((0, 1), (1, 2)):
+        full = np.linalg.norm(joints[:, b] - joints[:, a], axis=1) * f
+        full = full / (0.5 * (cam[:, a, 2] + cam[:, b, 2]))
+        if np.any(np.linalg.norm(uv[:, b] - uv[:, a], axis=1) < 0.4 * full):
+            return False
+    fore = (w - e) / np.linalg.norm(w - e, axis=1, keepdims=True)
+    tip = w + HAND_LENGTH * fore
+    k = np.linspace(0.0, 1.0, 12)[None, :, None]
+    upper = s[:, None] + k * 0.65 * (e - s)[:, None]
+    start = e + 0.35 * (w - e)
+    lower = start[:, None] + k * (tip - start)[:, None]
+    uv_u, _ = camera.project(upper)
+    uv_l, _ = camera.project(lower)
+    gap = np.linalg.norm(uv_u[:, :, None] - uv_l[:, None], axis=-1).min(axis=(1, 2))
+    need = (UPPER_ARM_RADIUS + HAND_RADIUS) * f / cam[:, 1, 2] + 3.0
+    return bool(np.all(gap >= need))
+
+
+def _pose_ok(joints: np.ndarray, camera: Camera, frontal: bool = False) -> bool:
+    """Elbow, wrist and hand tip in the image (with margin); forearm and hand clear the body;
+    with ``frontal``, also :func:`_frontal_ok`."""
+    if frontal and not _frontal_ok(joints, camera):
+        return False
     elbow, wrist = joints[:, 1], joints[:, 2]
     fore = wrist - elbow
     fore = fore / np.linalg.norm(fore, axis=1, keepdims=True)
@@ -382,7 +418,7 @@ def _trajectory_info(frames: int, seed: int, motion: str, fps: float) -> tuple[n
         for k in range(_START_TRIES):
             start = _START_STEP * k
             joints, stretch, peak = _fit_time(comps, preset, t0, gain, lengths, fps, start)
-            if not _pose_ok(joints, camera):
+            if not _pose_ok(joints, camera, preset.frontal):
                 continue
             if fallback is None:
                 fallback = (joints, stretch, peak, start)

@@ -248,11 +248,6 @@ def test_constructor_normalises_inputs() -> None:
         assert not array.flags.writeable
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="camera.py __post_init__: np.asarray/reshape do not copy, so the camera's t is a "
-    "view of the caller's array and changes with it",
-)
 def test_camera_does_not_alias_callers_translation() -> None:
     t = np.array([0.0, 0.0, 1000.0])
     cam = Camera(K=K_PLAIN.copy(), R=np.eye(3), t=t, image_size=(640, 480))
@@ -263,11 +258,6 @@ def test_camera_does_not_alias_callers_translation() -> None:
     np.testing.assert_array_equal(after, before)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="camera.py __post_init__: setflags(write=False) is applied to the caller's own K "
-    "and R arrays (np.asarray returns them uncopied), so constructing a Camera freezes them",
-)
 def test_camera_leaves_callers_arrays_writeable() -> None:
     K = K_PLAIN.copy()
     R = np.eye(3)
@@ -275,12 +265,6 @@ def test_camera_leaves_callers_arrays_writeable() -> None:
     assert K.flags.writeable and R.flags.writeable
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ValueError,
-    reason="Camera is a frozen dataclass with the generated __eq__: comparing two distinct "
-    "cameras compares numpy arrays inside a tuple and raises 'truth value ... ambiguous'",
-)
 def test_two_cameras_can_be_compared() -> None:
     a = Camera(**_kwargs(K=K_PLAIN.copy()))
     b = Camera(**_kwargs(K=K_PLAIN.copy(), t=np.array([0.0, 0.0, 5.0])))

@@ -12,7 +12,8 @@ from jcmm_viz.config import PRESETS, ROBUST_SWITCHES, TrackerConfig, preset
 EXPECTED_SWITCHES = {
     "sigma",
     "colour_space",
-    "end_cap",
+    "score",
+    "likelihood_lambda",
     "speed_model",
     "depth_branch",
     "estimate_on_sphere",
@@ -42,10 +43,12 @@ def test_paper_preset_follows_the_paper() -> None:
 
 def test_robust_preset_values() -> None:
     cfg = preset("robust")
-    assert cfg.sigma == 400.0
+    assert cfg.sigma == 1600.0
     assert cfg.colour_space == "hsv"
+    assert cfg.score == "log_odds"
+    assert cfg.likelihood_lambda == 0.03
     assert cfg.speed_model == "ridge"
-    assert cfg.end_cap is True
+    assert cfg.end_cap is False
     assert cfg.depth_branch is True
     assert cfg.estimate_on_sphere is True
     assert cfg.max_speed == 60.0
@@ -146,6 +149,6 @@ def test_config_is_frozen_and_serialisable() -> None:
         cfg.sigma = 1.0  # type: ignore[misc]
     data = cfg.as_dict()
     assert data["hs_bins"] == [12, 4]
-    assert data["sigma"] == 400.0 and data["preset"] == "robust"
+    assert data["sigma"] == 1600.0 and data["preset"] == "robust"
     assert set(data) == {f.name for f in dataclasses.fields(TrackerConfig)}
     assert TrackerConfig(**{**data, "hs_bins": tuple(data["hs_bins"])}) == cfg

@@ -156,12 +156,6 @@ class _AlmostOneGenerator:
         return float(np.nextafter(1.0, 0.0))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="motion.py systematic_resample: (u + m - 1) / m rounds to 1.0 for u close to 1; "
-    "searchsorted then returns N and np.minimum clips it to N - 1, which may be a "
-    "zero-weight particle",
-)
 def test_systematic_resample_never_picks_a_zero_weight_particle_at_the_edge() -> None:
     weights = np.array([0.5, 0.5, 0.0])
     idx = systematic_resample(weights, 3, rng=_AlmostOneGenerator())
