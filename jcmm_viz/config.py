@@ -27,6 +27,7 @@ class TrackerConfig:
         track_root: False holds the root at its frame-0 position (the paper's Eqn 13 case);
             True tracks it with its own filter (Eqn 3) scored by a patch around its projection.
         sigma: the diagonal of Sigma in Eqn 9, read as a variance in mm^2 (paper: 40).
+        root_sigma: the same for a tracked root (``track_root``); a torso barely moves.
         arm_height: ArmHeight, the rectangle's height in pixels (paper: 10).
         colour_space: ``rgb`` (bins on B, G, R) or ``hsv`` (hue-saturation bins plus
             brightness bins for the unsaturated pixels; steady under lighting change).
@@ -67,6 +68,7 @@ class TrackerConfig:
     preset: str = "robust"
     track_root: bool = False
     sigma: float = 1600.0
+    root_sigma: float = 40.0
     arm_height: float = 10.0
     colour_space: Literal["rgb", "hsv"] = "hsv"
     rgb_bins: int = 8
@@ -93,7 +95,7 @@ class TrackerConfig:
         checks = [
             (self.algorithm in ("jcmm", "spf"), "algorithm must be jcmm or spf"),
             (self.particles >= 1, "particles must be at least 1"),
-            (self.sigma >= 0, "sigma must be >= 0"),
+            (self.sigma >= 0 and self.root_sigma >= 0, "sigma must be >= 0"),
             (self.arm_height > 0, "arm_height must be > 0"),
             (self.colour_space in ("rgb", "hsv"), "colour_space must be rgb or hsv"),
             (

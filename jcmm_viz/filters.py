@@ -107,6 +107,7 @@ class _FilterBase:
         self.velocity = np.zeros_like(self.estimate)
         self.t = 0  # frames since the start
         self._std = float(np.sqrt(config.sigma))
+        self._root_std = float(np.sqrt(config.root_sigma))
         self._cam_centre = model.camera.centre_world
 
     # -- helpers -----------------------------------------------------------------------
@@ -118,7 +119,8 @@ class _FilterBase:
         self, joint: int, particles: np.ndarray, parent_speed: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         mu = self.speed[joint].predict(parent_speed) if self.t > 0 else np.zeros(3)
-        noise = self.rng.standard_normal(particles.shape) * self._std
+        std = self._std if self.model.skeleton.parents[joint] >= 0 else self._root_std
+        noise = self.rng.standard_normal(particles.shape) * std
         return particles + mu + noise, mu
 
     def _visible(self, uv: np.ndarray, in_front: np.ndarray) -> np.ndarray:

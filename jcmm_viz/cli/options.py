@@ -83,6 +83,11 @@ _KNOBS = [
         ),
     ),
     (
+        "--root-sigma",
+        "root_sigma",
+        dict(type=float, callback=_non_negative, help="Sigma of a tracked root, mm^2."),
+    ),
+    (
         "--arm-height",
         "arm_height",
         dict(type=float, callback=_positive, help="ArmHeight: rectangle height in px (paper 10)."),

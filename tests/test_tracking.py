@@ -1,0 +1,218 @@
+"""End-to-end tracking on clips the tests render: accuracy of the presets, SPF against
+JCMMPF, determinism, the fallback, other joint trees, and the event stream's contents."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from jcmm_viz import synth
+from jcmm_viz.clip import load_clip
+from jcmm_viz.config import preset
+from jcmm_viz.filters import JCMMPF, SPF, ArmModel, track
+from jcmm_viz.pipeline import run
+from jcmm_viz.skeleton import Skeleton
+
+FRAMES = 150
+#: Frontal motion (the paper's setting) with the wrist moving 250-300 mm in depth.
+ACCURACY_SEEDS = (0, 1, 2)
+
+
+@pytest.fixture(scope="module")
+def frontal_clips(tmp_path_factory):
+    root = tmp_path_factory.mktemp("frontal")
+    clips = []
+    for seed in ACCURACY_SEEDS:
+        video, _ = synth.write_clip(root / f"s{seed}", frames=FRAMES, seed=seed, motion="frontal")
+        clips.append(load_clip(video))
+    return clips
+
+
+@pytest.fixture(scope="module")
+def short_clip(tmp_path_factory):
+    video, _ = synth.write_clip(tmp_path_factory.mktemp("short"), frames=20, seed=4, motion="mixed")
+    return load_clip(video)
+
+
+def _wrist_depth_range(clip) -> float:
+    depth = clip.camera.world_to_camera(clip.ground_truth)[:, 2, 2]
+    return float(np.ptp(depth))
+
+
+@pytest.fixture(scope="module")
+def robust_results(frontal_clips):
+    return [run(clip, preset("robust", particles=100)).metrics.summary() for clip in frontal_clips]
+
+
+def test_clips_move_towards_and_away_from_the_camera(frontal_clips):
+    for clip in frontal_clips:
+        assert _wrist_depth_range(clip) > 200.0
+        across = np.ptp(clip.camera.project(clip.ground_truth[:, 2])[0], axis=0)
+        assert across.max() > 60.0  # pixels across the image too
+
+
+@pytest.mark.parametrize("k", range(len(ACCURACY_SEEDS)))
+def test_robust_preset_tracks(robust_results, k):
+    summary = robust_results[k]
+    wrist, elbow = summary["right_wrist"], summary["right_elbow"]
+    assert wrist.frames == FRAMES - 1  # the start frame is given, not tracked
+    assert wrist.mean_px <= 5.0
+    assert elbow.mean_3d <= 35.0
+    assert wrist.mean_3d <= 100.0
+    assert wrist.lost_fraction <= 0.25
+    assert "right_shoulder" in summary and summary["right_shoulder"].mean_3d == 0.0
+
+
+def test_paper_preset_runs_end_to_end_and_is_reported(frontal_clips, capsys):
+    for clip in frontal_clips:
+        result = run(clip, preset("paper", particles=100))
+        doc = result.as_dict(clip.video_path.name)
+        assert result.frames == FRAMES
+        wrist = doc["per_joint"]["right_wrist"]
+        assert np.isfinite(wrist["mean_3d"]) and np.all(np.isfinite(wrist["mean"]))
+        json.dumps(doc, allow_nan=False)
+        print(f"paper preset on {clip.video_path.parent.name}: wrist {wrist['mean_3d']:.0f} mm")
+
+
+def test_spf_stays_within_a_quarter_of_jcmmpf(frontal_clips, robust_results):
+    jcmm = np.mean([s["right_wrist"].mean_3d for s in robust_results])
+    spf = np.mean(
+        [
+            run(c, preset("robust", particles=30, algorithm="spf"))
+            .metrics.summary()["right_wrist"]
+            .mean_3d
+            for c in frontal_clips
+        ]
+    )
+    assert spf <= 1.25 * jcmm
+
+
+def _estimates(clip, config, stop=None):
+    return np.array([event.estimate for event, _ in track(clip, config, stop=stop)])
+
+
+@pytest.mark.parametrize("algorithm", ["jcmm", "spf"])
+def test_same_seed_gives_bit_identical_results(short_clip, algorithm):
+    config = preset("robust", particles=20, algorithm=algorithm, seed=7)
+    first = _estimates(short_clip, config)
+    again = _estimates(short_clip, config)
+    assert first.tobytes() == again.tobytes()
+    other = _estimates(short_clip, config.replace(seed=8))
+    assert not np.array_equal(first, other)
+
+
+def test_events_hold_the_frame(short_clip):
+    config = preset("robust", particles=25)
+    events = [event for event, _ in track(short_clip, config, stop=5)]
+    assert [e.frame for e in events] == list(range(5))
+    e = events[3]
+    assert e.time == pytest.approx(3 / short_clip.fps)
+    shoulder, elbow, wrist = e.joints
+    assert shoulder.n_particles == 0 and np.isnan(shoulder.sphere_radius)
+    for step in (elbow, wrist):
+        assert step.particles.shape == (25, 3) and step.particles_predicted.shape == (25, 3)
+        assert step.rects.shape == (25, 4, 2) and step.projected.shape == (25, 2)
+        assert step.weights.sum() == pytest.approx(1.0)
+        assert step.log_likelihoods.shape == (25,)
+        radii = np.linalg.norm(step.particles - step.sphere_centre, axis=1)
+        np.testing.assert_allclose(radii, step.sphere_radius, rtol=1e-9)
+        np.testing.assert_allclose(step.sphere_centre, e.estimate[step.parent])
+        assert 1.0 <= step.ess <= 25.0
+        np.testing.assert_array_equal(e.estimate[step.joint], step.estimate)
+    bone = np.linalg.norm(short_clip.ground_truth[0, 1] - short_clip.ground_truth[0, 0])
+    assert elbow.sphere_radius == pytest.approx(bone)
+    np.testing.assert_array_equal(e.ground_truth, short_clip.ground_truth_at(3))
+    assert e.combinations is None
+
+
+def test_spf_events_hold_the_combinations(short_clip):
+    config = preset("robust", particles=8, algorithm="spf")
+    events = [event for event, _ in track(short_clip, config, stop=3)]
+    combos = events[2].combinations
+    assert combos.indices.shape == (64, 2) and combos.weights.shape == (64,)
+    assert combos.weights.sum() == pytest.approx(1.0)
+    elbow = events[2].joints[1]
+    marginal = np.bincount(combos.indices[:, 0], weights=combos.weights, minlength=8)
+    np.testing.assert_allclose(elbow.weights, marginal)
+
+
+def test_spf_refuses_too_many_combinations(short_clip):
+    image = next(short_clip.frames(0, 1))[1]
+    config = preset("robust", particles=50, algorithm="spf", max_combinations=1000)
+    model = ArmModel.build(
+        short_clip.camera, short_clip.skeleton, image, short_clip.ground_truth_at(0), config
+    )
+    with pytest.raises(ValueError, match="combinations"):
+        SPF(model, config)
+
+
+def test_every_particle_scoring_zero_falls_back_without_nan(short_clip, monkeypatch):
+    frames = dict(short_clip.frames(0, 4))
+    config = preset("robust", particles=16)
+    model = ArmModel.build(
+        short_clip.camera, short_clip.skeleton, frames[0], short_clip.ground_truth_at(0), config
+    )
+    tracker = JCMMPF(model, config)
+    tracker.step(0, frames[0])
+    tracker.step(1, frames[1])
+    monkeypatch.setattr(
+        type(model.appearance),
+        "log_likelihood",
+        lambda self, bins, j, a, b, visible, root=False: np.full(len(np.atleast_2d(b)), -np.inf),
+    )
+    event = tracker.step(2, frames[2])
+    for step in event.joints[1:]:
+        assert step.fallback
+        assert np.all(np.isfinite(step.weights)) and step.weights.sum() == pytest.approx(1.0)
+        assert np.all(np.isfinite(step.estimate))
+        assert np.linalg.norm(step.estimate - step.sphere_centre) == pytest.approx(
+            step.sphere_radius
+        )
+    assert event.any_fallback
+
+
+def test_a_two_arm_tree_from_a_shoulder_centre(short_clip):
+    """Five joints: a root between the shoulders, the right arm, and the left shoulder."""
+    gt = short_clip.ground_truth
+    centre = gt[:, 0] + np.array([180.0, 0.0, 0.0])
+    left = centre + np.array([180.0, 0.0, 0.0])
+    poses = np.concatenate([centre[:, None], gt, left[:, None]], axis=1)
+    skeleton = Skeleton.from_names(
+        ["centre", "right_shoulder", "right_elbow", "right_wrist", "left_shoulder"],
+        [None, "centre", "right_shoulder", "right_elbow", "centre"],
+    )
+    frames = dict(short_clip.frames(0, 10))
+    config = preset("robust", particles=30)
+    model = ArmModel.build(short_clip.camera, skeleton, frames[0], poses[0], config)
+    for cls in (JCMMPF, SPF):
+        cfg = config.replace(particles=30 if cls is JCMMPF else 4)
+        tracker = cls(model, cfg)
+        for i in range(10):
+            event = tracker.step(i, frames[i], ground_truth=poses[i])
+        assert event.estimate.shape == (5, 3)
+        assert [s.name for s in event.joints] == list(skeleton.joints)
+        assert event.joints[0].n_particles == 0  # the held root
+        lengths = np.linalg.norm(
+            event.estimate[[1, 2, 3, 4]] - event.estimate[[0, 1, 2, 0]], axis=1
+        )
+        np.testing.assert_allclose(lengths, model.bone_lengths[[1, 2, 3, 4]], rtol=1e-6)
+        if cls is SPF:
+            assert event.combinations.indices.shape == (4**4, 4)
+
+
+def test_root_tracked_by_its_own_filter(short_clip):
+    config = preset("robust", particles=30, track_root=True)
+    events = [e for e, _ in track(short_clip, config, stop=8)]
+    shoulder = events[-1].joints[0]
+    assert shoulder.n_particles == 30 and shoulder.weights.sum() == pytest.approx(1.0)
+    # The shoulder does not move in these clips; from one camera its depth is unobservable
+    # to a patch, but its own filter must keep it on the right pixels.
+    assert np.linalg.norm(events[-1].estimate_px[0] - events[-1].ground_truth_px[0]) < 10.0
+
+
+def test_frame_range_starts_from_that_frames_ground_truth(short_clip):
+    events = [e for e, _ in track(short_clip, preset("robust", particles=20), start=5, stop=9)]
+    assert [e.frame for e in events] == [5, 6, 7, 8]
+    np.testing.assert_array_equal(events[0].estimate, short_clip.ground_truth_at(5))
