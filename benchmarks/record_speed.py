@@ -21,6 +21,12 @@ import time
 from pathlib import Path
 
 
+def peak_rss_mib() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=796)
@@ -53,13 +59,28 @@ def main(argv: list[str] | None = None) -> int:
             result = run(clip, config)
             return (time.perf_counter() - t) / result.frames
 
+        own: dict[bool, list[float]] = {True: [], False: []}
+
         def recorded(path: Path, video_on: bool) -> float:
+            spent = 0.0
             t = time.perf_counter()
-            with Recorder(
+            recorder = Recorder(
                 path, clip, config, video=video_on, command="benchmarks/record_speed.py"
-            ) as rec:
-                result = run(clip, config, observers=[rec])
-                rec.finish(result)
+            )
+            spent += time.perf_counter() - t
+
+            def timed(event, image):
+                nonlocal spent
+                tick = time.perf_counter()
+                recorder(event, image)
+                spent += time.perf_counter() - tick
+
+            with recorder:
+                result = run(clip, config, observers=[timed])
+                tick = time.perf_counter()
+                recorder.finish(result)
+            spent += time.perf_counter() - tick  # finish + close (flush, footer, rename)
+            own[video_on].append(spent / result.frames)
             return (time.perf_counter() - t) / result.frames
 
         rrd = out / "bench.rrd"
@@ -83,6 +104,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tracking alone:            {b:7.2f} ms/frame")
         print(f"tracking + recording:      {v:7.2f} ms/frame  (+{v - b:.2f})")
         print(f"tracking + rec --no-video: {nv:7.2f} ms/frame  (+{nv - b:.2f})")
+        ov, onv = (1e3 * statistics.median(own[k]) for k in (True, False))
+        print(f"recorder's own time:       {ov:7.2f} ms/frame with video, {onv:.2f} without")
+        print("  (JPEG encoding runs on a worker thread: only the wall-time difference shows it)")
+        print(f"peak RSS of this process:  {peak_rss_mib():7.0f} MiB")
         print(
             f".rrd size: {rrd.stat().st_size / mib:.1f} MiB with video, "
             f"{rrd_nv.stat().st_size / mib:.1f} MiB without"

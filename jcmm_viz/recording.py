@@ -104,8 +104,9 @@ _LUT = _weight_lut()
 #: Particle radii: 3D in mm from the lightest to the heaviest; 2D in image pixels.
 RADIUS_3D_MM = (4.0, 16.0)
 RADIUS_2D_PX = 2.5
-#: JPEG quality of the logged video frames (about 20 KB a 640x480 frame).
-JPEG_QUALITY = 70
+#: JPEG quality of the logged video frames: about 18 KB a 640x480 frame, no visible loss
+#: against 70 (24 KB) on the synthetic clips; the video is then under a third of the file.
+JPEG_QUALITY = 60
 
 
 class RecordingError(JcmmError):
@@ -196,6 +197,12 @@ def make_blueprint(
             for r in roots
         ]
 
+    def logs() -> list[rrb.TextLogView]:
+        return [
+            rrb.TextLogView(name=f"Fallbacks {_root_label(r)}".strip(), origin=f"/{r}log")
+            for r in roots
+        ]
+
     def summaries() -> list[rrb.TextDocumentView]:
         return [
             rrb.TextDocumentView(name=f"Summary {_root_label(r)}".strip(), origin=f"/{r}summary")
@@ -211,7 +218,7 @@ def make_blueprint(
         top = rrb.Horizontal(view3d(roots[0]), camera, column_shares=[3, 2])
         bottom = rrb.Horizontal(
             *series("error", "Error (mm)"),
-            rrb.Tabs(*series("ess", "ESS"), *series("flags", "Resampled / fallback")),
+            rrb.Tabs(*series("ess", "ESS"), *series("flags", "Resampled / fallback"), *logs()),
             *summaries(),
             column_shares=[2, 2, 2],
         )
@@ -219,7 +226,7 @@ def make_blueprint(
         top = rrb.Horizontal(*[view3d(r) for r in roots], camera)
         bottom = rrb.Horizontal(
             rrb.Tabs(*series("error", "Error (mm)")),
-            rrb.Tabs(*series("ess", "ESS"), *series("flags", "Resampled / fallback")),
+            rrb.Tabs(*series("ess", "ESS"), *series("flags", "Resampled / fallback"), *logs()),
             rrb.Tabs(*summaries()),
         )
     return rrb.Blueprint(
@@ -262,6 +269,8 @@ class Recording:
         self.closed = False
         #: The clip's SHA-256 digests, computed once by the first recorder.
         self.digests: dict[str, str] | None = None
+        #: Problems that did not stop the recording (e.g. an unreachable live viewer).
+        self.warnings: list[str] = []
         if self.path is None and not spawn and connect is None:
             raise ValueError("a Recording needs a path, spawn=True or a connect URL")
         if self.path is not None:
@@ -275,13 +284,15 @@ class Recording:
                 try:
                     rr.spawn(connect=False, recording=self.stream, hide_welcome_screen=True)
                 except Exception as exc:
-                    raise RecordingError(f"cannot start the Rerun viewer: {exc}") from None
+                    raise RecordingError(
+                        f"cannot start the Rerun viewer: {_one_line(exc)}"
+                    ) from None
                 connect = connect or DEFAULT_VIEWER_URL
             if connect is not None:
                 try:
                     sinks.append(rr.GrpcSink(connect))
                 except Exception as exc:
-                    raise RecordingError(f"--connect {connect}: {exc}") from None
+                    raise RecordingError(f"--connect {connect}: {_one_line(exc)}") from None
             self.stream.set_sinks(*sinks)
             if blueprint is not None:
                 self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
@@ -292,6 +303,9 @@ class Recording:
             raise
 
     def _discard(self) -> None:
+        stream = getattr(self, "stream", None)
+        if stream is not None:
+            stream.disconnect()
         if self.temp_path is not None:
             self.temp_path.unlink(missing_ok=True)
         self.closed = True
@@ -306,6 +320,8 @@ class Recording:
         self.closed = True
         try:
             self.stream.flush()
+        except Exception as exc:  # a live viewer that cannot be reached; the file is fine
+            self.warnings.append(f"the live stream failed: {_one_line(exc)}")
         finally:
             self.stream.disconnect()
         if self.temp_path is not None and self.path is not None:
@@ -323,6 +339,10 @@ class Recording:
 
     def __exit__(self, *exc_info) -> None:
         self.close()
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 def _reserve_temp(path: Path) -> Path:
@@ -559,24 +579,35 @@ class Recorder:
                 ),
                 static=True,
             )
-            rec.log(self._ess[k], rr.SeriesLines(names=[f"{j} ESS"], colors=[colour]), static=True)
-            rec.log(self._p2d[k], rr.Points2D.from_fields(radii=[RADIUS_2D_PX]), static=True)
-            rec.log(self._rects[k], rr.LineStrips2D.from_fields(radii=[-0.75]), static=True)
-            rec.log(
-                self._sphere[k],
-                rr.Ellipsoids3D.from_fields(
-                    colors=[(*colour, 90)],
-                    fill_mode=rr.components.FillMode.MajorWireframe,
-                    line_radii=[-0.6],
-                ),
-                static=True,
-            )
 
     def _log_tracked_static(self, event: FrameEvent) -> None:
-        """The flag series' names, once the tracked joints are known (first frame)."""
+        """Styles of the tracked joints' entities, once they are known (first frame).
+
+        A joint without particles (a held root) gets no particle, rectangle, sphere or ESS
+        entity at all.
+        """
+        rec = self.rec
         self._tracked = [s.joint for s in event.joints if s.n_particles > 0]
         names, colours, markers = [], [], []
         for j in self._tracked:
+            colour = JOINT_COLOURS[j % len(JOINT_COLOURS)]
+            rec.log(
+                self._ess[j],
+                rr.SeriesLines(names=[f"{self.joints[j]} ESS"], colors=[colour]),
+                static=True,
+            )
+            rec.log(self._p2d[j], rr.Points2D.from_fields(radii=[RADIUS_2D_PX]), static=True)
+            rec.log(self._rects[j], rr.LineStrips2D.from_fields(radii=[-0.75]), static=True)
+            if event.joints[j].parent >= 0:  # a tracked root has no constraint sphere
+                rec.log(
+                    self._sphere[j],
+                    rr.Ellipsoids3D.from_fields(
+                        colors=[(*colour, 90)],
+                        fill_mode=rr.components.FillMode.MajorWireframe,
+                        line_radii=[-0.6],
+                    ),
+                    static=True,
+                )
             names += [f"{self.joints[j]} resampled", f"{self.joints[j]} fallback"]
             colours += [JOINT_COLOURS[j % len(JOINT_COLOURS)], (220, 0, 0)]
             markers += ["circle", "cross"]

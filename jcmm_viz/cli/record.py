@@ -7,7 +7,9 @@ processed. See docs/recording.md for what the recording holds.
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 from pathlib import Path
 
 import click
@@ -52,6 +54,39 @@ def _progress(total: int, label: str):
     except ImportError:  # pragma: no cover
         return None
     return progress_observer(total, label)
+
+
+class _CtrlC:
+    """Defer Ctrl-C to the next frame boundary: an observer that raises KeyboardInterrupt there.
+
+    A SIGINT landing inside the tracker's compiled kernels (numba) would surface as a
+    SystemError rather than a KeyboardInterrupt; landing inside a Rerun call it could cut a
+    frame in half. So the handler only notes the request and this observer, first in the
+    list, raises KeyboardInterrupt before the recorder sees the next frame (``pipeline.run``
+    catches it). A second Ctrl-C interrupts at once.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous = None
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __call__(self, event, image) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> _CtrlC:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
 
 
 def _check_spf(config, clip) -> None:
@@ -149,7 +184,7 @@ def record(
         recording_name=Path(bundle.video_path).name,
     )
     results = []
-    with recording:
+    with recording, _CtrlC() as ctrl_c:
         for i, (root, cfg) in enumerate(configs):
             with Recorder(
                 recording,
@@ -162,7 +197,7 @@ def record(
             ) as recorder:
                 label = f"recording {root or cfg.algorithm}"
                 progress = _progress(stop - start, label)
-                observers = [recorder] + ([progress] if progress else [])
+                observers = [ctrl_c, recorder] + ([progress] if progress else [])
                 result = run(
                     bundle,
                     cfg,
@@ -178,6 +213,8 @@ def record(
             if result.interrupted is not None:
                 break
     path = recording.path
+    for warning in recording.warnings:
+        click.echo(f"warning: {warning}", err=True)
 
     for root, result in results:
         if root:

@@ -1,0 +1,169 @@
+"""``jcmm-viz CLIP``: the record command, end to end."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import rerun as rr
+from click.testing import CliRunner
+
+from jcmm_viz.cli.main import cli
+from jcmm_viz.synth import write_clip
+
+FRAMES = 160  # long enough to be stopped part-way; the quick tests track 0:5
+QUICK = ["-n", "8", "--frames", "0:5"]
+
+
+def rerun_binary() -> str:
+    return str((Path(rr.__file__).parent.parent / "rerun_cli" / "rerun").resolve())
+
+
+def verify(path: Path) -> None:
+    proc = subprocess.run(
+        [rerun_binary(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 0, proc.stderr
+
+
+def frames_of(path: Path, entity: str) -> list[int]:
+    store = rr.chunk.RrdReader(str(path)).store().stream().collect()
+    table = store.reader(index="frame", contents=entity).to_arrow_table()
+    return sorted(table.column("frame").to_pylist())
+
+
+@pytest.fixture(scope="module")
+def clip_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("bundle")
+    write_clip(out, frames=FRAMES, seed=1, name="walk")
+    return out
+
+
+@pytest.fixture
+def clip(clip_dir, tmp_path) -> Path:
+    """A private copy of the bundle (the recording is written beside it)."""
+    for name in ("walk.avi", "walk.json"):
+        (tmp_path / name).write_bytes((clip_dir / name).read_bytes())
+    return tmp_path / "walk.avi"
+
+
+def invoke(*args: str):
+    return CliRunner().invoke(cli, list(args), catch_exceptions=False)
+
+
+def test_records_beside_the_clip(clip):
+    result = invoke(str(clip), *QUICK)
+    assert result.exit_code == 0, result.output
+    rrd = clip.with_suffix(".rrd")
+    assert f"wrote {rrd}" in result.output
+    assert "right_wrist" in result.output and "Mean" in result.output  # the table
+    verify(rrd)
+    assert frames_of(rrd, "/world/particles/right_wrist") == [0, 1, 2, 3, 4]
+    assert [p.name for p in clip.parent.iterdir() if p.name.startswith(".")] == []
+
+
+def test_output_option_replaces_an_existing_file(clip, tmp_path):
+    out = tmp_path / "sub" / "mine.rrd"
+    out.parent.mkdir()
+    out.write_bytes(b"old")
+    result = invoke(str(clip), "-o", str(out), "--no-video", "--seed", "2", *QUICK)
+    assert result.exit_code == 0, result.output
+    verify(out)
+    assert frames_of(out, "/world/estimate") == [0, 1, 2, 3, 4]
+    assert not clip.with_suffix(".rrd").exists()
+    store = rr.chunk.RrdReader(str(out)).store().stream().collect()
+    names = store.reader(index="frame", contents="/world/camera/**").to_arrow_table().schema.names
+    assert not any("EncodedImage" in n for n in names)
+    props = store.reader(index=None, contents="/__properties/**").to_arrow_table().to_pylist()[0]
+    assert props["property:tracker:seed"] == [2] and props["property:tracker:particles"] == [8]
+
+
+@pytest.mark.parametrize("where", ["missing_dir", "under_a_file", "a_directory"])
+def test_unwritable_output_is_one_line(clip, tmp_path, where):
+    target = {
+        "missing_dir": tmp_path / "nope" / "x.rrd",
+        "under_a_file": clip / "x.rrd",
+        "a_directory": tmp_path,
+    }[where]
+    result = CliRunner().invoke(cli, [str(clip), "-o", str(target), *QUICK])
+    assert result.exit_code != 0
+    assert isinstance(result.exception, SystemExit)
+    text = result.output.strip()
+    assert "Traceback" not in text
+    assert len(text.splitlines()) == 1 and str(target) in text, text
+
+
+def test_bad_connect_url_is_one_line(clip):
+    result = CliRunner().invoke(cli, [str(clip), "--connect", "nowhere", *QUICK])
+    assert result.exit_code != 0 and "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert not clip.with_suffix(".rrd").exists()
+
+
+def test_compare_has_both_roots(clip):
+    result = invoke(str(clip), "--compare", "-n", "6", "--frames", "0:4")
+    assert result.exit_code == 0, result.output
+    assert "[jcmm/]" in result.output and "[spf/]" in result.output
+    rrd = clip.with_suffix(".rrd")
+    verify(rrd)
+    store = rr.chunk.RrdReader(str(rrd)).store().stream().collect()
+    paths = store.schema().entity_paths()
+    for root in ("jcmm", "spf"):
+        assert f"/{root}/world/particles/right_elbow" in paths
+        assert f"/{root}/summary" in paths
+    assert frames_of(rrd, "/spf/world/particles/right_elbow") == [0, 1, 2, 3]
+    assert frames_of(rrd, "/world/camera/image") == [0, 1, 2, 3]
+    assert "/world/ground_truth" in paths and "/jcmm/world/ground_truth" not in paths
+
+
+def test_compare_refuses_an_algorithm(clip):
+    result = CliRunner().invoke(cli, [str(clip), "--compare", "--algorithm", "spf", *QUICK])
+    assert result.exit_code == 2 and "--compare" in result.output
+
+
+def test_ctrl_c_part_way_leaves_a_valid_recording(clip):
+    out = clip.parent / "stopped.rrd"
+    out.write_bytes(b"an older recording")
+    cmd = [sys.executable, "-m", "jcmm_viz.cli.main", str(clip), "-o", str(out), "-n", "150"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 40
+        # wait for the temporary file to hold a few frames (it grows as batches are sent)
+        while time.monotonic() < deadline and proc.poll() is None:
+            temps = [p for p in clip.parent.iterdir() if p.name.startswith(".stopped.rrd.")]
+            if temps and temps[0].stat().st_size > 400_000:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before it could be interrupted"
+        assert out.read_bytes() == b"an older recording"
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=40)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    last = stderr.strip().splitlines()[-1]
+    match = re.fullmatch(r"interrupted after (\d+) frames; wrote (.+)", last)
+    assert match, stderr
+    n = int(match.group(1))
+    assert 0 < n < FRAMES and match.group(2) == str(out)
+    assert "Traceback" not in stderr
+    verify(out)
+    frames = frames_of(out, "/world/particles/right_wrist")
+    assert frames == list(range(n))
+    assert frames_of(out, "/world/camera/image") == list(range(n))
+    store = rr.chunk.RrdReader(str(out)).store().stream().collect()
+    text = (
+        store.reader(index=None, contents="/summary")
+        .to_arrow_table()
+        .to_pylist()[0]["/summary:TextDocument:text"][0]
+    )
+    assert f"Interrupted after {n} frames" in text
+    assert [p for p in os.listdir(clip.parent) if p.startswith(".")] == []
