@@ -9,7 +9,7 @@ import click
 
 from jcmm_viz.errors import JcmmError
 
-MOTION_CHOICES = ("mixed", "depth", "across", "fast")
+MOTION_CHOICES = ("mixed", "frontal", "depth", "across", "fast")
 
 
 def _frames(ctx: click.Context, param: click.Parameter, value: int) -> int:
@@ -78,7 +78,8 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
     type=click.Choice(MOTION_CHOICES),
     default="mixed",
     show_default=True,
-    help="mixed: all components; depth: mostly toward/away from the camera; "
+    help="mixed: all components; frontal: the paper's setting, no self-occlusion; "
+    "depth: mostly toward/away from the camera; "
     "across: mostly in the image plane; fast: quicker components, 1.5 m/s peak.",
 )
 @click.option(

@@ -1,0 +1,213 @@
+"""``jcmm-viz track`` and ``jcmm-viz synth`` from the command line: success and error paths.
+
+Bad input must give one line naming the file and what is wrong, a non-zero exit, and no
+traceback; some cases run in a real subprocess to see exactly what a user sees.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from jcmm_viz import synth
+from jcmm_viz.cli.main import cli
+from jcmm_viz.clip import load_clip
+from jcmm_viz.config import preset
+from jcmm_viz.pipeline import run
+
+
+@pytest.fixture(scope="module")
+def sample(tmp_path_factory):
+    video, sidecar = synth.write_clip(
+        tmp_path_factory.mktemp("cli"), frames=12, seed=3, motion="frontal"
+    )
+    return video, sidecar
+
+
+def _invoke(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
+
+
+def test_track_prints_the_table_and_writes_metrics(sample, tmp_path):
+    video, _ = sample
+    out = tmp_path / "m.json"
+    result = _invoke("track", video, "-n", "20", "--seed", "3", "--metrics", out)
+    assert result.exit_code == 0, result.output
+    assert "right_wrist" in result.output and "Mean" in result.output and "Std" in result.output
+    doc = json.loads(out.read_text())
+    assert doc["algorithm"] == "jcmm" and doc["preset"] == "robust"
+    assert doc["particles_per_joint"] == 20 and doc["frames"] == 12 and doc["seed"] == 3
+    wrist = doc["per_joint"]["right_wrist"]
+    assert set(wrist) >= {"mean", "std", "mean_3d", "max_3d", "mean_px", "lost_fraction"}
+    assert doc["ms_per_frame"]["total"] > 0 and doc["ms_per_frame"]["tracking"] > 0
+    # The same run through the library gives the same figures (the tracker is deterministic).
+    direct = run(load_clip(video), preset("robust", particles=20, seed=3)).metrics.summary()
+    assert wrist["mean_3d"] == pytest.approx(direct["right_wrist"].mean_3d, rel=1e-12)
+    assert wrist["mean"] == pytest.approx(list(direct["right_wrist"].mean), rel=1e-12)
+
+
+def test_track_options_reach_the_config(sample, tmp_path):
+    video, _ = sample
+    out = tmp_path / "m.json"
+    args = ["track", video, "--preset", "paper", "--algorithm", "spf", "-n", "5", "--frames", "2:8"]
+    result = _invoke(
+        *args, "--sigma", "90", "--arm-height", "8", "--speed-window", "4", "--metrics", out
+    )
+    assert result.exit_code == 0, result.output
+    doc = json.loads(out.read_text())
+    cfg = doc["config"]
+    assert (cfg["algorithm"], cfg["preset"], cfg["particles"]) == ("spf", "paper", 5)
+    assert (cfg["sigma"], cfg["arm_height"], cfg["speed_window"]) == (90.0, 8.0, 4)
+    assert cfg["colour_space"] == "rgb"  # the rest of the paper preset stays
+    assert doc["frames"] == 6
+
+
+@pytest.mark.parametrize(
+    ("args", "phrase"),
+    [
+        (["-n", "0"], "must be at least 1"),
+        (["--frames", "9:3"], "empty or negative"),
+        (["--frames", "abc"], "is not A:B"),
+        (["--frames", "50:60"], "outside the clip's 12 frames"),
+        (["--sigma", "-1"], "must be >= 0"),
+        (["--preset", "fast"], "Invalid value for '--preset'"),
+        (["--resample-threshold", "2"], "between 0 and 1"),
+    ],
+)
+def test_track_bad_options(sample, args, phrase):
+    video, _ = sample
+    result = CliRunner().invoke(cli, ["track", str(video), *args])
+    assert result.exit_code == 2, result.output
+    assert phrase in result.output
+    assert "Traceback" not in result.output
+
+
+def _write_bad(tmp_path, sample, mutate):
+    video, sidecar = sample
+    data = json.loads(sidecar.read_text())
+    mutate(data)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    return video, bad
+
+
+def _gt0_nan(d):
+    d["ground_truth"][0][2][1] = math.nan
+
+
+MALFORMED = [
+    ("missing-key", lambda d: d.pop("camera"), "missing key 'camera'"),
+    ("wrong-shape", lambda d: d["camera"].__setitem__("K", [[1, 0], [0, 1]]), "3x3"),
+    ("nan", _gt0_nan, "NaN"),
+    (
+        "frame0-incomplete",
+        lambda d: d["ground_truth"][0].__setitem__(2, None),
+        "frame 0 must be complete",
+    ),
+    ("unknown-parent", lambda d: d["parents"].__setitem__(2, "left_elbow"), "unknown parent"),
+    (
+        "cycle",
+        lambda d: d.__setitem__("parents", [None, "right_wrist", "right_elbow"]),
+        "cycle",
+    ),
+    ("bad-schema", lambda d: d.__setitem__("schema", "jcmm-clip/9"), "schema"),
+    ("too-much-gt", lambda d: d["ground_truth"].extend(d["ground_truth"]), "frames"),
+    (
+        "degenerate-bone",
+        lambda d: d["ground_truth"][0].__setitem__(1, d["ground_truth"][0][0]),
+        "bone",
+    ),
+    (
+        "behind-camera",
+        lambda d: d["camera"].__setitem__("t", [0.0, 0.0, -1e5]),
+        "behind the camera",
+    ),
+]
+
+
+@pytest.mark.parametrize(("name", "mutate", "phrase"), MALFORMED, ids=[m[0] for m in MALFORMED])
+def test_malformed_sidecar_gives_one_line(sample, tmp_path, name, mutate, phrase):
+    video, bad = _write_bad(tmp_path, sample, mutate)
+    result = CliRunner().invoke(cli, ["track", str(video), "--sidecar", str(bad)])
+    assert result.exit_code == 1, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1, result.output
+    assert lines[0].startswith("Error: ") and "bad.json" in lines[0]
+    assert phrase in lines[0], lines[0]
+    assert not isinstance(result.exception, Exception) or isinstance(result.exception, SystemExit)
+
+
+def _run_cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "jcmm_viz.cli.main", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_errors_in_a_real_process_have_no_traceback(sample, tmp_path):
+    video, _ = sample
+    _, bad = _write_bad(tmp_path, sample, lambda d: d["ground_truth"][0].__setitem__(1, None))
+    cases = [
+        (["track", video, "--sidecar", bad], "bad.json"),
+        (["track", tmp_path / "missing.avi"], "missing"),
+    ]
+    garbage = tmp_path / "garbage.avi"
+    garbage.write_bytes(b"not a video at all" * 100)
+    (tmp_path / "garbage.json").write_text(json.loads(json.dumps(sample[1].read_text())))
+    cases.append((["track", garbage], "garbage.avi"))
+    for args, name in cases:
+        proc = _run_cli(*args)
+        assert proc.returncode == 1, proc.stderr
+        assert "Traceback" not in proc.stderr and "Traceback" not in proc.stdout
+        errors = [line for line in proc.stderr.splitlines() if line.startswith("Error: ")]
+        assert len(errors) == 1 and name in errors[0], proc.stderr
+
+
+def test_unwritable_metrics_path(sample, tmp_path):
+    video, _ = sample
+    target = tmp_path / "no" / "such" / "dir" / "m.json"
+    result = CliRunner().invoke(cli, ["track", str(video), "-n", "5", "--metrics", str(target)])
+    assert result.exit_code == 1
+    assert "m.json" in result.output and "cannot write metrics" in result.output
+
+
+def test_missing_ground_truth_frames_are_skipped(sample, tmp_path):
+    def drop(d):
+        d["ground_truth"][4] = None
+        d["ground_truth"][5][2] = None
+        del d["ground_truth"][9:]
+
+    video, bad = _write_bad(tmp_path, sample, drop)
+    out = tmp_path / "m.json"
+    result = _invoke("track", video, "--sidecar", bad, "-n", "10", "--metrics", out)
+    assert result.exit_code == 0, result.output
+    doc = json.loads(out.read_text())
+    assert doc["frames"] == 12
+    # 11 tracked frames, minus frame 4 (no entry) and 9-11 (beyond the ground truth)
+    assert doc["per_joint"]["right_elbow"]["frames"] == 7
+    assert doc["per_joint"]["right_wrist"]["frames"] == 6
+
+
+def test_synth_then_track(tmp_path):
+    result = _invoke(
+        "synth", tmp_path / "out", "--frames", "6", "--seed", "2", "--motion", "frontal"
+    )
+    assert result.exit_code == 0, result.output
+    clip = load_clip(tmp_path / "out" / "clip.avi")
+    assert clip.frame_count == 6 and np.isfinite(clip.ground_truth).all()
+    tracked = _invoke("track", tmp_path / "out" / "clip.avi", "-n", "10")
+    assert tracked.exit_code == 0, tracked.output
+
+
+def test_synth_offers_every_motion():
+    from jcmm_viz.cli.synth import MOTION_CHOICES
+
+    assert set(MOTION_CHOICES) == set(synth.MOTIONS)
