@@ -120,8 +120,7 @@ def _track(job: tuple[int, str, str, str, dict, int, int]) -> tuple[int, str, di
 
 def _cell(m: dict) -> str:
     return (
-        f"{m['wrist_3d']:.0f} / {m['wrist_px']:.1f} / {m['elbow_3d']:.0f} / "
-        f"{m['wrist_lost']:.0f}%"
+        f"{m['wrist_3d']:.0f} / {m['wrist_px']:.1f} / {m['elbow_3d']:.0f} / {m['wrist_lost']:.0f}%"
     )
 
 
