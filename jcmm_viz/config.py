@@ -55,6 +55,9 @@ class TrackerConfig:
             back when the evidence turns.
         branch_share: the fraction of particles reseeded into the mirrored branch per frame.
         estimate_on_sphere: put the Eqn 7 mean back onto the sphere (it falls inside).
+        child_lookahead: weight of the children's evidence in a joint's score: each child's
+            predicted position, put on its sphere around the particle, scored from it (0 in
+            the paper: a joint sees only the limb that ends at it).
         refine_layers: extra annealing-style layers per joint and frame: resample, jitter
             by ``sqrt(sigma) * refine_shrink^layer`` and score again (0 in the paper).
         refine_shrink: how much each layer shrinks the jitter.
@@ -86,6 +89,7 @@ class TrackerConfig:
     depth_branch: bool = True
     branch_share: float = 0.1
     estimate_on_sphere: bool = True
+    child_lookahead: float = 1.0
     refine_layers: int = 0
     refine_shrink: float = 0.5
     resample_threshold: float = 0.5
@@ -137,6 +141,7 @@ _PAPER = TrackerConfig(
     depth_branch=False,
     estimate_on_sphere=False,
     refine_layers=0,
+    child_lookahead=0.0,
 )
 _ROBUST = TrackerConfig(preset="robust")
 

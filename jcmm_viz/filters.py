@@ -221,7 +221,26 @@ class JCMMPF(_FilterBase):
             ll = model.appearance.log_likelihood(bins, j, uv, uv, visible, root=True)
             h = cfg.arm_height
             rects = rect_corners(uv - (h, 0), uv + (h, 0), 2 * h)
+        if cfg.child_lookahead > 0 and self.t > 0:
+            ll = ll + cfg.child_lookahead * self._lookahead(bins, j, points, uv, visible)
         return uv, visible, ll, rects
+
+    def _lookahead(self, bins, j, points, uv, visible) -> np.ndarray:
+        """Evidence from the children: each child's last estimate moved by its last speed,
+        put on its sphere around every particle of j, scored from that particle. The best
+        child limb starts where its parent's joint is."""
+        model = self.model
+        total = np.zeros(len(points))
+        for c in model.skeleton.children(j):
+            guess = self.estimate[c] + self.velocity[c]
+            child = sphere_push(
+                np.broadcast_to(guess, points.shape), points, float(model.bone_lengths[c])
+            )
+            cuv, cfront = model.camera.project(child)
+            vis = visible & self._visible(cuv, cfront)
+            child_ll = model.appearance.log_likelihood(bins, c, uv, cuv, vis)
+            total += np.where(np.isfinite(child_ll), child_ll, 0.0)
+        return total
 
     def step(
         self,
