@@ -53,6 +53,7 @@ APPLICATION_ID = "jcmm_viz"
 #: Where ``--spawn`` streams to: the viewer's default gRPC port on this machine.
 DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 RERUN_VERSION = rr.__version__
+WRITE_FOOTER = True
 
 #: Class ids of the annotation context on ``world``.
 CLASS_GROUND_TRUTH = 0
@@ -265,6 +266,8 @@ class Recording:
         recording_name: str | None = None,
     ) -> None:
         self.path = None if path is None else Path(os.fspath(path))
+        #: Whether a live viewer is a sink (spawned or connected).
+        self.live = bool(spawn or connect)
         self.temp_path: Path | None = None
         self.closed = False
         #: The clip's SHA-256 digests, computed once by the first recorder.
@@ -279,7 +282,7 @@ class Recording:
             self.stream = rr.RecordingStream(APPLICATION_ID, send_properties=True)
             sinks: list[Any] = []
             if self.temp_path is not None:
-                sinks.append(rr.FileSink(str(self.temp_path)))
+                sinks.append(rr.FileSink(str(self.temp_path), write_footer=WRITE_FOOTER))
             if spawn:
                 try:
                     rr.spawn(connect=False, recording=self.stream, hide_welcome_screen=True)
@@ -393,7 +396,10 @@ class Recorder:
         command: the command line (default ``sys.argv``).
         jpeg_quality: JPEG quality of the video frames.
         batch, max_delay: send the kept frames when there are ``batch`` of them or the
-            oldest is ``max_delay`` seconds old (what a live viewer lags behind by).
+            oldest is ``max_delay`` seconds old (what a live viewer lags behind by; by default
+            0.5 s with a live viewer, no limit for a file alone). Fewer, bigger sends are
+            cheaper and leave fewer chunks (the file sink keeps a little metadata per chunk
+            for the file's footer until the end).
         spawn, connect: see :class:`Recording` (only when ``sink`` is a path).
     """
 
@@ -408,8 +414,8 @@ class Recorder:
         shared: bool = True,
         command: Sequence[str] | str | None = None,
         jpeg_quality: int = JPEG_QUALITY,
-        batch: int = 16,
-        max_delay: float = 0.5,
+        batch: int = 64,
+        max_delay: float | None = None,
         spawn: bool = False,
         connect: str | None = None,
     ) -> None:
@@ -423,7 +429,6 @@ class Recorder:
             command = sys.argv
         self.command = command if isinstance(command, str) else shlex.join(command)
         self.batch = max(1, int(batch))
-        self.max_delay = float(max_delay)
         self.frames = 0
         self.first_frame: int | None = None
         self.last_frame: int | None = None
@@ -443,6 +448,9 @@ class Recorder:
             )
             self._owns = True
         self.rec = self.recording.stream
+        if max_delay is None:
+            max_delay = 0.5 if self.recording.live else float("inf")
+        self.max_delay = float(max_delay)
         sk = clip.skeleton
         self.joints = sk.joints
         r = self.root

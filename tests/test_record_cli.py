@@ -17,7 +17,7 @@ from click.testing import CliRunner
 from jcmm_viz.cli.main import cli
 from jcmm_viz.synth import write_clip
 
-FRAMES = 160  # long enough to be stopped part-way; the quick tests track 0:5
+FRAMES = 240  # long enough to be stopped part-way (after the first 64-frame send)
 QUICK = ["-n", "8", "--frames", "0:5"]
 
 
