@@ -48,12 +48,12 @@ class TrackerConfig:
         speed_window: the past frames the Eqn 12 fit uses.
         ridge: the ridge strength of ``ridge`` (in units of samples).
         max_speed: the largest mu allowed by ``ridge``, mm per frame.
-        depth_branch: keep the right depth branch: False averages all particles (Eqn 7
-            as written); True takes the estimate from the heavier of the two depth branches
-            (the near and the far intersection of the viewing ray with the bone sphere) and
-            seeds a share of the particles into the mirrored branch so the other one can win
-            back when the evidence turns.
-        branch_share: the fraction of particles reseeded into the mirrored branch per frame.
+        depth_branch: keep one depth branch: False averages all particles (Eqn 7 as
+            written); True splits them by which intersection of their viewing ray with the
+            bone sphere they are (near or far side: the image cannot tell them apart), keeps
+            the heavier side (the previous estimate's side on a near tie) and mirrors the
+            lighter side's particles onto it along their rays, so the mean does not fall
+            between the branches. The motion model carries the cloud through a crossing.
         estimate_on_sphere: put the Eqn 7 mean back onto the sphere (it falls inside).
         child_lookahead: weight of the children's evidence in a joint's score: each child's
             predicted position, put on its sphere around the particle, scored from it (0 in
@@ -87,7 +87,6 @@ class TrackerConfig:
     ridge: float = 5.0
     max_speed: float = 60.0
     depth_branch: bool = True
-    branch_share: float = 0.1
     estimate_on_sphere: bool = True
     child_lookahead: float = 1.0
     refine_layers: int = 0
@@ -109,7 +108,6 @@ class TrackerConfig:
             (self.speed_model in ("lsq", "ridge"), "speed_model must be lsq or ridge"),
             (self.speed_window >= 2, "speed_window must be at least 2"),
             (0 <= self.resample_threshold <= 1, "resample_threshold must be in [0, 1]"),
-            (0 <= self.branch_share < 1, "branch_share must be in [0, 1)"),
             (self.likelihood_lambda > 0, "likelihood_lambda must be > 0"),
             (self.refine_layers >= 0, "refine_layers must be >= 0"),
             (0 < self.refine_shrink <= 1, "refine_shrink must be in (0, 1]"),

@@ -100,7 +100,11 @@ _KNOBS = [
     (
         "--likelihood-lambda",
         "likelihood_lambda",
-        dict(type=float, callback=_positive, help="L = exp(-lambda (1 - BC))."),
+        dict(
+            type=float,
+            callback=_positive,
+            help="Lambda of the score (bhattacharyya: L = exp(-lambda (1 - BC))).",
+        ),
     ),
     (
         "--end-cap",
@@ -155,6 +159,28 @@ _KNOBS = [
         "--estimate-on-sphere",
         "estimate_on_sphere",
         dict(type=_SWITCH, callback=_switch, help="Put the Eqn 7 mean back on the sphere."),
+    ),
+    (
+        "--score",
+        "score",
+        dict(
+            type=click.Choice(["bhattacharyya", "log_odds"]),
+            help="How a rectangle is compared with frame 0.",
+        ),
+    ),
+    (
+        "--child-lookahead",
+        "child_lookahead",
+        dict(
+            type=float,
+            callback=_non_negative,
+            help="Weight of the children's limbs in a joint's score.",
+        ),
+    ),
+    (
+        "--refine-layers",
+        "refine_layers",
+        dict(type=int, callback=_non_negative, help="Annealing-style refinement layers per joint."),
     ),
     (
         "--resample-threshold",
