@@ -30,6 +30,26 @@ def _noise(ctx: click.Context, param: click.Parameter, value: float) -> float:
     return value
 
 
+def _start(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
+    if value is not None and (not math.isfinite(value) or value < 0):
+        raise click.BadParameter(f"must be a finite number of seconds >= 0, got {value}")
+    if value is not None and ctx.params.get("bvh") is None:
+        raise click.BadParameter("needs --bvh PATH")
+    return value
+
+
+def _bvh(ctx: click.Context, param: click.Parameter, value: Path | None):
+    """Parse the file now, so a malformed BVH is reported as a bad --bvh value."""
+    if value is None:
+        return None
+    from jcmm_viz.bvh import read_bvh
+
+    try:
+        return read_bvh(value)
+    except JcmmError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
 def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
     if not value or value.startswith(".") or any(sep in value for sep in ("/", "\\")):
         raise click.BadParameter(
@@ -46,6 +66,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
   jcmm-viz synth out/
   jcmm-viz synth out/ --frames 100 --seed 3 --motion depth
   jcmm-viz synth recordings --frames 100 --seed 0 --motion mixed --name sample
+  jcmm-viz synth out/ --bvh ../shared/data/mocap/cmu_02_05_punch_strike.bvh --frames 60
 """,
 )
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
@@ -89,19 +110,57 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
     callback=_name,
     help="File stem: writes NAME.avi and NAME.json.",
 )
-def synth(out_dir: Path, frames: int, seed: int, noise: float, motion: str, name: str) -> None:
+@click.option(
+    "--bvh",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    is_eager=True,
+    callback=_bvh,
+    help="Render this motion-capture file's right arm (CC_Base rig, e.g. the CMU fixtures) "
+    "instead of a synthetic motion: resampled to 25 fps, the shoulder pinned, the subject "
+    "turned to face the camera; --motion is ignored.",
+)
+@click.option(
+    "--bvh-start",
+    type=float,
+    default=None,
+    callback=_start,
+    metavar="SECONDS",
+    help="With --bvh: start this many seconds into the motion.  [default: 0]",
+)
+def synth(
+    out_dir: Path,
+    frames: int,
+    seed: int,
+    noise: float,
+    motion: str,
+    name: str,
+    bvh,
+    bvh_start: float | None,
+) -> None:
     """Render a synthetic right-arm clip bundle into OUT_DIR (created if missing).
 
     Writes OUT_DIR/NAME.avi (MJPG, 640x480, 25 fps) and OUT_DIR/NAME.json (the jcmm-clip/1
     sidecar: camera calibration and per-frame 3D ground truth of shoulder, elbow and wrist
     in mm), then prints the two paths. The same options give the same files.
+
+    With --bvh the arm follows real motion capture (jcmm_viz.bvh: the CMU files credit
+    mocap.cs.cmu.edu, NSF EIA-0196217); a motion that leaves the camera's view is an error.
     """
     from jcmm_viz.synth import write_clip
 
     try:
-        video, sidecar = write_clip(
-            out_dir, frames=frames, seed=seed, noise=noise, motion=motion, name=name
-        )
+        if bvh is None:
+            video, sidecar = write_clip(
+                out_dir, frames=frames, seed=seed, noise=noise, motion=motion, name=name
+            )
+        else:
+            from jcmm_viz.bvh import camera_arm
+
+            trajectory = camera_arm(bvh, seed=seed, start_s=bvh_start or 0.0, frames=frames)
+            video, sidecar = write_clip(
+                out_dir, trajectory=trajectory, seed=seed, noise=noise, name=name
+            )
     except OSError as exc:
         reason = exc.strerror or str(exc)
         where = exc.filename or out_dir
