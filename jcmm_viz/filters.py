@@ -63,6 +63,13 @@ class ArmModel:
         pixels, in_front = camera.project(reference_pose)
         if not in_front.all():
             raise TrackingError("a frame-0 joint is behind the camera")
+        if not camera.in_image(pixels).all():
+            names = [
+                n for n, ok in zip(skeleton.joints, camera.in_image(pixels), strict=True) if not ok
+            ]
+            raise TrackingError(
+                f"frame 0 shows {', '.join(names)} outside the image: no appearance to learn"
+            )
         binner = ColourBinner(
             config.colour_space, config.rgb_bins, tuple(config.hs_bins), config.v_bins
         )
@@ -360,7 +367,7 @@ class SPF(_FilterBase):
         super().__init__(model, config, rng=rng)
         n, k = config.particles, len(self.tracked)
         if float(n) ** k > config.max_combinations:
-            raise ValueError(
+            raise TrackingError(
                 f"SPF needs {n}^{k} = {n**k} combinations, over the limit of {config.max_combinations}"
             )
         self.particles = {j: np.repeat(model.start_pose[j][None], n, axis=0) for j in self.tracked}

@@ -211,3 +211,10 @@ def test_synth_offers_every_motion():
     from jcmm_viz.cli.synth import MOTION_CHOICES
 
     assert set(MOTION_CHOICES) == set(synth.MOTIONS)
+
+
+def test_spf_with_too_many_combinations_is_one_line(sample):
+    video, _ = sample
+    result = CliRunner().invoke(cli, ["track", str(video), "--algorithm", "spf", "-n", "5000"])
+    assert result.exit_code == 1
+    assert result.output.count("\n") == 1 and "combinations" in result.output

@@ -11,6 +11,7 @@ import pytest
 from jcmm_viz import synth
 from jcmm_viz.clip import load_clip
 from jcmm_viz.config import preset
+from jcmm_viz.errors import TrackingError
 from jcmm_viz.filters import JCMMPF, SPF, ArmModel, track
 from jcmm_viz.pipeline import run
 from jcmm_viz.skeleton import Skeleton
@@ -144,7 +145,7 @@ def test_spf_refuses_too_many_combinations(short_clip):
     model = ArmModel.build(
         short_clip.camera, short_clip.skeleton, image, short_clip.ground_truth_at(0), config
     )
-    with pytest.raises(ValueError, match="combinations"):
+    with pytest.raises(TrackingError, match="combinations"):
         SPF(model, config)
 
 
