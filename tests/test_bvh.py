@@ -454,4 +454,8 @@ def test_track_the_real_punch(tmp_path: Path, capsys: pytest.CaptureFixture[str]
             )
     for m in summary.values():
         assert math.isfinite(m.mean_3d) and math.isfinite(m.mean_px)
-    assert summary["right_wrist"].mean_px < 30.0
+    # It follows the wrist in the image: well under the error of standing still at frame 0.
+    clip = load_clip(video)
+    uv = clip.camera.project(clip.ground_truth[:, 2])[0]
+    still = float(np.linalg.norm(uv[1:] - uv[0], axis=1).mean())
+    assert summary["right_wrist"].mean_px < 0.5 * still
