@@ -17,17 +17,39 @@ import pytest
 
 from jcmm_viz import filters
 from jcmm_viz.clip import load_clip
-from jcmm_viz.config import preset
+from jcmm_viz.config import TrackerConfig
 from jcmm_viz.likelihood import HAVE_NUMBA
 from jcmm_viz.synth import write_clip
 
 # ----------------------------------------------------------------------------- pins
 
-#: name -> (preset, overrides, sha256[:16] of the run); measured on the code before the speed
-#: work (commit 4952422), numba and numpy backends alike.
+#: The presets' tuning knobs as they were when the runs were pinned, so that a later change of
+#: a preset's defaults does not move the pins (a knob missing from TrackerConfig is dropped).
+PAPER_KNOBS = dict(
+    preset="paper", track_root=False, sigma=40.0, root_sigma=40.0, arm_height=10.0,
+    colour_space="rgb", rgb_bins=8, hs_bins=(12, 4), v_bins=4, score="bhattacharyya",
+    likelihood_lambda=20.0, end_cap=False, end_cap_length=8.0, end_cap_weight=20.0,
+    speed_model="lsq", speed_window=10, ridge=5.0, max_speed=60.0, depth_branch=False,
+    estimate_on_sphere=False, child_lookahead=0.0, refine_layers=0, refine_shrink=0.5,
+    resample_threshold=0.5,
+)  # fmt: skip
+ROBUST_KNOBS = dict(
+    PAPER_KNOBS, preset="robust", sigma=1600.0, colour_space="hsv", score="log_odds",
+    likelihood_lambda=0.03, speed_model="ridge", depth_branch=True, estimate_on_sphere=True,
+    child_lookahead=1.0,
+)  # fmt: skip
+KNOBS = {"paper": PAPER_KNOBS, "robust": ROBUST_KNOBS}
+
+#: name -> (knobs, overrides, sha256[:16] of the run); measured on the code before the speed
+#: work (commit 40a72cc), numba and numpy backends alike.
 PINNED = {
     "jcmm-paper": ("paper", dict(particles=40, algorithm="jcmm"), "2815d0f552f60bbb"),
-    "jcmm-robust": ("robust", dict(particles=40, algorithm="jcmm"), "9f644e3d17b1d8bb"),
+    "jcmm-robust": ("robust", dict(particles=40, algorithm="jcmm"), "cefc064385627155"),
+    "jcmm-robust-no-lookahead": (
+        "robust",
+        dict(particles=40, algorithm="jcmm", child_lookahead=0.0),
+        "9f644e3d17b1d8bb",
+    ),
     "jcmm-robust-cap-refine-root-rgb": (
         "robust",
         dict(
@@ -38,7 +60,7 @@ PINNED = {
             track_root=True,
             colour_space="rgb",
         ),
-        "863f4ecf7d1f1e82",
+        "60bab39b622fce5f",
     ),
     "jcmm-paper-hsv-cap": (
         "paper",
@@ -53,6 +75,13 @@ PINNED = {
         "dfcfe48aa494fb17",
     ),
 }
+
+
+def pinned_config(name: str) -> TrackerConfig:
+    knobs, overrides, _ = PINNED[name]
+    fields = {f.name for f in dataclasses.fields(TrackerConfig)}
+    values = {k: v for k, v in KNOBS[knobs].items() if k in fields}
+    return TrackerConfig(**values).replace(**overrides)
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +128,18 @@ BACKENDS = [
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("name", sorted(PINNED))
 def test_runs_are_bit_identical_to_the_pinned_runs(pin_clip, name: str, backend: str) -> None:
-    preset_name, overrides, expected = PINNED[name]
-    events = _events(pin_clip, preset(preset_name, **overrides), backend)
+    events = _events(pin_clip, pinned_config(name), backend)
+    expected = PINNED[name][2]
     assert len(events) == 20
     assert _fingerprint(events) == expected
+
+
+if __name__ == "__main__":  # print the fingerprints of the pinned runs (to re-pin on purpose)
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        clip = load_clip(write_clip(tmp, frames=20, seed=0, motion="frontal")[0])
+        backend = sys.argv[1] if len(sys.argv) > 1 else "auto"
+        for case in PINNED:
+            print(f"{case} {_fingerprint(_events(clip, pinned_config(case), backend))}")
