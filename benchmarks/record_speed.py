@@ -54,16 +54,19 @@ def main(argv: list[str] | None = None) -> int:
         )
         run(clip, config, stop=min(5, clip.frame_count))  # warm up (numba, caches)
 
+        cpu: dict[str, list[float]] = {"plain": [], "video": [], "novideo": []}
+
         def plain() -> float:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             result = run(clip, config)
+            cpu["plain"].append((time.process_time() - c) / result.frames)
             return (time.perf_counter() - t) / result.frames
 
         own: dict[bool, list[float]] = {True: [], False: []}
 
         def recorded(path: Path, video_on: bool) -> float:
             spent = 0.0
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             recorder = Recorder(
                 path, clip, config, video=video_on, command="benchmarks/record_speed.py"
             )
@@ -81,6 +84,9 @@ def main(argv: list[str] | None = None) -> int:
                 recorder.finish(result)
             spent += time.perf_counter() - tick  # finish + close (flush, footer, rename)
             own[video_on].append(spent / result.frames)
+            cpu["video" if video_on else "novideo"].append(
+                (time.process_time() - c) / result.frames
+            )
             return (time.perf_counter() - t) / result.frames
 
         rrd = out / "bench.rrd"
@@ -107,6 +113,11 @@ def main(argv: list[str] | None = None) -> int:
         ov, onv = (1e3 * statistics.median(own[k]) for k in (True, False))
         print(f"recorder's own time:       {ov:7.2f} ms/frame with video, {onv:.2f} without")
         print("  (JPEG encoding runs on a worker thread: only the wall-time difference shows it)")
+        cb, cv, cnv = (1e3 * statistics.median(cpu[k]) for k in ("plain", "video", "novideo"))
+        print(
+            f"CPU time (all threads):    {cb:7.2f} ms/frame tracking, +{cv - cb:.2f} recording, "
+            f"+{cnv - cb:.2f} --no-video"
+        )
         print(f"peak RSS of this process:  {peak_rss_mib():7.0f} MiB")
         print(
             f".rrd size: {rrd.stat().st_size / mib:.1f} MiB with video, "
