@@ -167,3 +167,30 @@ def test_ctrl_c_part_way_leaves_a_valid_recording(clip):
     )
     assert f"Interrupted after {n} frames" in text
     assert [p for p in os.listdir(clip.parent) if p.startswith(".")] == []
+
+
+def test_error_part_way_is_one_line_and_keeps_the_frames(clip, monkeypatch):
+    """A library error after 3 frames: one line, exit 1, a valid file with those frames."""
+    import jcmm_viz.pipeline as pipeline
+    from jcmm_viz.errors import TrackingError
+
+    real_track = pipeline.track
+
+    def failing_track(*args, **kwargs):
+        for i, item in enumerate(real_track(*args, **kwargs)):
+            if i == 3:
+                raise TrackingError("the estimate of right_wrist became non-finite at frame 3")
+            yield item
+
+    monkeypatch.setattr(pipeline, "track", failing_track)
+    result = CliRunner().invoke(cli, [str(clip), *QUICK])
+    assert result.exit_code == 1
+    rrd = clip.with_suffix(".rrd")
+    last = result.output.strip().splitlines()[-1]
+    assert last == (
+        "Error: the estimate of right_wrist became non-finite at frame 3 "
+        f"(stopped after 3 frames; wrote {rrd})"
+    )
+    assert "Traceback" not in result.output
+    verify(rrd)
+    assert frames_of(rrd, "/world/particles/right_wrist") == [0, 1, 2]
