@@ -95,6 +95,8 @@ def run(
             result.metrics(event)
             for observer in observers:
                 observer(event, image)
+            # Counted once every observer has it: a frame stopped part-way (Ctrl-C before the
+            # recorder saw it) is not in the count.
             result.frames += 1
     except catch as exc:
         result.interrupted = exc

@@ -7,6 +7,8 @@ adds them all, and ``config_from_options`` turns the parsed values into a Tracke
 from __future__ import annotations
 
 import functools
+import signal
+import threading
 from pathlib import Path
 
 import click
@@ -15,6 +17,7 @@ from jcmm_viz.config import PRESETS, TrackerConfig, preset
 from jcmm_viz.errors import JcmmError
 
 __all__ = [
+    "DeferredCtrlC",
     "tracker_options",
     "config_from_options",
     "load_clip_or_fail",
@@ -290,3 +293,36 @@ def frame_bounds(frame_range, frame_count: int) -> tuple[int, int]:
 
 def config_summary(config: TrackerConfig) -> str:
     return ", ".join(f"{k}={v}" for k, v in config.as_dict().items())
+
+
+class DeferredCtrlC:
+    """Defer Ctrl-C to the next frame boundary: an observer that raises KeyboardInterrupt there.
+
+    A SIGINT landing inside the tracker's compiled kernels (numba) would surface as a
+    SystemError rather than a KeyboardInterrupt; landing inside a Rerun call it could cut a
+    frame in half. So the handler only notes the request and this observer, first in the
+    list, raises KeyboardInterrupt before the recorder sees the next frame (``pipeline.run``
+    catches it). A second Ctrl-C interrupts at once.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous = None
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __call__(self, event, image) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> DeferredCtrlC:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)

@@ -7,14 +7,13 @@ processed. See docs/recording.md for what the recording holds.
 
 from __future__ import annotations
 
-import signal
 import sys
-import threading
 from pathlib import Path
 
 import click
 
 from jcmm_viz.cli.options import (
+    DeferredCtrlC,
     config_from_options,
     frame_bounds,
     load_clip_or_fail,
@@ -54,39 +53,6 @@ def _progress(total: int, label: str):
     except ImportError:  # pragma: no cover
         return None
     return progress_observer(total, label)
-
-
-class _CtrlC:
-    """Defer Ctrl-C to the next frame boundary: an observer that raises KeyboardInterrupt there.
-
-    A SIGINT landing inside the tracker's compiled kernels (numba) would surface as a
-    SystemError rather than a KeyboardInterrupt; landing inside a Rerun call it could cut a
-    frame in half. So the handler only notes the request and this observer, first in the
-    list, raises KeyboardInterrupt before the recorder sees the next frame (``pipeline.run``
-    catches it). A second Ctrl-C interrupts at once.
-    """
-
-    def __init__(self) -> None:
-        self.requested = False
-        self._previous = None
-
-    def _handle(self, signum, frame) -> None:
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-
-    def __call__(self, event, image) -> None:
-        if self.requested:
-            raise KeyboardInterrupt
-
-    def __enter__(self) -> _CtrlC:
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
 
 
 def _check_spf(config, clip) -> None:
@@ -184,7 +150,7 @@ def record(
         recording_name=Path(bundle.video_path).name,
     )
     results = []
-    with recording, _CtrlC() as ctrl_c:
+    with recording, DeferredCtrlC() as ctrl_c:
         for i, (root, cfg) in enumerate(configs):
             with Recorder(
                 recording,

@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from jcmm_viz.cli.options import (
+    DeferredCtrlC,
     config_from_options,
     frame_bounds,
     load_clip_or_fail,
@@ -95,14 +96,16 @@ def track(clip: Path, sidecar, frame_range, metrics_path, **options) -> None:
     bundle = load_clip_or_fail(clip, sidecar)
     start, stop = frame_bounds(frame_range, bundle.frame_count)
     progress = progress_observer(stop - start)
-    observers = [progress] if progress else []
-    result = run(
-        bundle, config, start=start, stop=stop, observers=observers, catch=(KeyboardInterrupt,)
-    )
+    with DeferredCtrlC() as ctrl_c:
+        observers = [ctrl_c] + ([progress] if progress else [])
+        result = run(
+            bundle, config, start=start, stop=stop, observers=observers, catch=(KeyboardInterrupt,)
+        )
     if progress is not None:
         progress.close()
     click.echo(format_table(result, bundle))
     if metrics_path is not None:
         write_metrics(metrics_path, result.as_dict(Path(bundle.video_path).name))
     if result.interrupted is not None:
-        raise click.ClickException(f"interrupted after {result.frames} frames")
+        click.echo(f"interrupted after {result.frames} frames", err=True)
+        sys.exit(130)
