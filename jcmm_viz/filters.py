@@ -31,6 +31,8 @@ from jcmm_viz.skeleton import Skeleton
 __all__ = ["ArmModel", "JCMMPF", "SPF", "make_filter", "track"]
 
 _EMPTY3 = np.zeros((0, 3))
+#: Branch weights closer to one half than this are a tie (see ``_branch_estimate``).
+BRANCH_TIE = 0.25
 _EMPTY2 = np.zeros((0, 2))
 _EMPTY = np.zeros(0)
 
@@ -169,13 +171,11 @@ class _FilterBase:
             to_cam = particles - self._cam_centre
             side = np.einsum("ij,ij->i", particles - centres, to_cam) >= 0.0  # True: far side
             far_weight = float(weights[side].sum())
-            prev_far = (
-                float(
-                    np.dot(self.estimate[joint] - centre, self.estimate[joint] - self._cam_centre)
-                )
-                >= 0.0
-            )
-            keep_far = far_weight > 0.5 if abs(far_weight - 0.5) > 0.1 else prev_far
+            # On a near tie the image cannot choose: stay on the previous estimate's side
+            # (hysteresis; following its momentum instead measured worse).
+            last = self.estimate[joint]
+            prev_far = float(np.dot(last - centre, last - self._cam_centre)) >= 0.0
+            keep_far = far_weight > 0.5 if abs(far_weight - 0.5) > BRANCH_TIE else prev_far
             flip = side != keep_far
             if flip.any():
                 particles = particles.copy()
