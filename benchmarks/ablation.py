@@ -15,8 +15,11 @@ numbers per configuration. Metrics exclude the start frame; "lost" is a 3D error
     python benchmarks/ablation.py                     # 5 clips x 150 frames, N=100, 2 jobs
     python benchmarks/ablation.py --frames 300 --particles 200 --jobs 2 --seed 1
     python benchmarks/ablation.py --clips frontal:0,fast:3 --add-one
+    python benchmarks/ablation.py --set child_lookahead=0     # around a modified robust
 
 ``--add-one`` also runs ``paper`` with each switch alone turned to the robust value.
+``--set FIELD=VALUE`` (repeatable) changes the ``robust`` baseline itself: the ``robust`` row
+and every reverted row are built on it (a switch it sets to the paper's value drops out).
 """
 
 from __future__ import annotations
@@ -57,17 +60,45 @@ def _value(v) -> str:
     return str(v)
 
 
-def configurations(add_one: bool) -> list[tuple[str, str, dict]]:
-    """``(label, base preset, overrides)`` for every row of the table."""
+def parse_set(items: list[str]) -> dict:
+    """``FIELD=VALUE`` strings -> TrackerConfig overrides, typed like the field."""
+    from jcmm_viz.config import PRESETS
+
+    robust = PRESETS["robust"]
+    out: dict = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not hasattr(robust, name) or name == "preset":
+            raise SystemExit(f"--set {item!r}: expected FIELD=VALUE with a TrackerConfig field")
+        current = getattr(robust, name)
+        if isinstance(current, bool):
+            value = text.lower() in ("1", "on", "true", "yes")
+        elif isinstance(current, tuple):
+            value = tuple(int(v) for v in text.split(","))
+        else:
+            value = type(current)(text)
+        out[name] = value
+    return out
+
+
+def configurations(add_one: bool, base: dict | None = None) -> list[tuple[str, str, dict]]:
+    """``(label, base preset, overrides)`` for every row of the table; ``base`` modifies
+    the robust baseline."""
     from jcmm_viz.config import PRESETS, ROBUST_SWITCHES
 
-    paper, robust = PRESETS["paper"], PRESETS["robust"]
-    rows = [("paper", "paper", {}), ("robust", "robust", {})]
+    base = dict(base or {})
+    paper, robust = PRESETS["paper"], PRESETS["robust"].replace(**base)
+    name = "robust"
+    if base:
+        name += " (" + ", ".join(f"{f}={_value(v)}" for f, v in base.items()) + ")"
+    rows = [("paper", "paper", {}), (name, "robust", base)]
     groups = switch_groups(ROBUST_SWITCHES)
     for group in groups:
         changes = {f: getattr(paper, f) for f in group}
-        label = "robust, " + " + ".join(f"{f}={_value(v)}" for f, v in changes.items())
-        rows.append((label, "robust", changes))
+        if all(getattr(robust, f) == v for f, v in changes.items()):
+            continue  # --set already put it at the paper's value
+        label = name + ", " + " + ".join(f"{f}={_value(v)}" for f, v in changes.items())
+        rows.append((label, "robust", {**base, **changes}))
     if add_one:
         for group in groups:
             changes = {f: getattr(robust, f) for f in group}
@@ -140,6 +171,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--add-one", action="store_true", help="Also run paper + each switch alone."
     )
+    parser.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="Change the robust baseline (repeatable), e.g. child_lookahead=0.",
+    )
     parser.add_argument("--keep", type=Path, help="Render the clips here and keep them.")
     args = parser.parse_args(argv)
 
@@ -151,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     for item in args.clips.split(","):
         motion, _, seed = item.strip().partition(":")
         clips.append((motion, int(seed or 0)))
-    rows = configurations(args.add_one)
+    rows = configurations(args.add_one, parse_set(args.sets))
 
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="ablation_") as tmp:
