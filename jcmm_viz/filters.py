@@ -259,7 +259,7 @@ class JCMMPF(_FilterBase):
     ) -> FrameEvent:
         model, cfg, cam = self.model, self.config, self.model.camera
         sk = model.skeleton
-        bins = model.appearance.binner(image)
+        bins = model.appearance.frame_bins(image)
         estimate = self.estimate.copy()
         new_velocity = np.zeros_like(estimate)
         steps: dict[int, JointStep] = {}
@@ -386,7 +386,7 @@ class SPF(_FilterBase):
         model, cfg, cam = self.model, self.config, self.model.camera
         sk = model.skeleton
         n = cfg.particles
-        bins = model.appearance.binner(image)
+        bins = model.appearance.frame_bins(image)
         idx = self.combination_index
         c = idx.shape[0]
         # Joint positions of every combination, top-down; a joint's positions depend only on

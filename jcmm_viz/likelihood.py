@@ -20,6 +20,7 @@ per-pixel loop.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -27,6 +28,7 @@ import numpy as np
 
 __all__ = [
     "ColourBinner",
+    "FrameBins",
     "AppearanceModel",
     "rect_corners",
     "rect_histograms",
@@ -82,6 +84,28 @@ class ColourBinner:
         hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
         return self._hsv_lut()[hsv[..., 0], hsv[..., 1], hsv[..., 2] >> 2]
 
+    def frame(self, bgr: np.ndarray) -> FrameBins:
+        """The bins of ``bgr`` computed on demand (by the numba kernel, pixel by pixel, the
+        first time a rectangle reaches it): a tracker frame only needs the pixels its
+        rectangles cover, not the whole image."""
+        return FrameBins(self, bgr)
+
+    def _kernel_tables(self):
+        """``(mode, rgb_lut, hsv_lut, sdiv, hdiv)`` for the numba kernel: mode 0 is rgb,
+        1 hsv (OpenCV's 8-bit BGR -> HSV, replicated exactly), 2 "no lazy binning" (the
+        replica disagrees with this OpenCV: bins come from :meth:`__call__`)."""
+        tables = self.__dict__.get("_kernel")
+        if tables is None:
+            empty = np.zeros((1, 1, 1), np.int32)
+            if self.colour_space == "rgb":
+                tables = (0, self._rgb_lut(), empty, *_HSV_DIV)
+            elif _hsv_replica_ok(self):
+                tables = (1, self._rgb_lut(), self._hsv_lut(), *_HSV_DIV)
+            else:  # pragma: no cover - an OpenCV whose HSV rounding differs
+                tables = (2, self._rgb_lut(), empty, *_HSV_DIV)
+            object.__setattr__(self, "_kernel", tables)
+        return tables
+
     def _rgb_lut(self) -> np.ndarray:
         """Per-channel tables ``(3, 256)`` whose sum is the bin of a (B, G, R) pixel."""
         lut = self.__dict__.get("_rgb")
@@ -108,6 +132,84 @@ class ColourBinner:
             lut = np.where(is_grey, grey, coloured).astype(np.int32)
             object.__setattr__(self, "_hsv", lut)
         return lut
+
+
+class FrameBins:
+    """The bin image of one BGR frame, filled on demand.
+
+    ``cache`` is ``(H, W)`` int32, -1 where a pixel's bin is not known yet; the numba kernel
+    bins a pixel (with the binner's exact rule) the first time a rectangle reaches it and
+    keeps it for the frame's later rectangles. :meth:`full` gives the whole bin image (the
+    numpy backend uses it). Either way a pixel's bin is the one ``binner(bgr)`` gives it.
+    """
+
+    __slots__ = ("binner", "bgr", "cache", "_full")
+
+    def __init__(self, binner: ColourBinner, bgr: np.ndarray):
+        if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
+            raise ValueError("expected an (H, W, 3) uint8 BGR image")
+        self.binner = binner
+        self.bgr = np.ascontiguousarray(bgr)
+        self._full = None
+        if binner._kernel_tables()[0] == 2:  # pragma: no cover - no exact replica: bin now
+            self.cache = self.full().astype(np.int32)
+        else:
+            self.cache = np.full(bgr.shape[:2], -1, np.int32)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.cache.shape
+
+    def full(self) -> np.ndarray:
+        """``(H, W)`` int32 bins of the whole frame, ``binner(bgr)``."""
+        if self._full is None:
+            self._full = self.binner(self.bgr)
+        return self._full
+
+
+def _hsv_div_tables() -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's 8-bit HSV division tables (hsv_shift 12, hue range 180)."""
+    i = np.arange(1, 256, dtype=np.float64)
+    sdiv = np.zeros(256, np.int64)
+    hdiv = np.zeros(256, np.int64)
+    sdiv[1:] = np.rint((255 << 12) / i)  # cvRound: half to even, like np.rint
+    hdiv[1:] = np.rint((180 << 12) / (6.0 * i))
+    return sdiv, hdiv
+
+
+_HSV_DIV = _hsv_div_tables()
+
+
+def _lazy_bins_of_every_pixel(bgr, mode, rgb_lut, hsv_lut) -> np.ndarray:
+    """The numba kernel's on-demand bins of every pixel of ``bgr``: one rectangle covering
+    the whole image, so that each pixel is binned once (tests and the replica check)."""
+    height, width = bgr.shape[:2]
+    cache = np.full((height, width), -1, np.int32)
+    a = np.array([[-1.0, (height - 1) / 2]])
+    d, n, length = _frame(a, np.array([[width + 1.0, (height - 1) / 2]]))
+    half = height / 2 + 1.0
+    x0, x1, y0, y1 = (np.array([v], np.int64) for v in (0, width - 1, 0, height - 1))
+    out = np.zeros((1, int(hsv_lut.max() if mode else rgb_lut.sum(0).max()) + 1))
+    _rect_histograms_numba(
+        cache, True, np.ascontiguousarray(bgr), mode, rgb_lut, hsv_lut, *_HSV_DIV,
+        a, d, n, length, half, x0, x1, y0, y1, out,
+    )  # fmt: skip
+    return cache
+
+
+def _hsv_replica_ok(binner: ColourBinner) -> bool:
+    """Whether the kernel's BGR -> bin equals ``binner``'s (cv2.cvtColor) on a sample of
+    colours: greys, the saturation and value thresholds, the hue sextants' edges and random
+    ones (a few microseconds, once per binner). The tests check all 2^24 colours."""
+    if not HAVE_NUMBA:
+        return False
+    rng = np.random.default_rng(0)
+    levels = [0, 1, 2, 39, 40, 41, 127, 128, 254, 255]
+    grid = np.array(np.meshgrid(*[levels] * 3)).reshape(3, -1).T
+    sample = np.concatenate([grid, rng.integers(0, 256, (3000, 3))]).astype(np.uint8)
+    sample = sample.reshape(40, -1, 3)
+    got = _lazy_bins_of_every_pixel(sample, 1, binner._rgb_lut(), binner._hsv_lut())
+    return bool(np.array_equal(got, binner(sample)))
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -194,21 +296,71 @@ def _kernel(px, py, a, d, n, length, h):
     return np.where(inside, 1.0 - uq * uq, 0.0)
 
 
+#: Slack (px) of the per-row column spans: the spans only bound the pixels the per-pixel
+#: test then decides, so any slack keeps the result; this covers the rounding of the test.
+_SPAN_SLACK = 1e-6
+
 if HAVE_NUMBA:
 
     @numba.njit(cache=True, nogil=True)
     def _rect_histograms_numba(
-        bins, n_bins, a, d, n, length, h, x0, x1, y0, y1, out
+        cache,
+        lazy,
+        bgr,
+        mode,
+        rgb_lut,
+        hsv_lut,
+        sdiv,
+        hdiv,
+        a,
+        d,
+        n,
+        length,
+        h,
+        x0,
+        x1,
+        y0,
+        y1,
+        out,
     ):  # pragma: no cover
+        """Per rectangle, rows y0..y1; per row, only the columns between the bounds where
+        ``0 <= s <= L`` and ``|q| <= h`` can hold (widened by a pixel), each still decided by
+        the per-pixel test: the same pixels, visited in the same order (row by row, left to
+        right), as a scan of the whole bounding box. ``lazy``: ``cache`` holds -1 for pixels
+        not binned yet, binned from ``bgr`` on first touch; else ``cache`` is the bin image."""
         m = a.shape[0]
+        tol = _SPAN_SLACK
         for i in range(m):
             ax, ay = a[i, 0], a[i, 1]
             dx, dy = d[i, 0], d[i, 1]
             nx, ny = n[i, 0], n[i, 1]
             L = length[i]
+            left = x0[i] - 1.0
+            right = x1[i] + 1.0
             for py in range(y0[i], y1[i] + 1):
                 ry = py - ay
-                for px in range(x0[i], x1[i] + 1):
+                lo, hi = left, right
+                sy = ry * dy  # s = rx dx + sy in [0, L]
+                if dx != 0.0:
+                    t1 = ax + (-tol - sy) / dx
+                    t2 = ax + (L + tol - sy) / dx
+                    lo = max(lo, min(t1, t2))
+                    hi = min(hi, max(t1, t2))
+                elif sy < -tol or sy > L + tol:
+                    continue
+                qy = ry * ny  # q = rx nx + qy in [-h, h]
+                if nx != 0.0:
+                    t1 = ax + (-h - tol - qy) / nx
+                    t2 = ax + (h + tol - qy) / nx
+                    lo = max(lo, min(t1, t2))
+                    hi = min(hi, max(t1, t2))
+                elif qy < -h - tol or qy > h + tol:
+                    continue
+                if not lo <= hi:
+                    continue
+                c0 = max(x0[i], int(math.floor(lo)) - 1)
+                c1 = min(x1[i], int(math.ceil(hi)) + 1)
+                for px in range(c0, c1 + 1):
                     rx = px - ax
                     s = rx * dx + ry * dy
                     if s < 0.0 or s > L:
@@ -217,8 +369,36 @@ if HAVE_NUMBA:
                     if abs(q) > h:
                         continue
                     uq = q / h
-                    out[i, bins[py, px]] += 1.0 - uq * uq
+                    k = np.int64(cache[py, px])
+                    if lazy and k < 0:
+                        # The bin ColourBinner.__call__ gives the pixel, written out here (a
+                        # call per pixel costs more than the binning).
+                        cb = np.int64(bgr[py, px, 0])
+                        cg = np.int64(bgr[py, px, 1])
+                        cr = np.int64(bgr[py, px, 2])
+                        if mode == 0:
+                            k = np.int64(rgb_lut[0, cb] + rgb_lut[1, cg] + rgb_lut[2, cr])
+                        else:  # OpenCV's RGB2HSV_b (hue 0..179), integer for integer
+                            v = max(cb, cg, cr)
+                            diff = v - min(cb, cg, cr)
+                            sat = (diff * sdiv[v] + 2048) >> 12
+                            if v == cr:
+                                hue = cg - cb
+                            elif v == cg:
+                                hue = cb - cr + 2 * diff
+                            else:
+                                hue = cr - cg + 4 * diff
+                            hue = (hue * hdiv[diff] + 2048) >> 12
+                            if hue < 0:
+                                hue += 180
+                            k = np.int64(hsv_lut[hue, sat, v >> 2])
+                        cache[py, px] = k
+                    out[i, k] += 1.0 - uq * uq
         return out
+
+
+_NO_BGR = np.zeros((1, 1, 3), np.uint8)
+_PLAIN_TABLES = (0, np.zeros((3, 1), np.int32), np.zeros((1, 1, 1), np.int32), *_HSV_DIV)
 
 
 def rect_histograms(
@@ -232,7 +412,8 @@ def rect_histograms(
 ) -> np.ndarray:
     """Unnormalised kernel-weighted histograms ``(M, n_bins)`` of the rectangles ``a -> b``.
 
-    ``bins``: ``(H, W)`` int bin image from :class:`ColourBinner`; ``a``, ``b``: ``(M, 2)``
+    ``bins``: ``(H, W)`` int bin image from :class:`ColourBinner`, or a :class:`FrameBins`
+    (binned on demand); ``a``, ``b``: ``(M, 2)``
     pixels (non-finite rows give empty histograms); ``height``: ArmHeight in pixels.
     ``backend``: ``numba``, ``numpy`` or ``auto`` (numba when installed).
     """
@@ -249,15 +430,41 @@ def rect_histograms(
     if backend == "auto":
         backend = "numba" if HAVE_NUMBA else "numpy"
     if backend == "numpy":
-        return _rect_histograms_numpy(bins, n_bins, a, b, h)
+        full = bins.full() if isinstance(bins, FrameBins) else bins
+        return _rect_histograms_numpy(full, n_bins, a, b, h)
     if backend != "numba" or not HAVE_NUMBA:
         raise ValueError(f"backend {backend!r} is not available")
     height_px, width_px = bins.shape
     d, n, length = _frame(a, b)
     x0, x1, y0, y1 = _row_spans(a, d, n, length, h, width_px, height_px)
     out = np.zeros((a.shape[0], n_bins))
-    bins32 = bins if bins.dtype == np.int32 else bins.astype(np.int32)
-    return _rect_histograms_numba(bins32, n_bins, a, d, n, length, h, x0, x1, y0, y1, out)
+    if isinstance(bins, FrameBins):
+        mode, rgb_lut, hsv_lut, sdiv, hdiv = bins.binner._kernel_tables()
+        cache, bgr, lazy = bins.cache, bins.bgr, mode != 2
+    else:
+        cache = bins if bins.dtype == np.int32 else bins.astype(np.int32)
+        mode, rgb_lut, hsv_lut, sdiv, hdiv = _PLAIN_TABLES
+        bgr, lazy = _NO_BGR, False
+    return _rect_histograms_numba(
+        cache,
+        lazy,
+        bgr,
+        mode,
+        rgb_lut,
+        hsv_lut,
+        sdiv,
+        hdiv,
+        a,
+        d,
+        n,
+        length,
+        h,
+        x0,
+        x1,
+        y0,
+        y1,
+        out,
+    )
 
 
 def bhattacharyya(hist: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -393,6 +600,14 @@ class AppearanceModel:
             offsets,
         )
 
+    def frame_bins(self, bgr: np.ndarray) -> FrameBins | np.ndarray:
+        """A frame's bins for :meth:`log_likelihood`: binned on demand with numba, the whole
+        bin image with the numpy backend."""
+        backend = self.backend
+        if backend == "auto":
+            backend = "numba" if HAVE_NUMBA else "numpy"
+        return self.binner.frame(bgr) if backend == "numba" else self.binner(bgr)
+
     def log_likelihood(
         self,
         bins: np.ndarray,
@@ -415,7 +630,6 @@ class AppearanceModel:
         else:
             a, b = parent_px, joint_px
             height = self.arm_height
-        hist = rect_histograms(bins, nb, a, b, height, backend=self.backend)
         if self.score == "log_odds":
             # Summed (not averaged) evidence in px of limb: a rectangle stopping short of the
             # joint misses limb pixels, one running past it collects non-limb ones.
@@ -426,8 +640,11 @@ class AppearanceModel:
                 hist = rect_histograms(
                     bins, nb, a, b + d * self.end_offsets[joint], height, backend=self.backend
                 )
+            else:
+                hist = rect_histograms(bins, nb, a, b, height, backend=self.backend)
             ll = self.likelihood_lambda * (hist @ self.log_odds[joint]) / height
         else:
+            hist = rect_histograms(bins, nb, a, b, height, backend=self.backend)
             ll = -self.likelihood_lambda * (1.0 - bhattacharyya(hist, ref))
         if self.end_cap and not root:
             d, _, _ = _frame(

@@ -12,13 +12,20 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 
+import cv2
 import numpy as np
 import pytest
 
-from jcmm_viz import filters
+from jcmm_viz import filters, likelihood
 from jcmm_viz.clip import load_clip
 from jcmm_viz.config import TrackerConfig
-from jcmm_viz.likelihood import HAVE_NUMBA
+from jcmm_viz.likelihood import (
+    HAVE_NUMBA,
+    AppearanceModel,
+    ColourBinner,
+    FrameBins,
+    rect_histograms,
+)
 from jcmm_viz.synth import write_clip
 
 # ----------------------------------------------------------------------------- pins
@@ -41,7 +48,9 @@ ROBUST_KNOBS = dict(
 KNOBS = {"paper": PAPER_KNOBS, "robust": ROBUST_KNOBS}
 
 #: name -> (knobs, overrides, sha256[:16] of the run); measured on the code before the speed
-#: work (commit 40a72cc), numba and numpy backends alike.
+#: work (commit c4fa81b; spf-robust moved with the depth-branch hysteresis of 188e237), numba
+#: and numpy backends alike. After a deliberate change of behaviour, re-pin with
+#: ``python tests/test_bench.py`` (it prints the fingerprints).
 PINNED = {
     "jcmm-paper": ("paper", dict(particles=40, algorithm="jcmm"), "2815d0f552f60bbb"),
     "jcmm-robust": ("robust", dict(particles=40, algorithm="jcmm"), "cefc064385627155"),
@@ -68,7 +77,7 @@ PINNED = {
         "95a85b882c318d53",
     ),
     "spf-paper": ("paper", dict(particles=8, algorithm="spf"), "2a1e875a773f9d7b"),
-    "spf-robust": ("robust", dict(particles=8, algorithm="spf"), "fcb5612ce3700e7d"),
+    "spf-robust": ("robust", dict(particles=8, algorithm="spf"), "7364563fc7957349"),
     "spf-robust-root": (
         "robust",
         dict(particles=4, algorithm="spf", track_root=True),
@@ -132,6 +141,85 @@ def test_runs_are_bit_identical_to_the_pinned_runs(pin_clip, name: str, backend:
     expected = PINNED[name][2]
     assert len(events) == 20
     assert _fingerprint(events) == expected
+
+
+# ----------------------------------------------------------------------------- fast kernels
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
+def test_on_demand_bins_equal_opencv_on_every_colour() -> None:
+    every = np.arange(1 << 24, dtype=np.uint32)
+    bgr = np.stack([every >> 16, (every >> 8) & 255, every & 255], -1).astype(np.uint8)
+    bgr = bgr.reshape(4096, 4096, 3)
+    # hsv: an identity table (hue, saturation, value >> 2) -> code checks the kernel's HSV
+    # itself, not only one binner's bins.
+    code = np.arange(180 * 256 * 64, dtype=np.int32).reshape(180, 256, 64)
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV).astype(np.int32)
+    want = (hsv[..., 0] * 256 + hsv[..., 1]) * 64 + (hsv[..., 2] >> 2)
+    rgb = ColourBinner("rgb")
+    got = likelihood._lazy_bins_of_every_pixel(bgr, 1, rgb._rgb_lut(), code)
+    np.testing.assert_array_equal(got, want)
+    got = likelihood._lazy_bins_of_every_pixel(bgr, 0, rgb._rgb_lut(), code[:1, :1, :1])
+    np.testing.assert_array_equal(got, rgb(bgr))
+    assert likelihood._hsv_replica_ok(ColourBinner("hsv", hs_bins=(7, 3), min_value=10))
+
+
+def _random_scene(rng, m: int, width: int = 640, height: int = 480):
+    bgr = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+    a = rng.uniform(-60, [width + 60, height + 60], (m, 2))
+    angle = rng.uniform(0, 2 * np.pi, m)
+    # Exactly and nearly axis-aligned directions, where the row spans degenerate.
+    angle[: m // 8] = rng.integers(0, 4, m // 8) * (np.pi / 2)
+    angle[m // 8 : m // 4] = rng.integers(0, 4, m // 8) * (np.pi / 2) + rng.choice(
+        [1e-17, -1e-12, 3e-9], m // 8
+    )
+    length = rng.uniform(0, 180, m)
+    b = a + length[:, None] * np.stack([np.cos(angle), np.sin(angle)], 1)
+    b[:5] = a[:5] + rng.uniform(-0.6, 0.6, (5, 2))  # shorter than MIN_RECT_LENGTH
+    return bgr, a, b
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
+@pytest.mark.parametrize("colour_space", ["hsv", "rgb"])
+def test_lazy_bins_and_row_spans_equal_the_numpy_bounding_box_scan(colour_space) -> None:
+    rng = np.random.default_rng(3)
+    binner = ColourBinner(colour_space)
+    for height in (1.0, 10.0, 27.5):
+        bgr, a, b = _random_scene(rng, 600)
+        full = binner(bgr)
+        want = rect_histograms(full, binner.n_bins, a, b, height, backend="numpy")
+        lazy = binner.frame(bgr)
+        got = rect_histograms(lazy, binner.n_bins, a, b, height, backend="numba")
+        np.testing.assert_array_equal(got, want)  # bit for bit, not approximately
+        assert (want.sum(1) > 0).sum() > 300
+        np.testing.assert_array_equal(
+            rect_histograms(full, binner.n_bins, a, b, height, backend="numba"), want
+        )
+        # The pixels binned on demand carry binner(bgr)'s bins; the rest are still unknown.
+        known = lazy.cache >= 0
+        np.testing.assert_array_equal(lazy.cache[known], full[known])
+        assert 0 < known.mean() < 1
+        # A second pass reads the cache and gives the same histograms.
+        np.testing.assert_array_equal(
+            rect_histograms(lazy, binner.n_bins, a, b, height, backend="numba"), want
+        )
+        np.testing.assert_array_equal(lazy.full(), full)
+        np.testing.assert_array_equal(
+            rect_histograms(lazy, binner.n_bins, a, b, height, backend="numpy"), want
+        )
+
+
+def test_frame_bins_follow_the_backend() -> None:
+    bgr = np.zeros((6, 8, 3), np.uint8)
+    binner = ColourBinner("hsv")
+    model = AppearanceModel(binner, {}, 10.0, 1.0, False, 8.0, 1.0, backend="numpy")
+    assert isinstance(model.frame_bins(bgr), np.ndarray)
+    if HAVE_NUMBA:
+        numba_model = dataclasses.replace(model, backend="numba")
+        frame = numba_model.frame_bins(bgr)
+        assert isinstance(frame, FrameBins) and frame.shape == (6, 8)
+    with pytest.raises(ValueError, match="BGR"):
+        binner.frame(np.zeros((6, 8), np.uint8))
 
 
 if __name__ == "__main__":  # print the fingerprints of the pinned runs (to re-pin on purpose)
