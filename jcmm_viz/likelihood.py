@@ -20,6 +20,7 @@ per-pixel loop.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -137,13 +138,17 @@ class ColourBinner:
 class FrameBins:
     """The bin image of one BGR frame, filled on demand.
 
-    ``cache`` is ``(H, W)`` int32, -1 where a pixel's bin is not known yet; the numba kernel
-    bins a pixel (with the binner's exact rule) the first time a rectangle reaches it and
-    keeps it for the frame's later rectangles. :meth:`full` gives the whole bin image (the
-    numpy backend uses it). Either way a pixel's bin is the one ``binner(bgr)`` gives it.
+    The numba kernel bins a pixel (with the binner's exact rule) the first time a rectangle
+    reaches it and keeps it for the frame's later rectangles. The kept bins live in an
+    ``(H, W)`` int64 buffer the binner reuses from frame to frame, each entry stamped
+    ``generation << 32 | bin``: an entry from another frame's generation is simply not
+    known, so nothing is cleared per frame, and an older FrameBins still reads only its own
+    entries (re-binning a pixel a newer frame took over). :meth:`full` gives the whole bin
+    image (the numpy backend uses it). Either way a pixel's bin is the one ``binner(bgr)``
+    gives it.
     """
 
-    __slots__ = ("binner", "bgr", "cache", "_full")
+    __slots__ = ("binner", "bgr", "cache", "generation", "_full")
 
     def __init__(self, binner: ColourBinner, bgr: np.ndarray):
         if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
@@ -151,20 +156,36 @@ class FrameBins:
         self.binner = binner
         self.bgr = np.ascontiguousarray(bgr)
         self._full = None
+        self.generation = next(_GENERATIONS)
+        shape = bgr.shape[:2]
+        buffers = binner.__dict__.setdefault("_buffers", {})
+        cache = buffers.get(shape)
+        if cache is None:
+            cache = buffers[shape] = np.zeros(shape, np.int64)  # generation 0: never used
+        self.cache = cache
         if binner._kernel_tables()[0] == 2:  # pragma: no cover - no exact replica: bin now
-            self.cache = self.full().astype(np.int32)
-        else:
-            self.cache = np.full(bgr.shape[:2], -1, np.int32)
+            cache[...] = (self.generation << 32) | self.full()
 
     @property
     def shape(self) -> tuple[int, int]:
         return self.cache.shape
+
+    def known(self) -> np.ndarray:
+        """``(H, W)`` bool: the pixels this frame has binned so far."""
+        return (self.cache >> 32) == self.generation
+
+    def known_bins(self) -> np.ndarray:
+        """``(H, W)`` int32 bins of the pixels binned so far, -1 elsewhere."""
+        return np.where(self.known(), self.cache & 0xFFFFFFFF, -1).astype(np.int32)
 
     def full(self) -> np.ndarray:
         """``(H, W)`` int32 bins of the whole frame, ``binner(bgr)``."""
         if self._full is None:
             self._full = self.binner(self.bgr)
         return self._full
+
+
+_GENERATIONS = itertools.count(1)
 
 
 def _hsv_div_tables() -> tuple[np.ndarray, np.ndarray]:
@@ -181,20 +202,18 @@ _HSV_DIV = _hsv_div_tables()
 
 
 def _lazy_bins_of_every_pixel(bgr, mode, rgb_lut, hsv_lut) -> np.ndarray:
-    """The numba kernel's on-demand bins of every pixel of ``bgr``: one rectangle covering
-    the whole image, so that each pixel is binned once (tests and the replica check)."""
+    """The numba kernel's on-demand bins of every pixel of ``bgr`` (int64): one rectangle
+    covering the whole image, so that each pixel is binned once (tests, replica check)."""
     height, width = bgr.shape[:2]
-    cache = np.full((height, width), -1, np.int32)
+    cache = np.zeros((height, width), np.int64)
     a = np.array([[-1.0, (height - 1) / 2]])
     d, n, length = _frame(a, np.array([[width + 1.0, (height - 1) / 2]]))
-    half = height / 2 + 1.0
-    x0, x1, y0, y1 = (np.array([v], np.int64) for v in (0, width - 1, 0, height - 1))
     out = np.zeros((1, int(hsv_lut.max() if mode else rgb_lut.sum(0).max()) + 1))
     _rect_histograms_numba(
-        cache, True, np.ascontiguousarray(bgr), mode, rgb_lut, hsv_lut, *_HSV_DIV,
-        a, d, n, length, half, x0, x1, y0, y1, out,
+        cache, 1, np.ascontiguousarray(bgr), mode, rgb_lut, hsv_lut, *_HSV_DIV,
+        a, d, n, length, height / 2 + 1.0, out,
     )  # fmt: skip
-    return cache
+    return cache & 0xFFFFFFFF
 
 
 def _hsv_replica_ok(binner: ColourBinner) -> bool:
@@ -220,11 +239,16 @@ def _frame(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     delta = b - a
     length = np.hypot(delta[:, 0], delta[:, 1])
     short = ~(length >= MIN_RECT_LENGTH)
-    safe = np.where(short, 1.0, length)
-    d = delta / safe[:, None]
-    d[short] = (1.0, 0.0)
-    length = np.where(short, MIN_RECT_LENGTH, length)
-    n = np.stack([-d[:, 1], d[:, 0]], axis=1)
+    if short.any():
+        safe = np.where(short, 1.0, length)
+        d = delta / safe[:, None]
+        d[short] = (1.0, 0.0)
+        length = np.where(short, MIN_RECT_LENGTH, length)
+    else:
+        d = delta / length[:, None]
+    n = np.empty_like(d)
+    np.negative(d[:, 1], out=n[:, 0])
+    n[:, 1] = d[:, 0]
     return d, n, length
 
 
@@ -238,8 +262,12 @@ def rect_corners(a: np.ndarray, b: np.ndarray, height: float) -> np.ndarray:
     a2, b2 = a.reshape(-1, 2), b.reshape(-1, 2)
     d, n, length = _frame(a2, b2)
     b2 = a2 + d * length[:, None]
-    h = 0.5 * height
-    corners = np.stack([a2 + n * h, b2 + n * h, b2 - n * h, a2 - n * h], axis=1)
+    nh = n * (0.5 * height)
+    corners = np.empty((a2.shape[0], 4, 2))
+    np.add(a2, nh, out=corners[:, 0])
+    np.add(b2, nh, out=corners[:, 1])
+    np.subtract(b2, nh, out=corners[:, 2])
+    np.subtract(a2, nh, out=corners[:, 3])
     return corners.reshape(*shape, 4, 2)
 
 
@@ -302,75 +330,89 @@ _SPAN_SLACK = 1e-6
 
 if HAVE_NUMBA:
 
+    @numba.njit(cache=True, nogil=True, inline="always")
+    def _clip_index(value, top):  # pragma: no cover
+        return np.int64(min(max(value, 0.0), top))
+
     @numba.njit(cache=True, nogil=True)
     def _rect_histograms_numba(
-        cache,
-        lazy,
-        bgr,
-        mode,
-        rgb_lut,
-        hsv_lut,
-        sdiv,
-        hdiv,
-        a,
-        d,
-        n,
-        length,
-        h,
-        x0,
-        x1,
-        y0,
-        y1,
-        out,
+        cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out
     ):  # pragma: no cover
-        """Per rectangle, rows y0..y1; per row, only the columns between the bounds where
-        ``0 <= s <= L`` and ``|q| <= h`` can hold (widened by a pixel), each still decided by
-        the per-pixel test: the same pixels, visited in the same order (row by row, left to
-        right), as a scan of the whole bounding box. ``lazy``: ``cache`` holds -1 for pixels
-        not binned yet, binned from ``bgr`` on first touch; else ``cache`` is the bin image."""
+        """Per rectangle, the rows of its bounding box (that of :func:`_row_spans`); per row,
+        only the columns between the bounds where ``0 <= s <= L`` and ``|q| <= h`` can hold
+        (widened by a pixel), each still decided by the per-pixel test: the same pixels,
+        visited in the same order (row by row, left to right), as a scan of the whole box.
+
+        ``generation`` 0: ``cache`` is the bin image. Else ``cache`` holds ``generation << 32
+        | bin`` for the pixels binned this frame; any other entry is binned from ``bgr`` on
+        first touch and stamped."""
         m = a.shape[0]
+        height, width = cache.shape
         tol = _SPAN_SLACK
+        stamp = generation << 32
+        weights = np.empty(width + 3)
         for i in range(m):
             ax, ay = a[i, 0], a[i, 1]
             dx, dy = d[i, 0], d[i, 1]
             nx, ny = n[i, 0], n[i, 1]
             L = length[i]
-            left = x0[i] - 1.0
-            right = x1[i] + 1.0
-            for py in range(y0[i], y1[i] + 1):
+            # The bounding box of the corners with a 1 px margin, as _row_spans computes it.
+            bx, by = ax + dx * L, ay + dy * L
+            cx = (ax + nx * h, bx + nx * h, bx - nx * h, ax - nx * h)
+            cy = (ay + ny * h, by + ny * h, by - ny * h, ay - ny * h)
+            y0 = _clip_index(math.floor(min(cy)) - 1, height - 1)
+            y1 = _clip_index(math.ceil(max(cy)) + 1, height - 1)
+            x0 = _clip_index(math.floor(min(cx)) - 1, width - 1)
+            x1 = _clip_index(math.ceil(max(cx)) + 1, width - 1)
+            left = x0 - 1.0
+            right = x1 + 1.0
+            # The bounds only need to hold the members (the test decides): reciprocals do.
+            inv_dx = 1.0 / dx if dx != 0.0 else 0.0
+            inv_nx = 1.0 / nx if nx != 0.0 else 0.0
+            for py in range(y0, y1 + 1):
                 ry = py - ay
                 lo, hi = left, right
                 sy = ry * dy  # s = rx dx + sy in [0, L]
                 if dx != 0.0:
-                    t1 = ax + (-tol - sy) / dx
-                    t2 = ax + (L + tol - sy) / dx
+                    t1 = ax + (-tol - sy) * inv_dx
+                    t2 = ax + (L + tol - sy) * inv_dx
                     lo = max(lo, min(t1, t2))
                     hi = min(hi, max(t1, t2))
                 elif sy < -tol or sy > L + tol:
                     continue
                 qy = ry * ny  # q = rx nx + qy in [-h, h]
                 if nx != 0.0:
-                    t1 = ax + (-h - tol - qy) / nx
-                    t2 = ax + (h + tol - qy) / nx
+                    t1 = ax + (-h - tol - qy) * inv_nx
+                    t2 = ax + (h + tol - qy) * inv_nx
                     lo = max(lo, min(t1, t2))
                     hi = min(hi, max(t1, t2))
                 elif qy < -h - tol or qy > h + tol:
                     continue
                 if not lo <= hi:
                     continue
-                c0 = max(x0[i], int(math.floor(lo)) - 1)
-                c1 = min(x1[i], int(math.ceil(hi)) + 1)
-                for px in range(c0, c1 + 1):
-                    rx = px - ax
+                c0 = max(x0, int(math.floor(lo)) - 1)
+                c1 = min(x1, int(math.ceil(hi)) + 1)
+                # First the row's weights, -1 off the rectangle (a branch-free loop), then
+                # the additions in pixel order.
+                count = c1 - c0 + 1
+                for j in range(count):
+                    rx = (c0 + j) - ax
                     s = rx * dx + ry * dy
-                    if s < 0.0 or s > L:
-                        continue
                     q = rx * nx + ry * ny
-                    if abs(q) > h:
-                        continue
                     uq = q / h
-                    k = np.int64(cache[py, px])
-                    if lazy and k < 0:
+                    inside = not (s < 0.0 or s > L or abs(q) > h)  # the old test, NaN alike
+                    weights[j] = (1.0 - uq * uq) if inside else -1.0
+                for j in range(count):
+                    w = weights[j]
+                    if w < 0.0:
+                        continue
+                    px = c0 + j
+                    entry = cache[py, px]
+                    if generation == 0:
+                        k = entry
+                    elif (entry >> 32) == generation:
+                        k = entry & 0xFFFFFFFF
+                    else:
                         # The bin ColourBinner.__call__ gives the pixel, written out here (a
                         # call per pixel costs more than the binning).
                         cb = np.int64(bgr[py, px, 0])
@@ -392,8 +434,8 @@ if HAVE_NUMBA:
                             if hue < 0:
                                 hue += 180
                             k = np.int64(hsv_lut[hue, sat, v >> 2])
-                        cache[py, px] = k
-                    out[i, k] += 1.0 - uq * uq
+                        cache[py, px] = stamp | k
+                    out[i, k] += w
         return out
 
 
@@ -413,8 +455,8 @@ def rect_histograms(
     """Unnormalised kernel-weighted histograms ``(M, n_bins)`` of the rectangles ``a -> b``.
 
     ``bins``: ``(H, W)`` int bin image from :class:`ColourBinner`, or a :class:`FrameBins`
-    (binned on demand); ``a``, ``b``: ``(M, 2)``
-    pixels (non-finite rows give empty histograms); ``height``: ArmHeight in pixels.
+    (binned on demand); ``a``, ``b``: ``(M, 2)`` pixels (non-finite rows give empty
+    histograms); ``height``: ArmHeight in pixels.
     ``backend``: ``numba``, ``numpy`` or ``auto`` (numba when installed).
     """
     a = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
@@ -424,8 +466,9 @@ def rect_histograms(
     if height <= 0:
         raise ValueError("height must be > 0")
     finite = np.isfinite(a).all(1) & np.isfinite(b).all(1)
-    a = np.where(finite[:, None], a, -1e6)
-    b = np.where(finite[:, None], b, -1e6)
+    if not finite.all():
+        a = np.where(finite[:, None], a, -1e6)
+        b = np.where(finite[:, None], b, -1e6)
     h = 0.5 * float(height)
     if backend == "auto":
         backend = "numba" if HAVE_NUMBA else "numpy"
@@ -434,36 +477,17 @@ def rect_histograms(
         return _rect_histograms_numpy(full, n_bins, a, b, h)
     if backend != "numba" or not HAVE_NUMBA:
         raise ValueError(f"backend {backend!r} is not available")
-    height_px, width_px = bins.shape
     d, n, length = _frame(a, b)
-    x0, x1, y0, y1 = _row_spans(a, d, n, length, h, width_px, height_px)
     out = np.zeros((a.shape[0], n_bins))
     if isinstance(bins, FrameBins):
         mode, rgb_lut, hsv_lut, sdiv, hdiv = bins.binner._kernel_tables()
-        cache, bgr, lazy = bins.cache, bins.bgr, mode != 2
+        cache, bgr, generation = bins.cache, bins.bgr, bins.generation
     else:
-        cache = bins if bins.dtype == np.int32 else bins.astype(np.int32)
+        cache = bins.astype(np.int64)
         mode, rgb_lut, hsv_lut, sdiv, hdiv = _PLAIN_TABLES
-        bgr, lazy = _NO_BGR, False
+        bgr, generation = _NO_BGR, 0
     return _rect_histograms_numba(
-        cache,
-        lazy,
-        bgr,
-        mode,
-        rgb_lut,
-        hsv_lut,
-        sdiv,
-        hdiv,
-        a,
-        d,
-        n,
-        length,
-        h,
-        x0,
-        x1,
-        y0,
-        y1,
-        out,
+        cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out
     )
 
 

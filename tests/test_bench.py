@@ -2,9 +2,10 @@
 
 The pins: short runs of a 20-frame synthetic clip under several configurations (both
 algorithms, both presets, the end cap, refinement layers, a tracked root, both colour spaces)
-whose estimates, log-likelihoods and weights are hashed. The hashes were taken before any
-speed change to likelihood.py and filters.py; a change that alters a single bit of a run
-fails here. The numpy backend must reproduce the same runs bit for bit.
+whose estimates, log-likelihoods, weights, particles and rectangles are hashed. The hashes
+were taken on the code before the speed changes to likelihood.py and filters.py; a change
+that alters a single bit of a run fails here. The numpy backend must reproduce the same runs
+bit for bit, and the fast kernels must equal the plain numpy scan exactly.
 """
 
 from __future__ import annotations
@@ -52,12 +53,12 @@ KNOBS = {"paper": PAPER_KNOBS, "robust": ROBUST_KNOBS}
 #: and numpy backends alike. After a deliberate change of behaviour, re-pin with
 #: ``python tests/test_bench.py`` (it prints the fingerprints).
 PINNED = {
-    "jcmm-paper": ("paper", dict(particles=40, algorithm="jcmm"), "2815d0f552f60bbb"),
-    "jcmm-robust": ("robust", dict(particles=40, algorithm="jcmm"), "cefc064385627155"),
+    "jcmm-paper": ("paper", dict(particles=40, algorithm="jcmm"), "9d919e1231b15c6e"),
+    "jcmm-robust": ("robust", dict(particles=40, algorithm="jcmm"), "2a31e5cc48726f47"),
     "jcmm-robust-no-lookahead": (
         "robust",
         dict(particles=40, algorithm="jcmm", child_lookahead=0.0),
-        "9f644e3d17b1d8bb",
+        "397be3c3371fd9fa",
     ),
     "jcmm-robust-cap-refine-root-rgb": (
         "robust",
@@ -69,19 +70,19 @@ PINNED = {
             track_root=True,
             colour_space="rgb",
         ),
-        "60bab39b622fce5f",
+        "c5a5da900ab4083b",
     ),
     "jcmm-paper-hsv-cap": (
         "paper",
         dict(particles=30, algorithm="jcmm", colour_space="hsv", end_cap=True),
-        "95a85b882c318d53",
+        "102478a4b54d19f4",
     ),
-    "spf-paper": ("paper", dict(particles=8, algorithm="spf"), "2a1e875a773f9d7b"),
-    "spf-robust": ("robust", dict(particles=8, algorithm="spf"), "7364563fc7957349"),
+    "spf-paper": ("paper", dict(particles=8, algorithm="spf"), "ee59bf63aba124ee"),
+    "spf-robust": ("robust", dict(particles=8, algorithm="spf"), "833ad9ce49d85da1"),
     "spf-robust-root": (
         "robust",
         dict(particles=4, algorithm="spf", track_root=True),
-        "dfcfe48aa494fb17",
+        "c8046064c84702a0",
     ),
 }
 
@@ -123,8 +124,8 @@ def _fingerprint(events) -> str:
     for event in events:
         digest.update(np.ascontiguousarray(event.estimate).tobytes())
         for step in event.joints:
-            digest.update(np.ascontiguousarray(step.log_likelihoods).tobytes())
-            digest.update(np.ascontiguousarray(step.weights).tobytes())
+            for values in (step.log_likelihoods, step.weights, step.particles, step.rects):
+                digest.update(np.ascontiguousarray(values).tobytes())
     return digest.hexdigest()[:16]
 
 
@@ -196,9 +197,9 @@ def test_lazy_bins_and_row_spans_equal_the_numpy_bounding_box_scan(colour_space)
             rect_histograms(full, binner.n_bins, a, b, height, backend="numba"), want
         )
         # The pixels binned on demand carry binner(bgr)'s bins; the rest are still unknown.
-        known = lazy.cache >= 0
-        np.testing.assert_array_equal(lazy.cache[known], full[known])
-        assert 0 < known.mean() < 1
+        known = lazy.known()
+        np.testing.assert_array_equal(lazy.known_bins()[known], full[known])
+        assert 0 < known.mean() < 1 and (lazy.known_bins()[~known] == -1).all()
         # A second pass reads the cache and gives the same histograms.
         np.testing.assert_array_equal(
             rect_histograms(lazy, binner.n_bins, a, b, height, backend="numba"), want
@@ -207,6 +208,23 @@ def test_lazy_bins_and_row_spans_equal_the_numpy_bounding_box_scan(colour_space)
         np.testing.assert_array_equal(
             rect_histograms(lazy, binner.n_bins, a, b, height, backend="numpy"), want
         )
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
+def test_frames_sharing_the_binners_buffer_keep_their_own_bins() -> None:
+    rng = np.random.default_rng(4)
+    binner = ColourBinner("hsv")
+    (first, a, b), (second, _, _) = _random_scene(rng, 200), _random_scene(rng, 10)
+    want = [
+        rect_histograms(binner(x), binner.n_bins, a, b, 10.0, backend="numpy")
+        for x in (first, second)
+    ]
+    old, new = binner.frame(first), binner.frame(second)
+    assert old.cache is new.cache and new.generation > old.generation
+    for _ in range(2):  # interleaved: each re-bins what the other took over
+        np.testing.assert_array_equal(rect_histograms(new, binner.n_bins, a, b, 10.0), want[1])
+        np.testing.assert_array_equal(rect_histograms(old, binner.n_bins, a, b, 10.0), want[0])
+    assert not (old.known() & new.known()).any()
 
 
 def test_frame_bins_follow_the_backend() -> None:
