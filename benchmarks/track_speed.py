@@ -8,9 +8,10 @@ prints, per configuration, the median over the repeats of
 * ``end-to-end``: the run's wall time / frames (decode + track + metrics, setup included);
 * ``tracking``: the run's median per-frame time of the tracker's step with the decode of the
   frame (``RunResult.ms_per_frame["tracking"]``);
-* ``cpu``: this process's CPU time (``time.process_time``) of the run / frames: unlike the
-  wall times, it hardly moves when other processes share the cores (the load average at the
-  start and the end is printed too);
+* ``cpu``: this process's CPU time (``time.process_time``, all its threads) of the run /
+  frames: it moves less than the wall times when other processes share the cores (the load
+  average at the start and the end is printed too), but counts every thread, so it can
+  exceed the wall time when numpy's BLAS works on both cores (SPF's large products);
 
 with the particles the paper counts (K*N for JCMMPF, N^K combinations for SPF, K the tracked
 joints). The video is also decoded alone (iterating ``clip.frames()``) over the same frames,
@@ -156,9 +157,11 @@ def main(argv: list[str] | None = None) -> int:
             f"| {trk - d:.1f} | {cp:.1f} | {w:.0f} | {PAPER_MS[(algorithm, n)]} |"
         )
         runs = " ".join(f"{v:.1f}" for v in end_to_end[c])
+        cpus = " ".join(f"{v:.1f}" for v in cpu[c])
         lines.append(
             f"{name} N={n} frames={stop}: end_to_end={e2e:.2f} tracking={trk:.2f} "
-            f"decode={d:.2f} ratio={trk / d:.2f} cpu={cp:.2f} (end-to-end per repeat: {runs})"
+            f"decode={d:.2f} ratio={trk / d:.2f} cpu={cp:.2f} "
+            f"(per repeat: end-to-end {runs}; cpu {cpus})"
         )
     print()
     print("\n".join(lines))
