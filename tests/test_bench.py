@@ -12,12 +12,17 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
+import re
+import statistics
 
 import cv2
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
-from jcmm_viz import filters, likelihood
+from jcmm_viz import bench, filters, likelihood
+from jcmm_viz.cli.main import cli
 from jcmm_viz.clip import load_clip
 from jcmm_viz.config import TrackerConfig
 from jcmm_viz.likelihood import (
@@ -238,6 +243,216 @@ def test_frame_bins_follow_the_backend() -> None:
         assert isinstance(frame, FrameBins) and frame.shape == (6, 8)
     with pytest.raises(ValueError, match="BGR"):
         binner.frame(np.zeros((6, 8), np.uint8))
+
+
+# ----------------------------------------------------------------------------- the command
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A 12-frame frontal clip bundle."""
+    video, _ = write_clip(tmp_path_factory.mktemp("tiny"), frames=12, seed=0, motion="frontal")
+    return video
+
+
+@pytest.fixture(scope="module")
+def bench_out(tiny, tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench-out")
+    args = ["bench", str(tiny), "--particles", "5,10", "--repeats", "2", "--jobs", "1"]
+    result = CliRunner().invoke(cli, [*args, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return out, result
+
+
+NUMBER = re.compile(r"\|\s*-?\d+\.\d+")
+
+
+def _table_rows(text: str, title: str) -> list[str]:
+    """The body rows of the markdown table under the heading starting with ``title``."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(f"### {title}"))
+    rows = []
+    for line in lines[start + 1 :]:
+        if line.startswith("#"):
+            break
+        if line.startswith("|") and not line.startswith("|---"):
+            rows.append(line)
+    return rows[1:]  # without the header
+
+
+@pytest.mark.parametrize("preset_name", ["paper", "robust"])
+def test_bench_writes_the_three_tables_with_numbers(bench_out, preset_name) -> None:
+    out, result = bench_out
+    text = (out / preset_name / "tables.md").read_text()
+    assert text in result.output  # printed too
+    t1, t2, t3 = (_table_rows(text, f"Table {i}") for i in (1, 2, 3))
+    assert [r.split("|")[2].strip() for r in t1[:6]] == ["Mean", "Std"] * 3
+    assert all(len(NUMBER.findall(r)) == 2 for r in t1)  # N = 10 and 5
+    assert "20 (N=10)" in text and "10 (N=5)" in text  # K*N columns, largest first
+    times = [r for r in t2 if "Time (ms)" in r]
+    assert len(times) == 2 and all(len(NUMBER.findall(r)) == 2 for r in times)
+    counts = [r for r in t2 if "Particle count" in r]
+    assert counts[0].split("|")[3:5] == [" 20 ", " 10 "] and counts[1].split("|")[3:5] == [
+        " 100 ",
+        " 25 ",
+    ]
+    assert all(len(NUMBER.findall(r)) == 4 for r in t3)  # 2 N x 2 algorithms
+    for label in ("3D mean (mm)", "reprojection (px)", "lost (%)"):
+        assert any(label in r for r in t1) and any(label in r for r in t3)
+    assert "2009 dual-core" in text
+
+
+def test_bench_results_equal_a_direct_run(bench_out, tiny) -> None:
+    from jcmm_viz.config import preset
+    from jcmm_viz.pipeline import run
+
+    out, _ = bench_out
+    clip = load_clip(tiny)
+    for preset_name in ("paper", "robust"):
+        doc = json.loads((out / preset_name / "results.json").read_text())
+        assert doc["schema"] == "jcmm-bench/1" and doc["machine"]["nproc"] >= 1
+        (entry,) = doc["clips"]
+        assert entry["joint"] == "right_wrist" and entry["tracked_joints"] == 2
+        seen = set()
+        for s in entry["settings"]:
+            config = preset(
+                preset_name, particles=s["particles_per_joint"], algorithm=s["algorithm"]
+            )
+            direct = run(clip, config, start=0, stop=12)
+            want = {k: v.as_dict() for k, v in direct.metrics.summary().items()}
+            assert s["per_joint"] == json.loads(json.dumps(want))
+            assert s["frames"] == [0, 12] and s["tracked_frames"] == 12
+            assert len(s["repeats"]) == 2
+            assert s["ms_per_frame"]["tracking"] == statistics.median(
+                r["tracking"] for r in s["repeats"]
+            )
+            per_frame = direct.metrics.per_frame_3d()
+            np.testing.assert_allclose(s["per_frame_3d"]["right_wrist"], per_frame[:, 2])
+            assert s["particles"] == (
+                2 * s["particles_per_joint"]
+                if s["algorithm"] == "jcmm"
+                else s["particles_per_joint"] ** 2
+            )
+            seen.add((s["algorithm"], s["particles_per_joint"]))
+        assert seen == {("jcmm", 5), ("jcmm", 10), ("spf", 5), ("spf", 10)}
+
+
+@pytest.mark.parametrize("preset_name", ["paper", "robust"])
+def test_bench_plots_are_images(bench_out, preset_name) -> None:
+    out, _ = bench_out
+    names = sorted(p.name for p in (out / preset_name).glob("*.png"))
+    assert names == ["bench_error_clip.png", "bench_time.png"]
+    for name in names:
+        image = cv2.imread(str(out / preset_name / name))
+        assert image is not None and image.shape[0] > 300 and image.shape[1] > 600
+        assert image.std() > 10  # something was drawn
+
+
+def test_bench_spf_frames_limits_spf_and_table3_compares_the_same_frames(tiny, tmp_path) -> None:
+    from jcmm_viz.config import preset
+    from jcmm_viz.pipeline import run
+
+    args = ["bench", str(tiny), "-n", "4", "--presets", "robust", "--repeats", "1"]
+    result = CliRunner().invoke(cli, [*args, "--spf-frames", "6", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    text = (tmp_path / "robust" / "tables.md").read_text()
+    assert "SPF ran on frames 0..5 only" in text
+    doc = json.loads((tmp_path / "robust" / "results.json").read_text())
+    settings = {s["algorithm"]: s for s in doc["clips"][0]["settings"]}
+    assert settings["spf"]["frames"] == [0, 6] and settings["jcmm"]["frames"] == [0, 12]
+    clip = load_clip(tiny)
+    short = run(clip, preset("robust", particles=4), start=0, stop=6).metrics.summary()
+    want = json.loads(json.dumps({k: v.as_dict() for k, v in short.items()}))
+    assert settings["jcmm"]["per_joint_spf_frames"] == want
+    table3 = _table_rows(text, "Table 3")
+    x_mean = [c.strip() for c in table3[0].split("|")[3:5]]
+    assert x_mean == [
+        f"{want['right_wrist']['mean'][0]:.2f}",
+        f"{settings['spf']['per_joint']['right_wrist']['mean'][0]:.2f}",
+    ]
+
+
+@pytest.mark.parametrize(
+    ("args", "phrase"),
+    [
+        (["--particles", "0,5"], "at least 1"),
+        (["--particles", "a,b"], "not a comma-separated list of integers"),
+        (["--particles", "5,5"], "twice"),
+        (["--algorithms", "jcmm,foo"], "subset of jcmm, spf"),
+        (["--presets", "fast"], "subset of paper, robust"),
+        (["--repeats", "0"], "at least 1"),
+        (["--jobs", "0"], "at least 1"),
+        (["--spf-frames", "0"], "at least 1"),
+        (["--frames", "9:3"], "empty or negative"),
+        (["--frames", "40:50"], "outside the clip's 12 frames"),
+        (["--particles", "2000"], "combinations, over the limit"),
+        (["--plots", "svg"], "Invalid value for '--plots'"),
+    ],
+)
+def test_bench_bad_options_fail_with_one_line(tiny, tmp_path, args, phrase) -> None:
+    result = CliRunner().invoke(cli, ["bench", str(tiny), *args, "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2, result.output
+    errors = [line for line in result.output.splitlines() if line.startswith("Error: ")]
+    assert len(errors) == 1 and phrase in errors[0], result.output
+    assert "Traceback" not in result.output and not (tmp_path / "o").exists()
+
+
+def test_bench_bad_clip_fails_with_one_line(tiny, tmp_path) -> None:
+    missing = tmp_path / "missing.avi"
+    result = CliRunner().invoke(
+        cli, ["bench", str(tiny), str(missing), "--out", str(tmp_path / "o")]
+    )
+    assert result.exit_code == 1, result.output
+    errors = [line for line in result.output.splitlines() if line.startswith("Error: ")]
+    assert len(errors) == 1 and "missing" in errors[0], result.output
+    assert not (tmp_path / "o").exists()
+    result = CliRunner().invoke(cli, ["bench", "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and "Missing argument 'CLIPS...'" in result.output
+
+
+def test_repeats_that_disagree_are_refused() -> None:
+    task = bench.Task("c.avi", None, "robust", "jcmm", 5, 0, 10, 0)
+    errors = np.zeros((3, 3, 3))
+    one = bench.Measurement(
+        task,
+        ("a", "b", "c"),
+        [1, 2, 3],
+        errors,
+        np.zeros((3, 3)),
+        4,
+        1.0,
+        1.0,
+        1.0,
+        1.0,
+        1.0,
+        "aaaa",
+    )
+    other = dataclasses.replace(one, task=dataclasses.replace(task, repeat=1), fingerprint="bbbb")
+    assert (
+        len(bench.collect([one, dataclasses.replace(other, fingerprint="aaaa")], {"c.avi": 2})) == 1
+    )
+    with pytest.raises(bench.BenchError, match="repeats disagree"):
+        bench.collect([one, other], {"c.avi": 2})
+
+
+def test_plot_helpers() -> None:
+    assert bench._log_ticks(40, 250) == [50, 100, 200]
+    assert bench._log_ticks(1, 20000) == [1, 10, 100, 1000, 10000]
+    assert bench._nice_ticks(0, 100) == [0, 20, 40, 60, 80, 100]
+    assert bench.clip_labels(["a/clip.avi", "b/clip.avi"]) == {
+        "a/clip.avi": "a-clip",
+        "b/clip.avi": "b-clip",
+    }
+    assert bench.focus_joint(("s", "e", "w"), (-1, 0, 1)) == "w"
+
+
+@pytest.mark.skipif(not bench.have_matplotlib(), reason="matplotlib is optional")
+def test_matplotlib_plots(tmp_path) -> None:  # pragma: no cover - when matplotlib is there
+    panel = bench.Panel(
+        "t", "x", "y", [bench.Series([1, 2, 4], [1, 3, 9], "s", (200, 0, 0))], True, True
+    )
+    assert bench.save_figure(tmp_path / "p.png", [panel], "title", "matplotlib") == "matplotlib"
+    assert cv2.imread(str(tmp_path / "p.png")) is not None
 
 
 if __name__ == "__main__":  # print the fingerprints of the pinned runs (to re-pin on purpose)
