@@ -57,7 +57,8 @@ class TrackerConfig:
         estimate_on_sphere: put the Eqn 7 mean back onto the sphere (it falls inside).
         child_lookahead: weight of the children's evidence in a joint's score: each child's
             predicted position, put on its sphere around the particle, scored from it (0 in
-            the paper: a joint sees only the limb that ends at it).
+            the paper: a joint sees only the limb that ends at it). Off in both presets: the
+            ablation (docs/tracker.md) measured no gain for 17% more time.
         refine_layers: extra annealing-style layers per joint and frame: resample, jitter
             by ``sqrt(sigma) * refine_shrink^layer`` and score again (0 in the paper).
         refine_shrink: how much each layer shrinks the jitter.
@@ -88,7 +89,7 @@ class TrackerConfig:
     max_speed: float = 60.0
     depth_branch: bool = True
     estimate_on_sphere: bool = True
-    child_lookahead: float = 1.0
+    child_lookahead: float = 0.0
     refine_layers: int = 0
     refine_shrink: float = 0.5
     resample_threshold: float = 0.5
@@ -139,7 +140,6 @@ _PAPER = TrackerConfig(
     depth_branch=False,
     estimate_on_sphere=False,
     refine_layers=0,
-    child_lookahead=0.0,
 )
 _ROBUST = TrackerConfig(preset="robust")
 

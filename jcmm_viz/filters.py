@@ -277,7 +277,9 @@ class JCMMPF(_FilterBase):
             if self.t == 0:  # the start frame: the pose is given, nothing to weigh yet
                 weights, ok = np.full(len(ll), 1.0 / len(ll)), True
             else:
-                weights, ok = normalise_log_weights(np.log(self.weights[j]) + ll)
+                with np.errstate(divide="ignore"):  # a kept weight of 0 is log 0 = -inf
+                    prior = np.log(self.weights[j])
+                weights, ok = normalise_log_weights(prior + ll)
                 for layer in range(cfg.refine_layers if ok else 0):
                     # Annealing-style refinement: resample, jitter less, re-score.
                     idx = systematic_resample(weights, cfg.particles, rng=self.rng)
@@ -352,6 +354,10 @@ class SPF(_FilterBase):
     that combination's own parent particle. The combination weights give the estimate (Eqn 7
     over combinations), and N combinations are resampled every frame to carry on.
 
+    Unlike JCMMPF, all joints are predicted before any is estimated, so Eqn 12 uses the
+    parent's speed of the previous frame; ``child_lookahead`` and ``refine_layers`` are
+    JCMMPF's only (the combinations already score every child from its own parent).
+
     In the events, a joint's ``particles``/``rects`` show its N particles pushed onto the
     sphere around the parent's estimate, and ``weights`` are the marginal weights (summed
     over the other joints' particles); the combination weights are in ``combinations``.
@@ -398,7 +404,6 @@ class SPF(_FilterBase):
         mus: dict[int, np.ndarray] = {}
         per_joint_ll: dict[int, np.ndarray] = {}
         per_joint_visible: dict[int, np.ndarray] = {}
-        new_velocity = np.zeros_like(self.estimate)
         for j in self.tracked:
             p = sk.parents[j]
             parent_speed = self.velocity[p] if p >= 0 else np.zeros(3)
@@ -458,7 +463,6 @@ class SPF(_FilterBase):
                     j, combo_pos[j], weights, centre, radius, np.asarray(combo_centres[j])
                 )
             estimate[j] = est
-            new_velocity[j] = est - self.estimate[j]
         if not np.all(np.isfinite(estimate)):
             raise TrackingError(f"the estimate became non-finite at frame {frame}")
         ess = effective_sample_size(weights)

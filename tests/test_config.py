@@ -14,7 +14,6 @@ EXPECTED_SWITCHES = {
     "colour_space",
     "score",
     "likelihood_lambda",
-    "child_lookahead",
     "speed_model",
     "depth_branch",
     "estimate_on_sphere",

@@ -74,6 +74,18 @@ def _switch(ctx, param, value):
     return None if value is None else value == "on"
 
 
+def _bin_pair(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        hue, sat = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"{value!r} is not HUExSAT, e.g. 12x4") from None
+    if hue < 1 or sat < 1:
+        raise click.BadParameter("both bin counts must be at least 1")
+    return (hue, sat)
+
+
 # (option name, config field, click kwargs): one per tuning knob.
 _KNOBS = [
     (
@@ -189,6 +201,31 @@ _KNOBS = [
         "--resample-threshold",
         "resample_threshold",
         dict(type=float, callback=_fraction, help="Resample when ESS < this * N."),
+    ),
+    (
+        "--rgb-bins",
+        "rgb_bins",
+        dict(type=int, callback=_positive_int, help="Bins per channel with --colour-space rgb."),
+    ),
+    (
+        "--hs-bins",
+        "hs_bins",
+        dict(callback=_bin_pair, metavar="HxS", help="Hue x saturation bins with hsv, e.g. 12x4."),
+    ),
+    (
+        "--v-bins",
+        "v_bins",
+        dict(type=int, callback=_non_negative, help="Brightness bins for grey pixels with hsv."),
+    ),
+    (
+        "--refine-shrink",
+        "refine_shrink",
+        dict(type=float, callback=_positive, help="Jitter shrink per refinement layer (0, 1]."),
+    ),
+    (
+        "--max-combinations",
+        "max_combinations",
+        dict(type=int, callback=_positive_int, help="SPF refuses more N^K combinations than this."),
     ),
     (
         "--track-root",
