@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import threading
 from dataclasses import dataclass
 
 import cv2
@@ -36,6 +38,10 @@ __all__ = [
     "bhattacharyya",
     "HAVE_NUMBA",
 ]
+
+# numba's OpenMP threads wait for work by sleeping, not spinning (the default spin keeps a
+# core busy between the tracker's kernel calls); a value the user set is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 try:  # pragma: no cover - exercised when numba is installed (it is a core dependency)
     import numba
@@ -335,110 +341,180 @@ if HAVE_NUMBA:
         return np.int64(min(max(value, 0.0), top))
 
     @numba.njit(cache=True, nogil=True)
-    def _rect_histograms_numba(
-        cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out
+    def _one_rectangle(
+        i,
+        cache,
+        generation,
+        bgr,
+        mode,
+        rgb_lut,
+        hsv_lut,
+        sdiv,
+        hdiv,
+        a,
+        d,
+        n,
+        length,
+        h,
+        out,
+        weights,
     ):  # pragma: no cover
-        """Per rectangle, the rows of its bounding box (that of :func:`_row_spans`); per row,
-        only the columns between the bounds where ``0 <= s <= L`` and ``|q| <= h`` can hold
-        (widened by a pixel), each still decided by the per-pixel test: the same pixels,
-        visited in the same order (row by row, left to right), as a scan of the whole box.
+        """Rectangle ``i`` into ``out[i]``: the rows of its bounding box (that of
+        :func:`_row_spans`); per row, only the columns between the bounds where ``0 <= s <= L``
+        and ``|q| <= h`` can hold (widened by a pixel), each still decided by the per-pixel
+        test: the same pixels, visited in the same order (row by row, left to right), as a
+        scan of the whole box, so the same sums. ``weights``: scratch, the image's width.
 
         ``generation`` 0: ``cache`` is the bin image. Else ``cache`` holds ``generation << 32
         | bin`` for the pixels binned this frame; any other entry is binned from ``bgr`` on
-        first touch and stamped."""
-        m = a.shape[0]
+        first touch and stamped (two threads binning one pixel write the same entry)."""
         height, width = cache.shape
         tol = _SPAN_SLACK
         stamp = generation << 32
-        weights = np.empty(width + 3)
-        for i in range(m):
-            ax, ay = a[i, 0], a[i, 1]
-            dx, dy = d[i, 0], d[i, 1]
-            nx, ny = n[i, 0], n[i, 1]
-            L = length[i]
-            # The bounding box of the corners with a 1 px margin, as _row_spans computes it.
-            bx, by = ax + dx * L, ay + dy * L
-            cx = (ax + nx * h, bx + nx * h, bx - nx * h, ax - nx * h)
-            cy = (ay + ny * h, by + ny * h, by - ny * h, ay - ny * h)
-            y0 = _clip_index(math.floor(min(cy)) - 1, height - 1)
-            y1 = _clip_index(math.ceil(max(cy)) + 1, height - 1)
-            x0 = _clip_index(math.floor(min(cx)) - 1, width - 1)
-            x1 = _clip_index(math.ceil(max(cx)) + 1, width - 1)
-            left = x0 - 1.0
-            right = x1 + 1.0
-            # The bounds only need to hold the members (the test decides): reciprocals do.
-            inv_dx = 1.0 / dx if dx != 0.0 else 0.0
-            inv_nx = 1.0 / nx if nx != 0.0 else 0.0
-            for py in range(y0, y1 + 1):
-                ry = py - ay
-                lo, hi = left, right
-                sy = ry * dy  # s = rx dx + sy in [0, L]
-                if dx != 0.0:
-                    t1 = ax + (-tol - sy) * inv_dx
-                    t2 = ax + (L + tol - sy) * inv_dx
-                    lo = max(lo, min(t1, t2))
-                    hi = min(hi, max(t1, t2))
-                elif sy < -tol or sy > L + tol:
+        ax, ay = a[i, 0], a[i, 1]
+        dx, dy = d[i, 0], d[i, 1]
+        nx, ny = n[i, 0], n[i, 1]
+        L = length[i]
+        # The bounding box of the corners with a 1 px margin, as _row_spans computes it.
+        bx, by = ax + dx * L, ay + dy * L
+        cx = (ax + nx * h, bx + nx * h, bx - nx * h, ax - nx * h)
+        cy = (ay + ny * h, by + ny * h, by - ny * h, ay - ny * h)
+        y0 = _clip_index(math.floor(min(cy)) - 1, height - 1)
+        y1 = _clip_index(math.ceil(max(cy)) + 1, height - 1)
+        x0 = _clip_index(math.floor(min(cx)) - 1, width - 1)
+        x1 = _clip_index(math.ceil(max(cx)) + 1, width - 1)
+        left = x0 - 1.0
+        right = x1 + 1.0
+        # The bounds only need to hold the members (the test decides): reciprocals do.
+        inv_dx = 1.0 / dx if dx != 0.0 else 0.0
+        inv_nx = 1.0 / nx if nx != 0.0 else 0.0
+        for py in range(y0, y1 + 1):
+            ry = py - ay
+            lo, hi = left, right
+            sy = ry * dy  # s = rx dx + sy in [0, L]
+            if dx != 0.0:
+                t1 = ax + (-tol - sy) * inv_dx
+                t2 = ax + (L + tol - sy) * inv_dx
+                lo = max(lo, min(t1, t2))
+                hi = min(hi, max(t1, t2))
+            elif sy < -tol or sy > L + tol:
+                continue
+            qy = ry * ny  # q = rx nx + qy in [-h, h]
+            if nx != 0.0:
+                t1 = ax + (-h - tol - qy) * inv_nx
+                t2 = ax + (h + tol - qy) * inv_nx
+                lo = max(lo, min(t1, t2))
+                hi = min(hi, max(t1, t2))
+            elif qy < -h - tol or qy > h + tol:
+                continue
+            if not lo <= hi:
+                continue
+            c0 = max(x0, int(math.floor(lo)) - 1)
+            c1 = min(x1, int(math.ceil(hi)) + 1)
+            # First the row's weights, -1 off the rectangle (a branch-free loop), then
+            # the additions in pixel order.
+            count = c1 - c0 + 1
+            for j in range(count):
+                rx = (c0 + j) - ax
+                s = rx * dx + ry * dy
+                q = rx * nx + ry * ny
+                uq = q / h
+                inside = not (s < 0.0 or s > L or abs(q) > h)  # the old test, NaN alike
+                weights[j] = (1.0 - uq * uq) if inside else -1.0
+            for j in range(count):
+                w = weights[j]
+                if w < 0.0:
                     continue
-                qy = ry * ny  # q = rx nx + qy in [-h, h]
-                if nx != 0.0:
-                    t1 = ax + (-h - tol - qy) * inv_nx
-                    t2 = ax + (h + tol - qy) * inv_nx
-                    lo = max(lo, min(t1, t2))
-                    hi = min(hi, max(t1, t2))
-                elif qy < -h - tol or qy > h + tol:
-                    continue
-                if not lo <= hi:
-                    continue
-                c0 = max(x0, int(math.floor(lo)) - 1)
-                c1 = min(x1, int(math.ceil(hi)) + 1)
-                # First the row's weights, -1 off the rectangle (a branch-free loop), then
-                # the additions in pixel order.
-                count = c1 - c0 + 1
-                for j in range(count):
-                    rx = (c0 + j) - ax
-                    s = rx * dx + ry * dy
-                    q = rx * nx + ry * ny
-                    uq = q / h
-                    inside = not (s < 0.0 or s > L or abs(q) > h)  # the old test, NaN alike
-                    weights[j] = (1.0 - uq * uq) if inside else -1.0
-                for j in range(count):
-                    w = weights[j]
-                    if w < 0.0:
-                        continue
-                    px = c0 + j
-                    entry = cache[py, px]
-                    if generation == 0:
-                        k = entry
-                    elif (entry >> 32) == generation:
-                        k = entry & 0xFFFFFFFF
-                    else:
-                        # The bin ColourBinner.__call__ gives the pixel, written out here (a
-                        # call per pixel costs more than the binning).
-                        cb = np.int64(bgr[py, px, 0])
-                        cg = np.int64(bgr[py, px, 1])
-                        cr = np.int64(bgr[py, px, 2])
-                        if mode == 0:
-                            k = np.int64(rgb_lut[0, cb] + rgb_lut[1, cg] + rgb_lut[2, cr])
-                        else:  # OpenCV's RGB2HSV_b (hue 0..179), integer for integer
-                            v = max(cb, cg, cr)
-                            diff = v - min(cb, cg, cr)
-                            sat = (diff * sdiv[v] + 2048) >> 12
-                            if v == cr:
-                                hue = cg - cb
-                            elif v == cg:
-                                hue = cb - cr + 2 * diff
-                            else:
-                                hue = cr - cg + 4 * diff
-                            hue = (hue * hdiv[diff] + 2048) >> 12
-                            if hue < 0:
-                                hue += 180
-                            k = np.int64(hsv_lut[hue, sat, v >> 2])
-                        cache[py, px] = stamp | k
-                    out[i, k] += w
+                px = c0 + j
+                entry = cache[py, px]
+                if generation == 0:
+                    k = entry
+                elif (entry >> 32) == generation:
+                    k = entry & 0xFFFFFFFF
+                else:
+                    # The bin ColourBinner.__call__ gives the pixel, written out here (a
+                    # call per pixel costs more than the binning).
+                    cb = np.int64(bgr[py, px, 0])
+                    cg = np.int64(bgr[py, px, 1])
+                    cr = np.int64(bgr[py, px, 2])
+                    if mode == 0:
+                        k = np.int64(rgb_lut[0, cb] + rgb_lut[1, cg] + rgb_lut[2, cr])
+                    else:  # OpenCV's RGB2HSV_b (hue 0..179), integer for integer
+                        v = max(cb, cg, cr)
+                        diff = v - min(cb, cg, cr)
+                        sat = (diff * sdiv[v] + 2048) >> 12
+                        if v == cr:
+                            hue = cg - cb
+                        elif v == cg:
+                            hue = cb - cr + 2 * diff
+                        else:
+                            hue = cr - cg + 4 * diff
+                        hue = (hue * hdiv[diff] + 2048) >> 12
+                        if hue < 0:
+                            hue += 180
+                        k = np.int64(hsv_lut[hue, sat, v >> 2])
+                    cache[py, px] = stamp | k
+                out[i, k] += w
+
+    @numba.njit(cache=True, nogil=True)
+    def _rect_histograms_numba(
+        cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out
+    ):  # pragma: no cover
+        """Every rectangle in turn (see :func:`_one_rectangle`)."""
+        weights = np.empty(cache.shape[1] + 3)
+        for i in range(a.shape[0]):
+            _one_rectangle(
+                i,
+                cache,
+                generation,
+                bgr,
+                mode,
+                rgb_lut,
+                hsv_lut,
+                sdiv,
+                hdiv,
+                a,
+                d,
+                n,
+                length,
+                h,
+                out,
+                weights,
+            )
+        return out
+
+    @numba.njit(cache=True, nogil=True, parallel=True)
+    def _rect_histograms_parallel(
+        cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out
+    ):  # pragma: no cover
+        """The rectangles shared among threads, each rectangle's sums by one thread in the
+        same order as :func:`_rect_histograms_numba`: the same histograms, bit for bit."""
+        for i in numba.prange(a.shape[0]):
+            weights = np.empty(cache.shape[1] + 3)
+            _one_rectangle(
+                i,
+                cache,
+                generation,
+                bgr,
+                mode,
+                rgb_lut,
+                hsv_lut,
+                sdiv,
+                hdiv,
+                a,
+                d,
+                n,
+                length,
+                h,
+                out,
+                weights,
+            )
         return out
 
 
+#: Fewer rectangles than this are not worth waking numba's threads for.
+PARALLEL_MIN_RECTANGLES = 32
+_PARALLEL_LOCK = threading.Lock()
 _NO_BGR = np.zeros((1, 1, 3), np.uint8)
 _PLAIN_TABLES = (0, np.zeros((3, 1), np.int32), np.zeros((1, 1, 1), np.int32), *_HSV_DIV)
 
@@ -486,9 +562,17 @@ def rect_histograms(
         cache = bins.astype(np.int64)
         mode, rgb_lut, hsv_lut, sdiv, hdiv = _PLAIN_TABLES
         bgr, generation = _NO_BGR, 0
-    return _rect_histograms_numba(
-        cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out
-    )
+    args = (cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out)
+    # Many rectangles: shared among numba's threads (the same sums, bit for bit). One caller
+    # at a time (numba's workqueue threading layer is not re-entrant); another caller
+    # meanwhile runs the serial kernel.
+    if a.shape[0] >= PARALLEL_MIN_RECTANGLES and numba.get_num_threads() > 1:
+        if _PARALLEL_LOCK.acquire(blocking=False):
+            try:
+                return _rect_histograms_parallel(*args)
+            finally:
+                _PARALLEL_LOCK.release()
+    return _rect_histograms_numba(*args)
 
 
 def bhattacharyya(hist: np.ndarray, ref: np.ndarray) -> np.ndarray:

@@ -175,10 +175,9 @@ def _random_scene(rng, m: int, width: int = 640, height: int = 480):
     a = rng.uniform(-60, [width + 60, height + 60], (m, 2))
     angle = rng.uniform(0, 2 * np.pi, m)
     # Exactly and nearly axis-aligned directions, where the row spans degenerate.
-    angle[: m // 8] = rng.integers(0, 4, m // 8) * (np.pi / 2)
-    angle[m // 8 : m // 4] = rng.integers(0, 4, m // 8) * (np.pi / 2) + rng.choice(
-        [1e-17, -1e-12, 3e-9], m // 8
-    )
+    e = m // 8
+    angle[:e] = rng.integers(0, 4, e) * (np.pi / 2)
+    angle[e : 2 * e] = rng.integers(0, 4, e) * (np.pi / 2) + rng.choice([1e-17, -1e-12, 3e-9], e)
     length = rng.uniform(0, 180, m)
     b = a + length[:, None] * np.stack([np.cos(angle), np.sin(angle)], 1)
     b[:5] = a[:5] + rng.uniform(-0.6, 0.6, (5, 2))  # shorter than MIN_RECT_LENGTH
@@ -230,6 +229,24 @@ def test_frames_sharing_the_binners_buffer_keep_their_own_bins() -> None:
         np.testing.assert_array_equal(rect_histograms(new, binner.n_bins, a, b, 10.0), want[1])
         np.testing.assert_array_equal(rect_histograms(old, binner.n_bins, a, b, 10.0), want[0])
     assert not (old.known() & new.known()).any()
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
+def test_parallel_kernel_equals_the_serial_one() -> None:
+    rng = np.random.default_rng(5)
+    binner = ColourBinner("hsv")
+    bgr, a, b = _random_scene(rng, 500)
+    d, n, length = likelihood._frame(a, b)
+    tables = binner._kernel_tables()
+    outs = []
+    for kernel in (likelihood._rect_histograms_numba, likelihood._rect_histograms_parallel):
+        frame = binner.frame(bgr)
+        out = np.zeros((len(a), binner.n_bins))
+        outs.append(
+            kernel(frame.cache, frame.generation, frame.bgr, *tables, a, d, n, length, 5.0, out)
+        )
+    np.testing.assert_array_equal(outs[0], outs[1])
+    assert (outs[0].sum(1) > 0).sum() > 250
 
 
 def test_frame_bins_follow_the_backend() -> None:
