@@ -15,7 +15,7 @@ numbers per configuration. Metrics exclude the start frame; "lost" is a 3D error
     python benchmarks/ablation.py                     # 5 clips x 150 frames, N=100, 2 jobs
     python benchmarks/ablation.py --frames 300 --particles 200 --jobs 2 --seed 1
     python benchmarks/ablation.py --clips frontal:0,fast:3 --add-one
-    python benchmarks/ablation.py --set child_lookahead=0     # around a modified robust
+    python benchmarks/ablation.py --set child_lookahead=1     # around a modified robust
 
 ``--add-one`` also runs ``paper`` with each switch alone turned to the robust value.
 ``--set FIELD=VALUE`` (repeatable) changes the ``robust`` baseline itself: the ``robust`` row
@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="Change the robust baseline (repeatable), e.g. child_lookahead=0.",
+        help="Change the robust baseline (repeatable), e.g. child_lookahead=1.",
     )
     parser.add_argument("--keep", type=Path, help="Render the clips here and keep them.")
     args = parser.parse_args(argv)
