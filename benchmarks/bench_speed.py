@@ -19,6 +19,10 @@ average is printed before and after: on a shared machine, read the cpu column.
     python benchmarks/bench_speed.py                      # both presets, 3 repeats
     python benchmarks/bench_speed.py --preset robust --particles 200 --repeats 5
     python benchmarks/bench_speed.py --clip recordings/sample.avi --spf-particles 50,200
+    python benchmarks/bench_speed.py --set child_lookahead=0     # a knob fixed for every run
+
+To compare with an older commit, run the same script against a worktree of it:
+``git worktree add /tmp/old <commit>; PYTHONPATH=/tmp/old python benchmarks/bench_speed.py``.
 """
 
 from __future__ import annotations
@@ -73,6 +77,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--spf-frames", type=int, default=20)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", type=Path, help="write the medians here")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a config field in every setting (e.g. child_lookahead=0)",
+    )
     args = parser.parse_args(argv)
 
     tmp = None
@@ -84,21 +95,30 @@ def main(argv: list[str] | None = None) -> int:
     clip = load_clip(args.clip)
     stop = min(args.frames, clip.frame_count)
     presets = ["paper", "robust"] if args.preset == "both" else [args.preset]
+    overrides = {}
+    for item in args.set:
+        name, _, value = item.partition("=")
+        overrides[name] = json.loads(value) if value not in ("", None) else None
+
+    def config(name, alg, n):
+        return preset(name, particles=n, algorithm=alg).replace(**overrides)
+
     settings = []
     for name in presets:
         settings += [(name, "jcmm", n, stop) for n in args.particles]
         settings += [(name, "spf", n, min(args.spf_frames, stop)) for n in args.spf_particles]
     print(
-        f"clip {args.clip} ({stop} frames), nproc {os.cpu_count()}, load {os.getloadavg()[0]:.2f}",
+        f"clip {args.clip} ({stop} frames), nproc {os.cpu_count()}, "
+        f"load {os.getloadavg()[0]:.2f}, overrides {overrides}",
         flush=True,
     )
     for name, alg, n, frames in settings:  # warm-up: numba cache load, first-touch allocations
-        run(clip, preset(name, particles=n, algorithm=alg), stop=min(3, frames))
+        run(clip, config(name, alg, n), stop=min(3, frames))
     samples: dict[tuple, list[dict]] = {s: [] for s in settings}
     for _ in range(args.repeats):
         for s in settings:
             name, alg, n, frames = s
-            samples[s].append(measure(clip, preset(name, particles=n, algorithm=alg), frames))
+            samples[s].append(measure(clip, config(name, alg, n), frames))
     print(f"load after {os.getloadavg()[0]:.2f}; medians over {args.repeats} repeats\n")
     header = (
         "| preset | algorithm | N | particles | frames | step ms | e2e ms | cpu ms | "

@@ -502,14 +502,12 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
     )
     if block.spf_frames:
         where = (
-            "fewer frames of each clip (see above)"
+            "fewer frames of each clip (`--spf-frames`, see above)"
             if block.pooled is not None
-            else f"frames {block.spf_frames} only"
+            else f"frames {block.spf_frames} only (`--spf-frames`)"
         )
         out.append("")
-        out.append(
-            f"SPF ran on {where} (`--spf-frames`); Table 3 compares JCMMPF over the same frames."
-        )
+        out.append(f"SPF ran on {where}; Table 3 compares JCMMPF over the same frames.")
     out.append("")
     # Table 1
     if _jcmm_ns(block):
@@ -605,6 +603,7 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
                             paper = None
                             if k == 2 and n in PAPER_TABLE3:
                                 paper = PAPER_TABLE3[n][alg][axis][s]
+                                paper = math.nan if paper is None else paper  # shown "(–)"
                             row.append(_cell(ours, paper, 2, 4))
                     rows.append(row)
             for label, attr, digits, scale in _EXTRA:
@@ -1089,12 +1088,13 @@ def save_plots(
         for idx, alg, grey in ((0, "JCMMPF", (0, 0, 0)), (1, "SPF", (120, 120, 120))):
             times = [PAPER_TABLE2[n][idx] for n in ns]
             series.append(Series(ns, times, f"{alg} paper (2009 PC)", grey, dashed=True))
-    # The growths K*N and N^K, drawn through our first JCMMPF and SPF points.
+    # The growths K*N and N^K, both drawn from our first JCMMPF point (or SPF's without it).
     all_ns = sorted({n for s in series for n in s.x})
     for alg, power, colour in (("jcmm", 1, (90, 160, 90)), ("spf", k, (200, 90, 90))):
-        if alg not in anchors or len(all_ns) < 2:
+        anchor = anchors.get("jcmm", anchors.get("spf"))
+        if anchor is None or len(all_ns) < 2:
             continue
-        n0, t0 = anchors[alg]
+        n0, t0 = anchor
         label = "~ K*N (slope 1)" if alg == "jcmm" else f"~ N^{k} (slope {k})"
         ys = [t0 * (n / n0) ** power for n in all_ns]
         series.append(Series(all_ns, ys, label, colour, dashed=True, marker=False, width=1))

@@ -373,7 +373,7 @@ def test_bench_spf_frames_limits_spf_and_table3_compares_the_same_frames(tiny, t
     result = CliRunner().invoke(cli, [*args, "--spf-frames", "6", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     text = (tmp_path / "robust" / "tables.md").read_text()
-    assert "SPF ran on frames 0..5 only" in text
+    assert "SPF ran on frames 0..5 only (`--spf-frames`)" in text
     doc = json.loads((tmp_path / "robust" / "results.json").read_text())
     settings = {s["algorithm"]: s for s in doc["clips"][0]["settings"]}
     assert settings["spf"]["frames"] == [0, 6] and settings["jcmm"]["frames"] == [0, 12]

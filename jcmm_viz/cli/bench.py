@@ -220,7 +220,10 @@ def bench(
             err=True,
         )
 
-    measurements = lib.run_tasks(tasks, jobs, progress)
+    try:
+        measurements = lib.run_tasks(tasks, jobs, progress)
+    except KeyboardInterrupt:
+        raise click.ClickException("interrupted: nothing written") from None
     settings = lib.collect(measurements, tracked)
     header = {
         "command": shlex.join(
