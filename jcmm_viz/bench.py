@@ -942,7 +942,7 @@ def _save_opencv(path: Path, panels: list[Panel], title: str) -> None:
     banner = np.full((34, _W, 3), 255, np.uint8)
     cv2.putText(banner, title, (10, 24), _FONT, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
     canvas = np.concatenate([banner, *images], axis=0)
-    if not cv2.imwrite(str(path), canvas):
+    if not cv2.imwrite(str(path), canvas, [cv2.IMWRITE_PNG_COMPRESSION, 9]):
         raise OSError(f"{path}: cannot write the PNG")
 
 
