@@ -75,6 +75,7 @@ repeat a fresh worker process; with --jobs > 1 the runs share the cores, so use
     "-n",
     default=DEFAULT_PARTICLES,
     show_default=True,
+    metavar="N,N,...",
     callback=_int_list,
     help="Particles per joint N, comma-separated (the paper: 50,100,150,200).",
 )
@@ -82,6 +83,7 @@ repeat a fresh worker process; with --jobs > 1 the runs share the cores, so use
     "--algorithms",
     default="jcmm,spf",
     show_default=True,
+    metavar="ALG,...",
     callback=_choice_list(("jcmm", "spf")),
     help="jcmm (joint chain, K*N particles) and/or spf (N^K combinations).",
 )
@@ -89,6 +91,7 @@ repeat a fresh worker process; with --jobs > 1 the runs share the cores, so use
     "--presets",
     default="paper,robust",
     show_default=True,
+    metavar="PRESET,...",
     callback=_choice_list(tuple(PRESETS)),
     help="Tracker presets; the tables are written per preset.",
 )
