@@ -120,10 +120,6 @@ class _FilterBase:
         self._cam_centre = model.camera.centre_world
 
     # -- helpers -----------------------------------------------------------------------
-    def _centre(self, joint: int, estimate: np.ndarray) -> np.ndarray:
-        p = self.model.skeleton.parents[joint]
-        return estimate[p] if p >= 0 else np.full(3, np.nan)
-
     def _predict(
         self, joint: int, particles: np.ndarray, parent_speed: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:

@@ -813,8 +813,3 @@ def _patch(centre: np.ndarray, arm_height: float) -> tuple[np.ndarray, np.ndarra
     """A square ``2 * arm_height`` wide around ``centre``, as a horizontal rectangle."""
     offset = np.array([arm_height, 0.0])
     return centre - offset, centre + offset
-
-
-def kernel_mass(length: float, height: float) -> float:
-    """Total kernel weight of a fully visible rectangle (continuous approximation)."""
-    return 2.0 / 3.0 * length * height

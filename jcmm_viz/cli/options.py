@@ -328,10 +328,6 @@ def frame_bounds(frame_range, frame_count: int) -> tuple[int, int]:
     return start, stop
 
 
-def config_summary(config: TrackerConfig) -> str:
-    return ", ".join(f"{k}={v}" for k, v in config.as_dict().items())
-
-
 class DeferredCtrlC:
     """Defer Ctrl-C to the next frame boundary: an observer that raises KeyboardInterrupt there.
 
