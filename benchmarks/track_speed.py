@@ -20,6 +20,13 @@ to give the ratio tracking / decode and the tracker's own share (tracking - deco
 SPF is slow (N^K rectangles per frame), so it runs on the first ``--frames`` frames only
 (default 100); the output says so.
 
+JCMMPF at N=200 also runs, in the same repeats, in two variants of the defaults, to show what
+each of the two choices behind its speed is worth: ``decode in line`` (``read_ahead=0``: the
+frame is decoded in the tracker's thread, not ahead of it in a background thread) and
+``shared kernel`` (its 200 rectangles shared among numba's threads,
+``PARALLEL_MIN_RECTANGLES = 32``, instead of scored in the tracker's thread while the other
+core decodes).
+
     python benchmarks/track_speed.py                       # robust, 3 repeats
     python benchmarks/track_speed.py --preset paper --repeats 5 --frames 200
 """
@@ -37,6 +44,8 @@ from pathlib import Path
 JCMM_N = (50, 100, 150, 200)
 SPF_N = (50, 100)
 #: The paper's Table 2 (ms per frame, dual-core 1.8 GHz, Visual Studio .NET 2003).
+#: JCMMPF N=200 variants run beside the defaults (see the docstring).
+VARIANTS = ("decode in line", "shared kernel")
 PAPER_MS = {("jcmm", 50): 878, ("jcmm", 100): 1882, ("jcmm", 150): 2066, ("jcmm", 200): 3029,
             ("spf", 50): 2830, ("spf", 100): 5253}  # fmt: skip
 
@@ -70,8 +79,10 @@ def main(argv: list[str] | None = None) -> int:
 
     import numpy as np
 
+    from jcmm_viz import likelihood
     from jcmm_viz.clip import load_clip
     from jcmm_viz.config import preset
+    from jcmm_viz.filters import READ_AHEAD
     from jcmm_viz.pipeline import run
     from jcmm_viz.synth import write_clip
 
@@ -82,10 +93,13 @@ def main(argv: list[str] | None = None) -> int:
         t_render = time.perf_counter() - t0
         clip = load_clip(video)
         spf_stop = min(args.frames, clip.frame_count)
-        configs = [("jcmm", n, clip.frame_count) for n in JCMM_N] + [
-            ("spf", n, spf_stop) for n in SPF_N
-        ]
+        configs = (
+            [("jcmm", n, clip.frame_count, "") for n in JCMM_N]
+            + [("jcmm", 200, clip.frame_count, v) for v in VARIANTS]
+            + [("spf", n, spf_stop, "") for n in SPF_N]
+        )
         sk = clip.skeleton
+        shared = likelihood.PARALLEL_MIN_RECTANGLES
         for algorithm in ("jcmm", "spf"):  # warm up: numba's disk cache, lookup tables
             run(clip, preset(args.preset, algorithm=algorithm, particles=10), stop=5)
         k = sum(
@@ -105,10 +119,12 @@ def main(argv: list[str] | None = None) -> int:
             for stop in decode:
                 decode[stop].append(decode_ms(clip, stop))
             for c in configs:
-                algorithm, n, stop = c
+                algorithm, n, stop, variant = c
                 config = preset(args.preset, algorithm=algorithm, particles=n, seed=args.seed)
+                likelihood.PARALLEL_MIN_RECTANGLES = 32 if variant == "shared kernel" else shared
+                read_ahead = 0 if variant == "decode in line" else READ_AHEAD
                 cpu0 = time.process_time()
-                result = run(clip, config, stop=stop)
+                result = run(clip, config, stop=stop, read_ahead=read_ahead)
                 cpu[c].append(1000.0 * (time.process_time() - cpu0) / result.frames)
                 ms = result.ms_per_frame
                 end_to_end[c].append(ms["total"])
@@ -144,14 +160,14 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     lines = []
     for c in configs:
-        algorithm, n, stop = c
+        algorithm, n, stop, variant = c
         particles = f"K*N = {k * n}" if algorithm == "jcmm" else f"N^K = {n**k}"
         e2e = statistics.median(end_to_end[c])
         trk = statistics.median(tracking[c])
         d = dec[stop]
         w = statistics.median(wrist[c])
         cp = statistics.median(cpu[c])
-        name = "JCMMPF" if algorithm == "jcmm" else "SPF"
+        name = ("JCMMPF" if algorithm == "jcmm" else "SPF") + (f" ({variant})" if variant else "")
         print(
             f"| {name} | {n} | {particles} | {stop} | {e2e:.1f} | {trk:.1f} | {trk / d:.1f}x "
             f"| {trk - d:.1f} | {cp:.1f} | {w:.0f} | {PAPER_MS[(algorithm, n)]} |"

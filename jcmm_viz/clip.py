@@ -16,7 +16,9 @@ import json
 import math
 import operator
 import os
+import queue
 import re
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -619,12 +621,20 @@ class Clip:
             return None
         return points.copy()
 
-    def frames(self, start: int = 0, stop: int | None = None) -> Iterator[tuple[int, np.ndarray]]:
+    def frames(
+        self, start: int = 0, stop: int | None = None, *, read_ahead: int = 0
+    ) -> Iterator[tuple[int, np.ndarray]]:
         """Decode frames ``start`` to ``stop - 1`` in order: ``(index, BGR uint8 (H, W, 3))``.
 
         Frames before ``start`` are grabbed (not decoded to BGR) to get there. Raises
         ClipError naming the video when a frame cannot be decoded or its size is not
         ``camera.image_size``.
+
+        ``read_ahead > 0`` decodes in a background thread, up to that many frames ahead of
+        the caller (OpenCV releases the GIL while it decodes, so decoding overlaps the
+        caller's work on a second core). The frames, their order and the errors are the
+        same, an error being raised when the caller reaches the frame that failed; closing
+        the iterator stops the thread.
         """
         start = operator.index(start)
         stop = self.frame_count if stop is None else operator.index(stop)
@@ -632,7 +642,11 @@ class Clip:
             raise ValueError(
                 f"frames {start}:{stop} is not a range within the video's {self.frame_count} frames"
             )
-        return self._frames(start, stop)
+        read_ahead = operator.index(read_ahead)
+        if read_ahead < 0:
+            raise ValueError(f"read_ahead must be >= 0, got {read_ahead}")
+        frames = self._frames(start, stop)
+        return _read_ahead(frames, read_ahead) if read_ahead else frames
 
     def _frames(self, start: int, stop: int) -> Iterator[tuple[int, np.ndarray]]:
         if start == stop:
@@ -663,6 +677,52 @@ class Clip:
     def sha256(self) -> dict[str, str]:
         """SHA-256 hex digests of the video and the sidecar, read in 1 MiB blocks."""
         return {"video": _sha256(self.video_path), "sidecar": _sha256(self.sidecar_path)}
+
+
+_END = object()
+
+
+def _read_ahead(items: Iterator, depth: int) -> Iterator:
+    """Yield what ``items`` yields, produced by a daemon thread at most ``depth`` ahead.
+
+    An exception of the producer is re-raised here in its place in the sequence. When the
+    consumer stops early (close, an error, Ctrl-C), the producer stops after the item it is
+    on and closes ``items`` in its own thread (releasing the video).
+    """
+    slots: queue.Queue = queue.Queue(maxsize=depth)
+    stopping = threading.Event()
+
+    def produce() -> None:
+        try:
+            for item in items:
+                slots.put((item, None))
+                if stopping.is_set():
+                    break
+            else:
+                slots.put((_END, None))
+        except BaseException as exc:  # handed to the consumer, raised there
+            slots.put((None, exc))
+        finally:
+            items.close()
+
+    worker = threading.Thread(target=produce, name="jcmm-viz-read-ahead", daemon=True)
+    worker.start()
+    try:
+        while True:
+            item, exc = slots.get()
+            if exc is not None:
+                raise exc
+            if item is _END:
+                return
+            yield item
+    finally:
+        stopping.set()
+        while worker.is_alive():  # unblock a producer waiting on a full queue
+            try:
+                slots.get(timeout=0.05)
+            except queue.Empty:
+                pass
+        worker.join()
 
 
 def _sha256(path: Path) -> str:

@@ -560,16 +560,27 @@ def make_filter(model: ArmModel, config: TrackerConfig) -> JCMMPF | SPF:
     return (SPF if config.algorithm == "spf" else JCMMPF)(model, config)
 
 
+#: Frames :func:`track` decodes ahead of the tracker, in a background thread.
+READ_AHEAD = 4
+
+
 def track(
-    clip, config: TrackerConfig, *, start: int = 0, stop: int | None = None
+    clip,
+    config: TrackerConfig,
+    *,
+    start: int = 0,
+    stop: int | None = None,
+    read_ahead: int = READ_AHEAD,
 ) -> Iterator[tuple[FrameEvent, np.ndarray]]:
     """Track ``clip`` (a :class:`jcmm_viz.clip.Clip`) over frames ``[start, stop)``.
 
     Yields ``(event, image)`` per frame, the image being the decoded BGR frame. The appearance
     and bone lengths come from frame 0; the track starts from the ground truth at ``start``.
+    The video is decoded ``read_ahead`` frames ahead in a background thread (0: in line);
+    the results are the same either way.
     """
     stop = clip.frame_count if stop is None else stop
-    frames = clip.frames(start, stop)
+    frames = clip.frames(start, stop, read_ahead=read_ahead)
     reference = clip.ground_truth_at(0)
     if start == 0:
         first = next(frames, None)

@@ -512,8 +512,12 @@ if HAVE_NUMBA:
         return out
 
 
-#: Fewer rectangles than this are not worth waking numba's threads for.
-PARALLEL_MIN_RECTANGLES = 32
+#: Fewer rectangles than this are scored in the calling thread. A JCMMPF joint (N <= 1000)
+#: is then scored serially, leaving the second core to the thread that decodes the next
+#: frame (``track``'s read-ahead) and to the recording's encoder: end to end at N=200 that
+#: measured faster than sharing its 200 rectangles (benchmarks/track_speed.py,
+#: docs/benchmarks.md). SPF's thousands of combinations are still shared.
+PARALLEL_MIN_RECTANGLES = 1024
 _PARALLEL_LOCK = threading.Lock()
 _NO_BGR = np.zeros((1, 1, 3), np.uint8)
 _PLAIN_TABLES = (0, np.zeros((3, 1), np.int32), np.zeros((1, 1, 1), np.int32), *_HSV_DIV)

@@ -16,7 +16,7 @@ import numpy as np
 
 from jcmm_viz.config import TrackerConfig
 from jcmm_viz.events import FrameEvent
-from jcmm_viz.filters import track
+from jcmm_viz.filters import READ_AHEAD, track
 from jcmm_viz.metrics import MetricsCollector
 
 __all__ = ["RunResult", "run", "Observer"]
@@ -72,18 +72,20 @@ def run(
     stop: int | None = None,
     observers: Iterable[Observer] = (),
     catch: tuple[type[BaseException], ...] = (),
+    read_ahead: int = READ_AHEAD,
 ) -> RunResult:
     """Track ``clip`` over ``[start, stop)``, feeding every observer.
 
     ``tracking_ms`` times the tracker's step and the frame decode; the observers' time is
     only in ``total_s``. Exceptions listed in ``catch`` (e.g. ``KeyboardInterrupt``) end the
     run early and are stored in ``interrupted``; others propagate after the observers saw
-    every completed frame.
+    every completed frame. ``read_ahead`` frames are decoded ahead in a background thread
+    (see :func:`jcmm_viz.filters.track`).
     """
     observers = list(observers)
     result = RunResult(config, MetricsCollector(clip.skeleton.joints))
     t0 = time.perf_counter()
-    stream = track(clip, config, start=start, stop=stop)
+    stream = track(clip, config, start=start, stop=stop, read_ahead=read_ahead)
     try:
         while True:
             tick = time.perf_counter()

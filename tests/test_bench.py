@@ -149,6 +149,14 @@ def test_runs_are_bit_identical_to_the_pinned_runs(pin_clip, name: str, backend:
     assert _fingerprint(events) == expected
 
 
+@pytest.mark.parametrize("name", ["jcmm-robust", "spf-paper"])
+def test_decoding_in_line_or_ahead_gives_the_pinned_run(pin_clip, name: str) -> None:
+    config = pinned_config(name)
+    for read_ahead in (0, 1):
+        events = [e for e, _ in filters.track(pin_clip, config, read_ahead=read_ahead)]
+        assert _fingerprint(events) == PINNED[name][2]
+
+
 # ----------------------------------------------------------------------------- fast kernels
 
 

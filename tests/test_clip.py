@@ -6,6 +6,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import threading
 from pathlib import Path
 
 import cv2
@@ -235,6 +236,47 @@ def test_frames_past_the_end_of_the_video(make_clip):
     with pytest.raises(ClipError) as info:
         list(clip.frames())
     _assert_one_line(info.value, clip.video_path, "frame 3 cannot be decoded")
+
+
+def _read_ahead_threads() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t.name == "jcmm-viz-read-ahead"]
+
+
+@pytest.mark.parametrize("depth", [1, 3, 10])
+def test_read_ahead_yields_the_same_frames(make_clip, depth):
+    clip = load_clip(make_clip(frames=6).video)
+    inline = list(clip.frames(1, 6))
+    ahead = list(clip.frames(1, 6, read_ahead=depth))
+    assert [i for i, _ in ahead] == [1, 2, 3, 4, 5]
+    for (_, want), (_, got) in zip(inline, ahead, strict=True):
+        np.testing.assert_array_equal(got, want)
+    # Every frame is its own array: a queued frame is not overwritten by the next decode.
+    assert len({id(image) for _, image in ahead}) == 5
+    assert not _read_ahead_threads()
+    assert list(clip.frames(2, 2, read_ahead=2)) == []
+    with pytest.raises(ValueError, match="read_ahead must be >= 0"):
+        clip.frames(read_ahead=-1)
+
+
+def test_read_ahead_raises_the_error_at_the_frame_that_failed(make_clip):
+    files = make_clip(frames=5)
+    clip = load_clip(files.video)
+    _corrupt_frame(files.video, 2)
+    frames = clip.frames(read_ahead=4)
+    assert [next(frames)[0], next(frames)[0]] == [0, 1]
+    with pytest.raises(ClipError) as info:
+        next(frames)
+    _assert_one_line(info.value, files.video, "frame 2 cannot be decoded")
+    assert not _read_ahead_threads()
+
+
+def test_read_ahead_stops_when_the_caller_stops(make_clip):
+    clip = load_clip(make_clip(frames=8).video)
+    frames = clip.frames(read_ahead=1)
+    assert next(frames)[0] == 0
+    assert len(_read_ahead_threads()) == 1
+    frames.close()  # the producer may be blocked on the full queue: it must still finish
+    assert not _read_ahead_threads()
 
 
 def test_frame_size_checked_on_every_frame(make_clip):
