@@ -104,13 +104,17 @@ class Camera:
 
     def distort(self, xy: np.ndarray) -> np.ndarray:
         """Normalised ``(..., 2)`` coordinates -> distorted normalised coordinates."""
+        out = np.empty(np.shape(xy))
+        self._distort_into(xy[..., 0], xy[..., 1], out)
+        return out
+
+    def _distort_into(self, x: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+        """Distorted ``x``, ``y`` written to ``out[..., 0]``, ``out[..., 1]``."""
         k1, k2, p1, p2, k3 = self.dist
-        x, y = xy[..., 0], xy[..., 1]
         r2 = x * x + y * y
         radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        return np.stack([xd, yd], axis=-1)
+        np.add(x * radial + 2.0 * p1 * x * y, p2 * (r2 + 2.0 * x * x), out=out[..., 0])
+        np.add(y * radial + p1 * (r2 + 2.0 * y * y), 2.0 * p2 * x * y, out=out[..., 1])
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Project ``(..., 3)`` world points to ``(..., 2)`` pixels, distortion included.
@@ -122,13 +126,15 @@ class Camera:
         depth = cam[..., 2]
         in_front = depth >= MIN_DEPTH_MM
         safe_depth = np.where(in_front, depth, 1.0)
-        xy = cam[..., :2] / safe_depth[..., None]
-        xy = self.distort(xy)
+        xy = np.empty(cam.shape[:-1] + (2,))
+        self._distort_into(cam[..., 0] / safe_depth, cam[..., 1] / safe_depth, xy)
         K = self.K
-        u = K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2]
-        v = K[1, 1] * xy[..., 1] + K[1, 2]
-        uv = np.stack([u, v], axis=-1)
-        uv[~in_front] = np.nan
+        x, y = xy[..., 0], xy[..., 1]
+        uv = np.empty_like(xy)
+        np.add(K[0, 0] * x + K[0, 1] * y, K[0, 2], out=uv[..., 0])
+        np.add(K[1, 1] * y, K[1, 2], out=uv[..., 1])
+        if not in_front.all():
+            uv[~in_front] = np.nan
         return uv, in_front
 
     def in_image(self, uv: np.ndarray, margin: float = 0.0) -> np.ndarray:

@@ -35,6 +35,7 @@ _EMPTY3 = np.zeros((0, 3))
 BRANCH_TIE = 0.25
 _EMPTY2 = np.zeros((0, 2))
 _EMPTY = np.zeros(0)
+_NAN2 = np.full(2, np.nan)
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,8 +119,17 @@ class _FilterBase:
         self._std = float(np.sqrt(config.sigma))
         self._root_std = float(np.sqrt(config.root_sigma))
         self._cam_centre = model.camera.centre_world
+        # A joint that is not tracked stays at its start position: project it once.
+        self._held_px = {
+            j: model.camera.project(model.start_pose[j])[0]
+            for j in range(len(sk.joints))
+            if j not in self.tracked
+        }
 
     # -- helpers -----------------------------------------------------------------------
+    def _held_step(self, j: int) -> JointStep:
+        return _held_step(j, self.model.skeleton, self.model.start_pose[j], self._held_px[j])
+
     def _predict(
         self, joint: int, particles: np.ndarray, parent_speed: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -209,15 +219,15 @@ class JCMMPF(_FilterBase):
         self.particles = {j: np.repeat(model.start_pose[j][None], n, axis=0) for j in self.tracked}
         self.weights = {j: np.full(n, 1.0 / n) for j in self.tracked}
 
-    def _score(self, bins: np.ndarray, j: int, points: np.ndarray, centre: np.ndarray):
-        """Project ``points`` of joint j and score their rectangles from the parent's
-        estimate ``centre`` (a patch for a root): ``(uv, visible, log_lik, rects)``."""
+    def _score(self, bins: np.ndarray, j: int, points: np.ndarray, centre_uv: np.ndarray):
+        """Project ``points`` of joint j and score their rectangles from ``centre_uv``, the
+        pixel of the parent's estimate (NaN behind the camera; a patch for a root):
+        ``(uv, visible, log_lik, rects)``."""
         cam, cfg, model = self.model.camera, self.config, self.model
         uv, in_front = cam.project(points)
         visible = self._visible(uv, in_front)
         if model.skeleton.parents[j] >= 0:
-            centre_uv, centre_front = cam.project(centre)
-            visible &= bool(centre_front) and bool(cam.in_image(centre_uv))
+            visible &= bool(cam.in_image(centre_uv))
             ll = model.appearance.log_likelihood(bins, j, centre_uv, uv, visible)
             rects = rect_corners(np.broadcast_to(centre_uv, uv.shape), uv, cfg.arm_height)
         else:
@@ -262,14 +272,16 @@ class JCMMPF(_FilterBase):
         for j in sk.order:
             p = sk.parents[j]
             if j not in self.tracked:  # a root held at its start position (Eqn 13)
-                steps[j] = _held_step(j, sk, estimate[j], cam)
+                steps[j] = self._held_step(j)
                 continue
             parent_speed = new_velocity[p] if p >= 0 else np.zeros(3)
             predicted, mu = self._predict(j, self.particles[j], parent_speed)
             centre = estimate[p] if p >= 0 else np.full(3, np.nan)
+            # The parent's pixel: its step projected the same estimate.
+            centre_uv = steps[p].estimate_px if p >= 0 else _NAN2
             radius = float(model.bone_lengths[j]) if p >= 0 else np.nan
             pushed = sphere_push(predicted, centre, radius, rng=self.rng) if p >= 0 else predicted
-            uv, visible, ll, rects = self._score(bins, j, pushed, centre)
+            uv, visible, ll, rects = self._score(bins, j, pushed, centre_uv)
             if self.t == 0:  # the start frame: the pose is given, nothing to weigh yet
                 weights, ok = np.full(len(ll), 1.0 / len(ll)), True
             else:
@@ -284,7 +296,7 @@ class JCMMPF(_FilterBase):
                     pushed = (
                         sphere_push(jittered, centre, radius, rng=self.rng) if p >= 0 else jittered
                     )
-                    uv, visible, ll, rects = self._score(bins, j, pushed, centre)
+                    uv, visible, ll, rects = self._score(bins, j, pushed, centre_uv)
                     weights, ok = normalise_log_weights(ll)
                     if not ok:
                         weights, ok = np.full(len(ll), 1.0 / len(ll)), True
@@ -467,7 +479,7 @@ class SPF(_FilterBase):
         for j in sk.order:
             p = sk.parents[j]
             if j not in self.tracked:
-                steps[j] = _held_step(j, sk, estimate[j], cam)
+                steps[j] = self._held_step(j)
                 continue
             a = self.axis[j]
             marginal = np.bincount(idx[:, a], weights=weights, minlength=n)
@@ -515,7 +527,7 @@ class SPF(_FilterBase):
         return event
 
 
-def _held_step(j: int, sk: Skeleton, position: np.ndarray, cam: Camera) -> JointStep:
+def _held_step(j: int, sk: Skeleton, position: np.ndarray, position_px: np.ndarray) -> JointStep:
     return JointStep(
         joint=j,
         name=sk.joints[j],
@@ -530,7 +542,7 @@ def _held_step(j: int, sk: Skeleton, position: np.ndarray, cam: Camera) -> Joint
         sphere_centre=np.full(3, np.nan),
         sphere_radius=float("nan"),
         estimate=position.copy(),
-        estimate_px=cam.project(position)[0],
+        estimate_px=position_px.copy(),
         speed=np.zeros(3),
         ess=0.0,
         resampled=False,
@@ -548,7 +560,8 @@ def _frame_event(frame, time, sk, steps, estimate, ground_truth, cam, combos=Non
         time=time,
         joints=tuple(steps[j] for j in range(len(sk.joints))),
         estimate=estimate,
-        estimate_px=cam.project(estimate)[0],
+        # Each joint's step projected its own estimate.
+        estimate_px=np.stack([steps[j].estimate_px for j in range(len(sk.joints))]),
         ground_truth=ground_truth,
         ground_truth_px=gt_px,
         combinations=combos,

@@ -733,7 +733,9 @@ class AppearanceModel:
         or ``(2,)`` each); ``-inf`` where not ``visible``. For a root, ``parent_px`` is
         ignored and a square patch around ``joint_px`` is scored."""
         joint_px = np.atleast_2d(joint_px)
-        parent_px = np.broadcast_to(parent_px, joint_px.shape)
+        parent_px = np.asarray(parent_px, np.float64)
+        if parent_px.shape != joint_px.shape:  # one parent pixel for every rectangle
+            parent_px = np.broadcast_to(parent_px, joint_px.shape).copy()
         ref = self.refs[joint]
         nb = self.binner.n_bins
         if root:

@@ -15,9 +15,15 @@ Reading of the paper used here (docs/tracker.md):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["SpeedModel", "sphere_push", "systematic_resample", "effective_sample_size"]
+
+_EYE2 = np.eye(2)
+#: Ridge's prior coefficients: the child moves with its parent.
+_RIDGE_PRIOR = np.array([0.0, 1.0])
 
 
 class SpeedModel:
@@ -70,26 +76,31 @@ class SpeedModel:
         own = np.array(self._own)
         par = np.array(self._parent)
         y = own[1:]  # v_{i,s}
-        x_own = own[:-1]  # v_{i,s-1}
-        x_par = par[1:]  # v_{F(i),s}
-        mu = np.empty(3)
-        for axis in range(3):
-            X = np.stack([x_own[:, axis], x_par[:, axis]], axis=1)
-            c = self._fit(X, y[:, axis])
-            self.coefficients[axis] = c
-            mu[axis] = c[0] * last[axis] + c[1] * parent_speed[axis]
+        # Per axis, the regressors (v_{i,s-1}, v_{F(i),s}) as the rows of a (samples, 2) matrix.
+        X = np.empty((3, len(y), 2))
+        X[..., 0] = own[:-1].T
+        X[..., 1] = par[1:].T
+        if self.kind == "lsq":
+            c = np.array([np.linalg.lstsq(X[a], y[:, a], rcond=None)[0] for a in range(3)])
+        else:
+            c = self._ridge_fit(X, y)
+        self.coefficients[:] = c
+        mu = c[:, 0] * last + c[:, 1] * parent_speed
         return self._cap(mu) if self.kind == "ridge" else mu
 
-    def _fit(self, X: np.ndarray, y: np.ndarray) -> np.ndarray:
-        if self.kind == "lsq":
-            return np.linalg.lstsq(X, y, rcond=None)[0]
-        prior = np.array([0.0, 1.0])
-        lam = self.ridge * max(1.0, float(np.mean(X * X)))
-        A = X.T @ X + lam * np.eye(2)
-        return np.linalg.solve(A, X.T @ y + lam * prior)
+    def _ridge_fit(self, X: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The three axes' ridge coefficients ``(3, 2)``; ``X`` is ``(3, samples, 2)``."""
+        A = np.empty((3, 2, 2))
+        b = np.empty((3, 2, 1))
+        for axis in range(3):
+            Xa = X[axis]
+            lam = self.ridge * max(1.0, float(np.mean(Xa * Xa)))
+            A[axis] = Xa.T @ Xa + lam * _EYE2
+            b[axis, :, 0] = Xa.T @ y[:, axis] + lam * _RIDGE_PRIOR
+        return np.linalg.solve(A, b)[..., 0]
 
     def _cap(self, mu: np.ndarray) -> np.ndarray:
-        norm = float(np.linalg.norm(mu))
+        norm = math.sqrt(float(mu.dot(mu)))
         if norm > self.max_speed:
             mu = mu * (self.max_speed / norm)
         return mu
@@ -105,7 +116,7 @@ def sphere_push(
     """
     points = np.asarray(points, dtype=np.float64)
     offset = points - centre
-    norm = np.linalg.norm(offset, axis=-1, keepdims=True)
+    norm = _norm(offset)
     degenerate = norm[..., 0] < 1e-9
     if np.any(degenerate):
         offset = offset.copy()
@@ -113,8 +124,13 @@ def sphere_push(
             offset[degenerate] = (1.0, 0.0, 0.0)
         else:
             offset[degenerate] = rng.standard_normal((int(degenerate.sum()), 3))
-        norm = np.linalg.norm(offset, axis=-1, keepdims=True)
+        norm = _norm(offset)
     return centre + offset * (radius / norm)
+
+
+def _norm(offset: np.ndarray) -> np.ndarray:
+    """``numpy.linalg.norm(offset, axis=-1, keepdims=True)``, the same sums, less overhead."""
+    return np.sqrt(np.add.reduce(offset * offset, axis=-1, keepdims=True))
 
 
 def effective_sample_size(weights: np.ndarray) -> float:

@@ -243,6 +243,46 @@ def test_eqn11_first_predictions() -> None:
         np.testing.assert_array_equal(model.predict([-40.0, 9.0, 0.0]), [1.0, -2.0, 3.0])
 
 
+def reference_predict(own, parent, parent_speed, kind, ridge=5.0, max_speed=np.inf):
+    """Eqn 12 written axis by axis as the paper states it (the fit before it was batched)."""
+    own, parent = np.array(own), np.array(parent)
+    y, x_own, x_par = own[1:], own[:-1], parent[1:]
+    mu = np.empty(3)
+    for axis in range(3):
+        X = np.stack([x_own[:, axis], x_par[:, axis]], axis=1)
+        if kind == "lsq":
+            c = np.linalg.lstsq(X, y[:, axis], rcond=None)[0]
+        else:
+            lam = ridge * max(1.0, float(np.mean(X * X)))
+            A = X.T @ X + lam * np.eye(2)
+            c = np.linalg.solve(A, X.T @ y[:, axis] + lam * np.array([0.0, 1.0]))
+        mu[axis] = c[0] * own[-1, axis] + c[1] * parent_speed[axis]
+    norm = float(np.linalg.norm(mu))
+    if kind == "ridge" and norm > max_speed:
+        mu = mu * (max_speed / norm)
+    return mu
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    history=arrays(
+        np.float64,
+        st.tuples(st.integers(2, 14), st.just(2), st.just(3)),
+        elements=st.floats(-80, 80, allow_nan=False),
+    ),
+    parent_speed=arrays(np.float64, (3,), elements=st.floats(-80, 80, allow_nan=False)),
+    kind=st.sampled_from(["lsq", "ridge"]),
+    window=st.integers(2, 12),
+)
+def test_predict_is_bit_identical_to_the_axis_by_axis_fit(history, parent_speed, kind, window):
+    model = SpeedModel(kind, window=window, max_speed=60.0)
+    for own, parent in history:
+        model.update(own, parent)
+    kept = history[-(window + 1) :]
+    want = reference_predict(kept[:, 0], kept[:, 1], parent_speed, kind, max_speed=60.0)
+    np.testing.assert_array_equal(model.predict(parent_speed), want)
+
+
 def test_lsq_recovers_known_coefficients_and_predicts_exactly() -> None:
     own, parent = known_motion(9)
     model = SpeedModel("lsq", window=10)
