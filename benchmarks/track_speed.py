@@ -6,16 +6,18 @@ temporary directory, then in the same process, ``--repeats`` times (each a fresh
 prints, per configuration, the median over the repeats of
 
 * ``end-to-end``: the run's wall time / frames (decode + track + metrics, setup included);
-* ``tracking``: the run's median per-frame time of the tracker's step with the decode of the
-  frame (``RunResult.ms_per_frame["tracking"]``);
+* ``tracking``: the run's median per-frame time of getting the next event: the tracker's
+  step and the wait for the decoded frame (``RunResult.ms_per_frame["tracking"]``; with the
+  default read-ahead the frame is decoded meanwhile in a background thread, in line it is
+  decoded here);
 * ``cpu``: this process's CPU time (``time.process_time``, all its threads) of the run /
   frames: it moves less than the wall times when other processes share the cores (the load
   average at the start and the end is printed too), but counts every thread, so it can
   exceed the wall time when numpy's BLAS works on both cores (SPF's large products);
 
 with the particles the paper counts (K*N for JCMMPF, N^K combinations for SPF, K the tracked
-joints). The video is also decoded alone (iterating ``clip.frames()``) over the same frames,
-to give the ratio tracking / decode and the tracker's own share (tracking - decode).
+joints). The video is also decoded alone (iterating ``clip.frames()``, in line) over the same
+frames, to give the ratio tracking / decode.
 
 SPF is slow (N^K rectangles per frame), so it runs on the first ``--frames`` frames only
 (default 100); the output says so.
@@ -154,10 +156,10 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(
         "| algorithm | N | particles | frames | end-to-end ms/frame | tracking ms/frame "
-        "| tracking / decode | tracker alone ms | cpu ms/frame | wrist mean 3D mm "
+        "| tracking / decode | cpu ms/frame | wrist mean 3D mm "
         "| paper Table 2 ms |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     lines = []
     for c in configs:
         algorithm, n, stop, variant = c
@@ -170,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
         name = ("JCMMPF" if algorithm == "jcmm" else "SPF") + (f" ({variant})" if variant else "")
         print(
             f"| {name} | {n} | {particles} | {stop} | {e2e:.1f} | {trk:.1f} | {trk / d:.1f}x "
-            f"| {trk - d:.1f} | {cp:.1f} | {w:.0f} | {PAPER_MS[(algorithm, n)]} |"
+            f"| {cp:.1f} | {w:.0f} | {PAPER_MS[(algorithm, n)]} |"
         )
         runs = " ".join(f"{v:.1f}" for v in end_to_end[c])
         cpus = " ".join(f"{v:.1f}" for v in cpu[c])

@@ -572,8 +572,9 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
     decode = [t["decode"] for t in decode if t]
     out += _table(header, rows) + [""]
     out.append(
-        "Time: median over the repeats of the median per-frame time of decoding a frame and "
-        "the tracker's step (no recording); decode alone: "
+        "Time: median over the repeats of the median per-frame time of the tracker's step "
+        "with the wait for its frame, decoded meanwhile in a background thread (no "
+        "recording); decode alone: "
         f"{_f(statistics.median(decode) if decode else None)} ms per frame. The paper's "
         "times are from a 2009 dual-core 1.8 GHz PC: compare the ratios, not the ms."
     )
