@@ -39,6 +39,7 @@ __all__ = [
     "Setting",
     "run_task",
     "run_tasks",
+    "schedule",
     "collect",
     "render_tables",
     "results_document",
@@ -125,6 +126,22 @@ class Task:
             f"{Path(self.clip).name} {self.preset} {ALGORITHM_NAMES[self.algorithm]} "
             f"N={self.particles} repeat {self.repeat + 1}"
         )
+
+
+def schedule(tasks: Sequence[Task]) -> list[Task]:
+    """The order to run ``tasks`` in: round by round (every setting's first repeat, then every
+    second one, ...), the slowest first within a round.
+
+    Rounds spread a setting's repeats over the whole benchmark, so that a slow spell of the
+    machine (other virtual machines on the host) slows one repeat of many settings, which
+    the median discards, instead of every repeat of one setting. Slowest first (SPF by its
+    N^K combinations, JCMMPF by its N) lets parallel workers finish a round together.
+    """
+
+    def cost(task: Task) -> int:
+        return task.particles**2 if task.algorithm == "spf" else task.particles
+
+    return sorted(tasks, key=lambda t: (t.repeat, -cost(t)))
 
 
 @dataclass

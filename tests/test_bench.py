@@ -460,6 +460,25 @@ def test_repeats_that_disagree_are_refused() -> None:
         bench.collect([one, other], {"c.avi": 2})
 
 
+def test_schedule_runs_round_by_round_slowest_first() -> None:
+    tasks = [
+        bench.Task(clip, None, "robust", algorithm, n, 0, 10, repeat)
+        for clip in ("a.avi", "b.avi")
+        for algorithm in ("jcmm", "spf")
+        for n in (50, 200)
+        for repeat in range(3)
+    ]
+    order = bench.schedule(tasks)
+    assert sorted(order, key=tasks.index) == tasks  # the same tasks, each once
+    assert [t.repeat for t in order] == [0] * 8 + [1] * 8 + [2] * 8
+    # By cost: SPF's N^K combinations (40000, 2500), then JCMMPF's N (200, 50).
+    first_round = [(t.algorithm, t.particles) for t in order[:8]]
+    expected = [("spf", 200), ("spf", 50), ("jcmm", 200), ("jcmm", 50)]
+    assert first_round == [setting for setting in expected for _ in range(2)]
+    # Every round runs the settings in the same order.
+    assert [t.key for t in order[:8]] == [t.key for t in order[8:16]] == [t.key for t in order[16:]]
+
+
 def test_plot_helpers() -> None:
     assert bench._log_ticks(40, 250) == [50, 100, 200]
     assert bench._log_ticks(1, 20000) == [1, 10, 100, 1000, 10000]

@@ -195,7 +195,7 @@ def bench(
             spf_stop=spf_stop,
         )
         tracked[key] = k
-    tasks = [
+    tasks = lib.schedule(
         lib.Task(
             key,
             None,
@@ -212,9 +212,7 @@ def bench(
         for preset_name in presets
         for algorithm in algorithms
         for n in particles
-    ]
-    # The slowest first, so that parallel workers finish together.
-    tasks.sort(key=lambda t: -(t.particles**2 if t.algorithm == "spf" else t.particles))
+    )
 
     def progress(done, total, task, m):
         click.echo(
