@@ -41,6 +41,8 @@ __all__ = [
     "read_sidecar",
     "parse_sidecar",
     "parse_frame_range",
+    "split_frame_range",
+    "bound_frame_range",
 ]
 
 #: The only sidecar schema this reader understands.
@@ -832,6 +834,15 @@ def parse_frame_range(text: str, frame_count: int) -> tuple[int, int]:
     numbers are refused, as is a range that is empty or reaches past ``frame_count``
     (ValueError with the reason).
     """
+    start, stop = split_frame_range(text)
+    return bound_frame_range(start, stop, frame_count, text=text)
+
+
+def split_frame_range(text: str) -> tuple[int, int | None]:
+    """``"A:B"`` -> ``(A, B)`` before the video is known: ``(A, None)`` for ``"A:"``.
+
+    Checks what needs no video: the form, no negative numbers, ``A < B`` (ValueError).
+    """
     match = _RANGE.match(text)
     if not match:
         raise ValueError(
@@ -841,20 +852,33 @@ def parse_frame_range(text: str, frame_count: int) -> tuple[int, int]:
     if a.startswith("-") or b.startswith("-"):
         raise ValueError(f"frame range {text!r}: negative frame numbers are not allowed")
     start = int(a) if a else 0
-    stop = int(b) if b else frame_count
-    last = f"0..{frame_count - 1}" if frame_count > 0 else "none"
+    stop = int(b) if b else None
+    if stop is not None and stop <= start:
+        raise ValueError(f"frame range {text!r} is empty (it needs A < B)")
+    return start, stop
+
+
+def bound_frame_range(
+    start: int, stop: int | None, frame_count: int, *, text: str | None = None
+) -> tuple[int, int]:
+    """``(start, stop)`` of :func:`split_frame_range` within a video of ``frame_count``
+    frames: ``stop=None`` becomes ``frame_count``; a range that starts or stops past the
+    end is refused (ValueError quoting ``text``, by default ``"start:stop"``)."""
+    if text is None:
+        text = f"{start}:{'' if stop is None else stop}"
     if frame_count <= 0:
         raise ValueError(f"frame range {text!r} is empty: the video has no frames")
+    last = f"0..{frame_count - 1}"
     if start >= frame_count:
         raise ValueError(
             f"frame range {text!r} starts at frame {start}, but the video has {frame_count} "
             f"frames ({last})"
         )
+    if stop is None:
+        stop = frame_count
     if stop > frame_count:
         raise ValueError(
             f"frame range {text!r} stops at {stop}, but the video has {frame_count} frames "
             f"({last}); the stop is exclusive, so use at most {frame_count} or leave it out"
         )
-    if stop <= start:
-        raise ValueError(f"frame range {text!r} is empty (it needs A < B)")
     return start, stop

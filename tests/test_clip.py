@@ -20,9 +20,11 @@ from jcmm_viz.clip import (
     Clip,
     Sidecar,
     _count_frames,
+    bound_frame_range,
     load_clip,
     parse_frame_range,
     parse_sidecar,
+    split_frame_range,
 )
 from jcmm_viz.errors import ClipError
 
@@ -627,6 +629,20 @@ def test_parse_frame_range_refuses(text, phrase):
     with pytest.raises(ValueError, match="frame range") as info:
         parse_frame_range(text, 10)
     assert phrase in str(info.value)
+
+
+def test_split_then_bound_frame_range():
+    # Before the video is known the open end stays open; the bounds then close it.
+    assert split_frame_range("3:") == (3, None)
+    assert split_frame_range(":") == (0, None)
+    assert bound_frame_range(3, None, 10) == (3, 10)
+    assert bound_frame_range(0, 10, 10) == (0, 10)
+    with pytest.raises(ValueError, match="'3:12' stops at 12, but the video has 10 frames"):
+        bound_frame_range(3, 12, 10)
+    with pytest.raises(ValueError, match="'10:' starts at frame 10"):
+        bound_frame_range(10, None, 10)
+    with pytest.raises(ValueError, match="is empty"):
+        split_frame_range("4:4")
 
 
 def test_parse_frame_range_no_frames():

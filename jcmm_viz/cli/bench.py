@@ -172,7 +172,7 @@ def bench(
         key = str(path)
         if key in infos:
             raise click.BadParameter(f"{path} is given twice", param_hint="CLIP")
-        start, stop = frame_bounds(frame_range, clip.frame_count)
+        start, stop = frame_bounds(frame_range, clip.frame_count, path)
         if clip.ground_truth_at(start) is None:
             raise click.ClickException(f"{path}: frame {start} has no ground truth to start from")
         parents = clip.skeleton.parents

@@ -53,18 +53,12 @@ def _fraction(ctx, param, value):
 def _frame_range(ctx, param, value):
     if value is None:
         return None
-    text = value.strip()
-    if ":" not in text:
-        raise click.BadParameter(f"{value!r} is not A:B (e.g. 0:100, 50:, :200)")
-    a, b = text.split(":", 1)
+    from jcmm_viz.clip import split_frame_range  # here: cv2 and numpy load with the clip
+
     try:
-        start = int(a) if a.strip() else 0
-        stop = int(b) if b.strip() else None
-    except ValueError:
-        raise click.BadParameter(f"{value!r} is not A:B with integers") from None
-    if start < 0 or (stop is not None and stop <= start):
-        raise click.BadParameter(f"{value!r} is empty or negative")
-    return (start, stop)
+        return split_frame_range(value)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
 
 
 _SWITCH = click.Choice(["on", "off"])
@@ -317,15 +311,16 @@ def report_errors(func):
     return wrapper
 
 
-def frame_bounds(frame_range, frame_count: int) -> tuple[int, int]:
-    """Clamp ``--frames`` to the clip; an empty range is a BadParameter."""
+def frame_bounds(frame_range, frame_count: int, video: Path | str) -> tuple[int, int]:
+    """``--frames`` within ``video``'s frames (all of them without it); a range past the end
+    is a BadParameter naming the video."""
+    from jcmm_viz.clip import bound_frame_range
+
     start, stop = frame_range or (0, None)
-    stop = frame_count if stop is None else min(stop, frame_count)
-    if start >= stop:
-        raise click.BadParameter(
-            f"{start}:{stop} is outside the clip's {frame_count} frames", param_hint="--frames"
-        )
-    return start, stop
+    try:
+        return bound_frame_range(start, stop, frame_count)
+    except ValueError as exc:
+        raise click.BadParameter(f"{video}: {exc}", param_hint="--frames") from None
 
 
 class DeferredCtrlC:

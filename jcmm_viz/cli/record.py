@@ -129,7 +129,7 @@ def record(
     if compare and options.get("algorithm"):
         raise click.UsageError("--compare runs both algorithms; leave out --algorithm")
     bundle = load_clip_or_fail(clip, sidecar)
-    start, stop = frame_bounds(frame_range, bundle.frame_count)
+    start, stop = frame_bounds(frame_range, bundle.frame_count, clip)
     target = _target(clip, output, bundle)
     if compare:
         configs = [

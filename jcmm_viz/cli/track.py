@@ -94,7 +94,7 @@ def track(clip: Path, sidecar, frame_range, metrics_path, **options) -> None:
 
     config = config_from_options(options)
     bundle = load_clip_or_fail(clip, sidecar)
-    start, stop = frame_bounds(frame_range, bundle.frame_count)
+    start, stop = frame_bounds(frame_range, bundle.frame_count, clip)
     progress = progress_observer(stop - start)
     with DeferredCtrlC() as ctrl_c:
         observers = [ctrl_c] + ([progress] if progress else [])
