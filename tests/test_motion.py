@@ -279,7 +279,10 @@ def test_predict_is_bit_identical_to_the_axis_by_axis_fit(history, parent_speed,
     for own, parent in history:
         model.update(own, parent)
     kept = history[-(window + 1) :]
-    want = reference_predict(kept[:, 0], kept[:, 1], parent_speed, kind, max_speed=60.0)
+    # Hypothesis finds near-singular windows (speeds like 1e-300 mm) whose least-squares
+    # speed overflows np.linalg.norm in the reference; the two must agree there too.
+    with np.errstate(over="ignore"):
+        want = reference_predict(kept[:, 0], kept[:, 1], parent_speed, kind, max_speed=60.0)
     np.testing.assert_array_equal(model.predict(parent_speed), want)
 
 
