@@ -40,6 +40,8 @@ __all__ = [
     "run_task",
     "run_tasks",
     "schedule",
+    "growth_fit",
+    "block_growth",
     "collect",
     "render_tables",
     "results_document",
@@ -496,6 +498,61 @@ def block_times(block: ClipBlock, algorithm: str, n: int) -> dict[str, float] | 
     return {k: sum(t[k] * w for t, w in found) / weight for k in keys}
 
 
+def growth_fit(counts: Sequence[float], times: Sequence[float]) -> dict[str, float] | None:
+    """The least-squares line ``time = fixed_ms + per_particle_ms * count`` through the
+    points, with its coefficient of determination ``r2``; None with fewer than two distinct
+    counts. ``r2`` is None for two points (any line fits them) or when the times are all
+    equal (nothing to explain)."""
+    x = np.asarray(counts, dtype=float)
+    y = np.asarray(times, dtype=float)
+    if x.shape != y.shape or x.ndim != 1:
+        raise ValueError(f"counts {x.shape} and times {y.shape} must be equal 1-D shapes")
+    if np.unique(x).size < 2:
+        return None
+    slope, fixed = np.polyfit(x, y, 1)
+    residual = float(np.sum((y - (fixed + slope * x)) ** 2))
+    spread = float(np.sum((y - y.mean()) ** 2))
+    r2 = 1.0 - residual / spread if x.size > 2 and spread > 0 else None
+    return {"fixed_ms": float(fixed), "per_particle_ms": float(slope), "r2": r2, "points": x.size}
+
+
+def _particle_count(algorithm: str, n: int, k: int) -> int:
+    """What each algorithm's time should grow with: K*N particles, N^K combinations."""
+    return k * n if algorithm == "jcmm" else n**k
+
+
+def block_growth(block: ClipBlock, algorithm: str) -> dict[str, dict | None]:
+    """:func:`growth_fit` of the block's median times against the particle count (K*N for
+    JCMMPF, N^K for SPF), and of the paper's Table 2 at the same N (two tracked joints)."""
+    ns = sorted(_jcmm_ns(block) if algorithm == "jcmm" else _spf_ns(block))
+    k = block.tracked_joints
+    times = {n: block_times(block, algorithm, n) for n in ns}
+    ours = [(n, t["tracking"]) for n, t in times.items() if t is not None]
+    paper = [n for n in ns if n in PAPER_TABLE2] if k == 2 else []
+    column = 0 if algorithm == "jcmm" else 1
+    return {
+        "ours": growth_fit(
+            [_particle_count(algorithm, n, k) for n, _ in ours], [t for _, t in ours]
+        ),
+        "paper": growth_fit(
+            [_particle_count(algorithm, n, k) for n in paper],
+            [PAPER_TABLE2[n][column] for n in paper],
+        ),
+    }
+
+
+def _plain(value: float) -> str:
+    """Three significant digits or more, never in exponent form: 2.45, 31.4, 10040."""
+    size = abs(value)
+    return f"{value:.0f}" if size >= 100 else f"{value:.1f}" if size >= 10 else f"{value:.2f}"
+
+
+def _growth_text(fit: dict, count: str) -> str:
+    fixed, slope = fit["fixed_ms"], 1000 * fit["per_particle_ms"]
+    text = f"{_plain(fixed)} ms {'-' if slope < 0 else '+'} {_plain(abs(slope))} µs × {count}"
+    return text + ("" if fit["r2"] is None else f" (R² {fit['r2']:.3f})")
+
+
 def render_tables(preset: str, blocks: list[ClipBlock], particles: list[int], notes: list[str]):
     """The markdown of the three tables for every block (clip, then the pool)."""
     ns = sorted(particles, reverse=True)  # the paper's order: N = 200, 150, 100, 50
@@ -562,7 +619,7 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
             paper = PAPER_TABLE2.get(n, (None, None))[idx] if k == 2 else None
             row.append(_cell(None if t is None else t["tracking"], paper, 2, 0))
         rows.append(row)
-        count = [k * n if alg == "jcmm" else n**k for n in cols]
+        count = [_particle_count(alg, n, k) for n in cols]
         paper_count = [2 * n if alg == "jcmm" else n**2 for n in cols]
         rows.append(
             ["", "Particle count"]
@@ -596,6 +653,22 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
         "times are from a 2009 dual-core 1.8 GHz PC: compare the ratios, not the ms."
     )
     out.append("")
+    growth = []
+    for alg, count in (("jcmm", "K*N"), ("spf", "N^K")):
+        fits = block_growth(block, alg)
+        if fits["ours"] is None:
+            continue
+        text = f"{ALGORITHM_NAMES[alg]} {_growth_text(fits['ours'], count)}"
+        if fits["paper"] is not None:
+            text += f"; the paper: {_growth_text(fits['paper'], count)}"
+        growth.append(text)
+    if growth:
+        out.append(
+            "Growth, the least-squares line of the times against the particle count: "
+            + "; ".join(growth)
+            + "."
+        )
+        out.append("")
     # Table 3
     if _jcmm_ns(block) and _spf_ns(block):
         both = [n for n in ns if n in _jcmm_ns(block) and n in _spf_ns(block)]
@@ -743,6 +816,7 @@ def results_document(
                 "tracked_joints": block.tracked_joints,
                 "frames": block.frames,
                 "spf_frames": block.spf_frames,
+                "growth": {alg: block_growth(block, alg) for alg in ("jcmm", "spf")},
                 "settings": [
                     setting_document(s, block.joint, block.spf_stop) for s in settings[path]
                 ],
@@ -754,6 +828,7 @@ def results_document(
         block = pooled[0]
         doc["pooled"] = {
             "joint": block.joint,
+            "growth": {alg: block_growth(block, alg) for alg in ("jcmm", "spf")},
             "settings": [
                 {
                     "algorithm": alg,

@@ -325,6 +325,8 @@ def test_bench_writes_the_three_tables_with_numbers(bench_out, preset_name) -> N
     for label in ("3D mean (mm)", "reprojection (px)", "lost (%)"):
         assert any(label in r for r in t1) and any(label in r for r in t3)
     assert "2009 dual-core" in text
+    growth = next(line for line in text.splitlines() if line.startswith("Growth"))
+    assert re.search(r"JCMMPF -?[\d.]+ ms [+-] [\d.]+ µs × K\*N; SPF .* × N\^K\.$", growth)
 
 
 def test_bench_results_equal_a_direct_run(bench_out, tiny) -> None:
@@ -360,6 +362,16 @@ def test_bench_results_equal_a_direct_run(bench_out, tiny) -> None:
             )
             seen.add((s["algorithm"], s["particles_per_joint"]))
         assert seen == {("jcmm", 5), ("jcmm", 10), ("spf", 5), ("spf", 10)}
+        for alg, count in (("jcmm", lambda n: 2 * n), ("spf", lambda n: n**2)):
+            tracking = {
+                s["particles_per_joint"]: s["ms_per_frame"]["tracking"]
+                for s in entry["settings"]
+                if s["algorithm"] == alg
+            }
+            fit = entry["growth"][alg]["ours"]  # two points: the line through them
+            slope = (tracking[10] - tracking[5]) / (count(10) - count(5))
+            assert fit["per_particle_ms"] == pytest.approx(slope, rel=1e-9, abs=1e-12)
+            assert fit["r2"] is None and entry["growth"][alg]["paper"] is None  # no N=5, 10
 
 
 @pytest.mark.parametrize("preset_name", ["paper", "robust"])
@@ -477,6 +489,26 @@ def test_schedule_runs_round_by_round_slowest_first() -> None:
     assert first_round == [setting for setting in expected for _ in range(2)]
     # Every round runs the settings in the same order.
     assert [t.key for t in order[:8]] == [t.key for t in order[8:16]] == [t.key for t in order[16:]]
+
+
+def test_growth_fit_recovers_a_line_and_measures_the_misfit() -> None:
+    fit = bench.growth_fit([100, 200, 300, 400], [2.5, 3.0, 3.5, 4.0])
+    assert fit["fixed_ms"] == pytest.approx(2.0) and fit["per_particle_ms"] == pytest.approx(0.005)
+    assert fit["r2"] == pytest.approx(1.0) and fit["points"] == 4
+    # The paper's JCMMPF (Table 2): roughly a line in K*N, with a large fixed part.
+    paper = bench.growth_fit([100, 200, 300, 400], [878, 1882, 2066, 3029])
+    # By hand: Sxy = 331850, Sxx = 50000, so 6.637 ms per particle and 1963.75 - 250 * 6.637.
+    assert paper["per_particle_ms"] == pytest.approx(6.637)
+    assert paper["fixed_ms"] == pytest.approx(304.5)
+    assert paper["r2"] == pytest.approx(0.945, abs=1e-3)
+    two = bench.growth_fit([10, 20], [1.0, 3.0])
+    assert two["per_particle_ms"] == pytest.approx(0.2) and two["r2"] is None
+    assert bench.growth_fit([10, 10], [1.0, 2.0]) is None
+    assert bench.growth_fit([10, 20, 30], [1.0, 1.0, 1.0])["r2"] is None
+    assert bench._growth_text(fit, "K*N") == "2.00 ms + 5.00 µs × K*N (R² 1.000)"
+    assert bench._growth_text(two, "N^K") == "-1.00 ms + 200 µs × N^K"
+    with pytest.raises(ValueError, match="equal 1-D shapes"):
+        bench.growth_fit([1, 2, 3], [1.0, 2.0])
 
 
 def test_plot_helpers() -> None:
