@@ -126,7 +126,7 @@ repeat a fresh worker process; with --jobs > 1 the runs share the cores, so use
     "frame_range",
     callback=_frame_range,
     metavar="A:B",
-    help="Track frames A..B-1 of every clip (default: all).",
+    help="Track frames A..B-1 of every clip (default: all); every clip must have them.",
 )
 @click.option(
     "--spf-frames",
