@@ -26,6 +26,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -137,7 +138,8 @@ def schedule(tasks: Sequence[Task]) -> list[Task]:
     Rounds spread a setting's repeats over the whole benchmark, so that a slow spell of the
     machine (other virtual machines on the host) slows one repeat of many settings, which
     the median discards, instead of every repeat of one setting. Slowest first (SPF by its
-    N^K combinations, JCMMPF by its N) lets parallel workers finish a round together.
+    N^2 combinations of two joints, JCMMPF by its N) lets parallel workers finish a round
+    together.
     """
 
     def cost(task: Task) -> int:
@@ -498,7 +500,7 @@ def block_times(block: ClipBlock, algorithm: str, n: int) -> dict[str, float] | 
     return {k: sum(t[k] * w for t, w in found) / weight for k in keys}
 
 
-def growth_fit(counts: Sequence[float], times: Sequence[float]) -> dict[str, float] | None:
+def growth_fit(counts: Sequence[float], times: Sequence[float]) -> dict[str, Any] | None:
     """The least-squares line ``time = fixed_ms + per_particle_ms * count`` through the
     points, with its coefficient of determination ``r2``; None with fewer than two distinct
     counts. ``r2`` is None for two points (any line fits them) or when the times are all
@@ -542,7 +544,8 @@ def block_growth(block: ClipBlock, algorithm: str) -> dict[str, dict | None]:
 
 
 def _plain(value: float) -> str:
-    """Three significant digits or more, never in exponent form: 2.45, 31.4, 10040."""
+    """Two decimals under 10, one under 100, none above; never in exponent form: 2.45, 31.4,
+    10040."""
     size = abs(value)
     return f"{value:.0f}" if size >= 100 else f"{value:.1f}" if size >= 10 else f"{value:.2f}"
 
@@ -620,7 +623,7 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
             row.append(_cell(None if t is None else t["tracking"], paper, 2, 0))
         rows.append(row)
         count = [_particle_count(alg, n, k) for n in cols]
-        paper_count = [2 * n if alg == "jcmm" else n**2 for n in cols]
+        paper_count = [_particle_count(alg, n, 2) for n in cols]
         rows.append(
             ["", "Particle count"]
             + [
