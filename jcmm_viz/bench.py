@@ -45,6 +45,7 @@ __all__ = [
     "block_growth",
     "collect",
     "render_tables",
+    "time_panels",
     "results_document",
     "save_plots",
     "machine_info",
@@ -158,7 +159,7 @@ class Measurement:
     errors: np.ndarray  # (F, K, 3) signed mm, NaN unknown
     pixel_errors: np.ndarray  # (F, K)
     tracked_frames: int
-    tracking_median_ms: float  # median per frame of decode + tracker step
+    tracking_median_ms: float  # median per frame of the tracker step + the wait for its frame
     tracking_mean_ms: float  # mean per frame after the first (which builds the model)
     total_ms: float  # the run's wall time / frames (setup included, no observers)
     cpu_ms: float  # this process's CPU time / frames
@@ -1154,17 +1155,11 @@ def _polyline(img, points, colour, width: int, dashed: bool) -> None:
         carry = t - length
 
 
-def save_plots(
-    out_dir: Path,
-    preset: str,
-    blocks: list[ClipBlock],
-    settings: dict[str, list[Setting]],
-    backend: str = "auto",
-) -> list[Path]:
-    """``bench_time.png`` (ms per frame against N, log axes, both algorithms, the paper's
-    times and the K*N and N^K growths) and ``bench_error_<clip>.png`` (per-frame 3D error of
-    every setting, one panel per tracked joint)."""
-    written = [out_dir / "bench_time.png"]
+def time_panels(blocks: list[ClipBlock], preset: str) -> list[Panel]:
+    """The panels of ``bench_time.png``: ms per frame against N on log axes (both
+    algorithms, the paper's times, lines of the K*N and N^K growths), then each algorithm's
+    times against its own particle count on linear axes with the least-squares growth line
+    of the pooled clips (:func:`block_growth`)."""
     clips = [b for b in blocks if b.pooled is None]
     series: list[Series] = []
     anchors: dict[str, tuple[float, float]] = {}
@@ -1202,7 +1197,53 @@ def save_plots(
         logx=True,
         logy=True,
     )
-    save_figure(written[0], [panel], f"jcmm-viz bench: time per frame, preset {preset}", backend)
+    panels = [panel]
+    # Each algorithm against its own particle count on linear axes, with the growth line.
+    whole = next((b for b in blocks if b.pooled is not None), clips[0] if clips else None)
+    for alg, count in (("jcmm", "K*N"), ("spf", f"N^{k}")):
+        lines = []
+        for c, block in enumerate(clips):
+            group = block.jcmm if alg == "jcmm" else block.spf
+            if group:
+                ns = sorted(group)
+                xs = [_particle_count(alg, n, block.tracked_joints) for n in ns]
+                ts = [group[n].times()["tracking"] for n in ns]
+                colour = PALETTE[(2 * c + (alg == "spf")) % len(PALETTE)]
+                lines.append(Series(xs, ts, f"{ALGORITHM_NAMES[alg]} {block.label}", colour))
+        fit = None if whole is None else block_growth(whole, alg)["ours"]
+        if not lines or fit is None:
+            continue
+        xs = sorted({x for line in lines for x in line.x})
+        ends = [xs[0], xs[-1]]
+        ys = [fit["fixed_ms"] + fit["per_particle_ms"] * x for x in ends]
+        lines.append(
+            Series(ends, ys, "least-squares line", (0, 0, 0), dashed=True, marker=False, width=1)
+        )
+        panels.append(
+            Panel(
+                f"{ALGORITHM_NAMES[alg]} against {count} ({preset}): {_growth_text(fit, count)}",
+                f"{count}, {'particles' if alg == 'jcmm' else 'combinations'} scored per frame",
+                "ms per frame",
+                lines,
+            )
+        )
+    return panels
+
+
+def save_plots(
+    out_dir: Path,
+    preset: str,
+    blocks: list[ClipBlock],
+    settings: dict[str, list[Setting]],
+    backend: str = "auto",
+) -> list[Path]:
+    """``bench_time.png`` (ms per frame against N, log axes, both algorithms, the paper's
+    times and the K*N and N^K growths) and ``bench_error_<clip>.png`` (per-frame 3D error of
+    every setting, one panel per tracked joint)."""
+    written = [out_dir / "bench_time.png"]
+    clips = [b for b in blocks if b.pooled is None]
+    title = f"jcmm-viz bench: time per frame, preset {preset}"
+    save_figure(written[0], time_panels(blocks, preset), title, backend)
     for block in clips:
         runs = sorted(settings[block.clip], key=lambda s: (s.algorithm, s.particles))
         if not runs:

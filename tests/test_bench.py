@@ -511,6 +511,33 @@ def test_growth_fit_recovers_a_line_and_measures_the_misfit() -> None:
         bench.growth_fit([1, 2, 3], [1.0, 2.0])
 
 
+def test_time_panels_draw_each_algorithm_against_its_particle_count() -> None:
+    # Two clips whose times lie exactly on 1 ms + 5 us per particle (JCMMPF, K*N) and
+    # 2 ms + 3 us per combination (SPF, N^2): the pooled growth line must be that line.
+    def measurement(clip: str, algorithm: str, n: int) -> bench.Measurement:
+        count = 2 * n if algorithm == "jcmm" else n**2
+        ms = 1.0 + 0.005 * count if algorithm == "jcmm" else 2.0 + 0.003 * count
+        task = bench.Task(clip, None, "robust", algorithm, n, 0, 4, 0)
+        errors = np.zeros((3, 3, 3))
+        return bench.Measurement(
+            task, ("a", "b", "c"), [1, 2, 3], errors, np.zeros((3, 3)), 3, ms, ms, ms, ms, 1.0, "f"
+        )
+
+    clips = {c: dict(joint="c", tracked=2, start=0, stop=4) for c in ("x.avi", "y.avi")}
+    runs = [measurement(c, alg, n) for c in clips for alg in ("jcmm", "spf") for n in (10, 20, 40)]
+    blocks, _ = bench.make_blocks(bench.collect(runs, {c: 2 for c in clips}), clips)
+    log_panel, jcmm_panel, spf_panel = bench.time_panels(blocks, "robust")
+    assert log_panel.logx and log_panel.logy and not jcmm_panel.logx and not spf_panel.logy
+    assert jcmm_panel.title == "JCMMPF against K*N (robust): 1.00 ms + 5.00 µs × K*N (R² 1.000)"
+    assert spf_panel.title == "SPF against N^2 (robust): 2.00 ms + 3.00 µs × N^2 (R² 1.000)"
+    for panel, counts in ((jcmm_panel, [20, 40, 80]), (spf_panel, [100, 400, 1600])):
+        *clip_lines, fit = panel.series
+        assert [line.label.split()[-1] for line in clip_lines] == ["x", "y"]
+        assert all(list(line.x) == counts for line in clip_lines)
+        assert fit.label == "least-squares line" and list(fit.x) == [counts[0], counts[-1]]
+        np.testing.assert_allclose(fit.y, [clip_lines[0].y[0], clip_lines[0].y[-1]])
+
+
 def test_plot_helpers() -> None:
     assert bench._log_ticks(40, 250) == [50, 100, 200]
     assert bench._log_ticks(1, 20000) == [1, 10, 100, 1000, 10000]
