@@ -409,6 +409,32 @@ def test_bench_spf_frames_limits_spf_and_table3_compares_the_same_frames(tiny, t
     ]
 
 
+def test_bench_jobs_run_clips_in_parallel_with_the_same_results(tiny, tmp_path) -> None:
+    other, _ = write_clip(tmp_path / "other", frames=8, seed=1, motion="frontal")
+    args = ["bench", str(tiny), str(other), "-n", "4,6", "--presets", "robust", "--repeats", "2"]
+    docs = {}
+    for jobs in ("1", "2"):
+        out = tmp_path / f"jobs{jobs}"
+        result = CliRunner().invoke(cli, [*args, "--jobs", jobs, "--out", str(out)])
+        assert result.exit_code == 0, result.output
+        assert result.output.count("] ") >= 16  # 2 clips x 2 N x 2 algorithms x 2 repeats
+        docs[jobs] = json.loads((out / "robust" / "results.json").read_text())
+    assert docs["2"]["jobs"] == 2 and docs["1"]["jobs"] == 1
+
+    def accuracy(doc):
+        return {
+            (c["path"], s["algorithm"], s["particles_per_joint"]): (
+                s["fingerprint"],
+                s["per_joint"],
+            )
+            for c in doc["clips"]
+            for s in c["settings"]
+        }
+
+    assert len(accuracy(docs["1"])) == 8
+    assert accuracy(docs["2"]) == accuracy(docs["1"])
+
+
 @pytest.mark.parametrize(
     ("args", "phrase"),
     [
