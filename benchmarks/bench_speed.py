@@ -5,7 +5,9 @@ process, after one warm-up run per configuration, tracks it ``--repeats`` times 
 configuration, the configurations interleaved within a repeat. Per configuration it prints
 the median over the repeats of
 
-* ``step``: the median per-frame time of decode + tracker step (``ms_per_frame["tracking"]``);
+* ``step``: the median per-frame time of the tracker's step and the wait for its frame, decoded
+  ahead in a background thread (``ms_per_frame["tracking"]``; before the read-ahead, at
+  84da093, the frame was decoded in line, inside this time);
 * ``e2e``: the run's wall time / frames: decode, tracking and metrics, setup included (the
   frame-0 appearance model), no recording;
 * ``cpu``: this process's CPU time of the run / frames (``time.process_time``), which moves
