@@ -253,7 +253,8 @@ def test_read_ahead_yields_the_same_frames(make_clip, depth):
     for (_, want), (_, got) in zip(inline, ahead, strict=True):
         np.testing.assert_array_equal(got, want)
     # Every frame is its own array: a queued frame is not overwritten by the next decode.
-    assert len({id(image) for _, image in ahead}) == 5
+    images = [image for _, image in ahead]
+    assert not any(np.shares_memory(a, b) for i, a in enumerate(images) for b in images[i + 1 :])
     assert not _read_ahead_threads()
     assert list(clip.frames(2, 2, read_ahead=2)) == []
     with pytest.raises(ValueError, match="read_ahead must be >= 0"):
