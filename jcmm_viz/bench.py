@@ -24,7 +24,7 @@ import statistics
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -1161,18 +1161,21 @@ def time_panels(blocks: list[ClipBlock], preset: str) -> list[Panel]:
     times against its own particle count on linear axes with the least-squares growth line
     of the pooled clips (:func:`block_growth`)."""
     clips = [b for b in blocks if b.pooled is None]
-    series: list[Series] = []
-    anchors: dict[str, tuple[float, float]] = {}
+    # Every clip's times per algorithm against N, drawn again below against the count.
+    measured: list[tuple[str, ClipBlock, Series]] = []
     for c, block in enumerate(clips):
         for alg in ("jcmm", "spf"):
             group = block.jcmm if alg == "jcmm" else block.spf
-            if not group:
-                continue
-            ns = sorted(group)
-            ts = [group[n].times()["tracking"] for n in ns]
-            colour = PALETTE[(2 * c + (alg == "spf")) % len(PALETTE)]
-            series.append(Series(ns, ts, f"{ALGORITHM_NAMES[alg]} {block.label}", colour))
-            anchors.setdefault(alg, (ns[0], ts[0]))
+            if group:
+                ns = sorted(group)
+                ts = [group[n].times()["tracking"] for n in ns]
+                colour = PALETTE[(2 * c + (alg == "spf")) % len(PALETTE)]
+                label = f"{ALGORITHM_NAMES[alg]} {block.label}"
+                measured.append((alg, block, Series(ns, ts, label, colour)))
+    series = [line for _, _, line in measured]
+    anchors: dict[str, tuple[float, float]] = {}
+    for alg, _, line in measured:
+        anchors.setdefault(alg, (line.x[0], line.y[0]))
     k = clips[0].tracked_joints if clips else 2
     if k == 2:
         ns = sorted(PAPER_TABLE2)
@@ -1201,15 +1204,11 @@ def time_panels(blocks: list[ClipBlock], preset: str) -> list[Panel]:
     # Each algorithm against its own particle count on linear axes, with the growth line.
     whole = next((b for b in blocks if b.pooled is not None), clips[0] if clips else None)
     for alg, count in (("jcmm", "K*N"), ("spf", f"N^{k}")):
-        lines = []
-        for c, block in enumerate(clips):
-            group = block.jcmm if alg == "jcmm" else block.spf
-            if group:
-                ns = sorted(group)
-                xs = [_particle_count(alg, n, block.tracked_joints) for n in ns]
-                ts = [group[n].times()["tracking"] for n in ns]
-                colour = PALETTE[(2 * c + (alg == "spf")) % len(PALETTE)]
-                lines.append(Series(xs, ts, f"{ALGORITHM_NAMES[alg]} {block.label}", colour))
+        lines = [
+            replace(line, x=[_particle_count(alg, n, block.tracked_joints) for n in line.x])
+            for kind, block, line in measured
+            if kind == alg
+        ]
         fit = None if whole is None else block_growth(whole, alg)["ours"]
         if not lines or fit is None:
             continue
@@ -1237,9 +1236,8 @@ def save_plots(
     settings: dict[str, list[Setting]],
     backend: str = "auto",
 ) -> list[Path]:
-    """``bench_time.png`` (ms per frame against N, log axes, both algorithms, the paper's
-    times and the K*N and N^K growths) and ``bench_error_<clip>.png`` (per-frame 3D error of
-    every setting, one panel per tracked joint)."""
+    """``bench_time.png`` (the panels of :func:`time_panels`) and ``bench_error_<clip>.png``
+    (per-frame 3D error of every setting, one panel per tracked joint)."""
     written = [out_dir / "bench_time.png"]
     clips = [b for b in blocks if b.pooled is None]
     title = f"jcmm-viz bench: time per frame, preset {preset}"
