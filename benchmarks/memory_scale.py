@@ -28,14 +28,17 @@ def run_main(video: Path, out: Path, particles: int) -> tuple[float, float]:
     """``(peak RSS MiB, wall seconds)`` of one ``jcmm-viz VIDEO`` in a child process."""
     cmd = [sys.executable, "-m", "jcmm_viz.cli.main", str(video), "-n", str(particles)]
     cmd += ["-o", str(out)]
-    t0 = time.perf_counter()
-    child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(child.pid, 0)
-    wall = time.perf_counter() - t0
-    child.returncode = os.waitstatus_to_exitcode(status)
-    error = child.stderr.read().decode() if child.stderr else ""
-    if child.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd)} exited {child.returncode}: {error.strip()}")
+    # stderr to a file, not a pipe: the child could fill a pipe nobody reads until it exits.
+    with tempfile.TemporaryFile() as errors:
+        t0 = time.perf_counter()
+        child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=errors)
+        _, status, usage = os.wait4(child.pid, 0)
+        wall = time.perf_counter() - t0
+        child.returncode = os.waitstatus_to_exitcode(status)
+        if child.returncode != 0:
+            errors.seek(0)
+            message = errors.read().decode(errors="replace").strip()
+            raise SystemExit(f"{' '.join(cmd)} exited {child.returncode}: {message}")
     return usage.ru_maxrss / 1024.0, wall  # ru_maxrss is in KiB on Linux
 
 
