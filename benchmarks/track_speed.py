@@ -84,8 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     from jcmm_viz import likelihood
     from jcmm_viz.clip import load_clip
     from jcmm_viz.config import preset
-    from jcmm_viz.filters import READ_AHEAD
-    from jcmm_viz.pipeline import run
+    from jcmm_viz.pipeline import READ_AHEAD, run
     from jcmm_viz.synth import write_clip
 
     with tempfile.TemporaryDirectory(prefix="track_speed_") as tmp:

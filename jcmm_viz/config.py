@@ -1,124 +1,216 @@
-"""Tracker configuration: every tuning knob, and the two presets (``paper`` and ``robust``).
+"""Tracker configuration: every knob declared once, and the two presets (``paper``, ``robust``).
 
-Each field where ``robust`` departs from the paper is one switch; docs/tracker.md gives the
-reason and the measured effect of each (the ablation table).
+Each :class:`TrackerConfig` field is declared with :func:`knob`: its default, unit, valid range
+and one-line help. The declaration is the single source of the field's validation
+(:meth:`TrackerConfig.__post_init__`), its CLI option (``jcmm_viz.cli.options`` builds them
+from :data:`KNOBS`) and the knob table of docs/tracker.md (:func:`knob_table`, checked by a
+test). Which *parts* a configuration composes is decided in one place,
+:func:`jcmm_viz.parts.compose`; no step of a filter reads a knob.
+
+Each field where ``robust`` departs from the paper is one switch (:data:`ROBUST_SWITCHES`);
+docs/tracker.md gives the reason and the measured effect of each (the ablation table).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+import math
+import numbers
+import re
+import typing
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
-__all__ = ["TrackerConfig", "PRESETS", "preset", "ROBUST_SWITCHES"]
+__all__ = [
+    "TrackerConfig",
+    "Knob",
+    "KNOBS",
+    "PRESETS",
+    "preset",
+    "ROBUST_SWITCHES",
+    "knob_table",
+    "ConfigError",
+]
 
-Algorithm = Literal["jcmm", "spf"]
+
+class ConfigError(ValueError):
+    """A knob's value is outside its declared range (the message names the knob)."""
+
+
+_RANGE = re.compile(r"^([\[(])\s*([^,\s]+)\s*,\s*([^,\s]+)\s*([\])])$")
+
+
+def _bound(token: str) -> float:
+    """``"inf"``, ``"-inf"``, ``"0.5"`` or a power ``"2^63"`` (exact as a float)."""
+    if "^" in token:
+        base, power = token.split("^")
+        return float(int(base) ** int(power))
+    return float(token)
+
+
+@dataclass(frozen=True)
+class Knob:
+    """One tuning knob's declaration.
+
+    Attributes:
+        name: the TrackerConfig field.
+        help: one line, for ``--help`` and the docs.
+        unit: e.g. ``mm^2``, ``px``, ``mm/frame``; empty for a count or a choice.
+        valid: an interval ``"[0, inf)"``, ``"(0, 1]"``, ... for numbers (always finite);
+            empty for choices and switches.
+        choices: the allowed values of a choice knob (from its ``Literal`` type).
+        kind: ``float``, ``int``, ``switch`` (on/off), ``choice`` or ``pair`` (``HxS``).
+        flag: the CLI option, ``--name-with-dashes`` unless given.
+        tuning: False for the run's identity (algorithm, N, seed, preset) rather than tuning.
+    """
+
+    name: str
+    help: str
+    unit: str
+    valid: str
+    choices: tuple[str, ...]
+    kind: str
+    flag: str
+    tuning: bool
+
+    def bounds(self) -> tuple[float, float, bool, bool]:
+        """``(low, high, low_closed, high_closed)`` of :attr:`valid`."""
+        match = _RANGE.match(self.valid)
+        if match is None:
+            raise ValueError(f"knob {self.name}: bad range {self.valid!r}")
+        lo_bracket, lo, hi, hi_bracket = match.groups()
+        return _bound(lo), _bound(hi), lo_bracket == "[", hi_bracket == "]"
+
+    def check(self, value: Any) -> None:
+        """Raise :class:`ConfigError` naming the knob when ``value`` is not valid."""
+        if self.kind == "switch":
+            if not isinstance(value, bool):
+                raise ConfigError(f"{self.name} must be on or off (a bool), not {value!r}")
+            return
+        if self.kind == "choice":
+            if value not in self.choices:
+                raise ConfigError(f"{self.name} must be {' or '.join(self.choices)}")
+            return
+        values = tuple(value) if self.kind == "pair" else (value,)
+        if self.kind == "pair" and len(values) != 2:
+            raise ConfigError(f"{self.name} must be a pair of integers")
+        for v in values:
+            self._check_number(v)
+
+    def _check_number(self, value: Any) -> None:
+        integral = self.kind in ("int", "pair")
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ConfigError(f"{self.name} must be a number, not {value!r}")
+        if integral and not isinstance(value, numbers.Integral):
+            raise ConfigError(f"{self.name} must be a whole number, not {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{self.name} must be finite, not {value!r}")
+        lo, hi, lo_closed, hi_closed = self.bounds()
+        above = value >= lo if lo_closed else value > lo
+        below = value <= hi if hi_closed else value < hi
+        if not (above and below):
+            raise ConfigError(f"{self.name} must be in {self.valid}, not {value!r}")
+
+
+def knob(
+    default: Any,
+    help: str,
+    *,
+    unit: str = "",
+    valid: str = "",
+    flag: str | None = None,
+    tuning: bool = True,
+) -> Any:
+    """A TrackerConfig field with its knob declaration (the kind comes from the type)."""
+    return field(
+        default=default,
+        metadata={"knob": dict(help=help, unit=unit, valid=valid, flag=flag, tuning=tuning)},
+    )
 
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """All the tracker's options. Units: mm, mm^2, pixels, frames.
+    """All the tracker's options, one :func:`knob` each. Units: mm, mm^2, px, frames.
 
-    Attributes:
-        algorithm: ``jcmm`` (joint-chain particle filter) or ``spf`` (the N^K baseline).
-        particles: N, the particles per tracked joint.
-        seed: drives all randomness.
-        preset: the name of the preset the config came from (informational).
-        track_root: False holds the root at its frame-0 position (the paper's Eqn 13 case);
-            True tracks it with its own filter (Eqn 3) scored by a patch around its projection.
-        sigma: the diagonal of Sigma in Eqn 9, read as a variance in mm^2 (paper: 40).
-        root_sigma: the same for a tracked root (``track_root``); a torso barely moves.
-        arm_height: ArmHeight, the rectangle's height in pixels (paper: 10).
-        colour_space: ``rgb`` (bins on B, G, R) or ``hsv`` (hue-saturation bins plus
-            brightness bins for the unsaturated pixels; steady under lighting change).
-        rgb_bins: bins per channel in ``rgb``.
-        hs_bins: (hue, saturation) bins in ``hsv``; ``v_bins`` for dark or grey pixels.
-        score: how a rectangle's histogram is compared with frame 0: ``bhattacharyya``
-            (the paper: ``L = exp(-lambda (1 - BC))`` against the normalised reference) or
-            ``log_odds`` (``log L = lambda * sum_pixels k * log(p_limb / p_image) / height``:
-            each pixel's colour counts for or against the limb, so the score grows with the
-            length of limb covered and falls past the joint).
-        likelihood_lambda: the lambda of either score.
-        end_cap: score a cap beyond the joint too: it should not look like the limb but like
-            what lay beyond the joint at frame 0 (sees the limb's length, fixes foreshortening).
-        end_cap_length: the cap's length in pixels.
-        end_cap_weight: the cap term's lambda.
-        speed_model: ``lsq`` fits Eqn 12 by plain least squares as written; ``ridge`` shrinks
-            the fit towards "the child moves with its parent" and caps the speed.
-        speed_window: the past frames the Eqn 12 fit uses.
-        ridge: the ridge strength of ``ridge`` (in units of samples).
-        max_speed: the largest mu allowed by ``ridge``, mm per frame.
-        depth_branch: keep one depth branch: False averages all particles (Eqn 7 as
-            written); True splits them by which intersection of their viewing ray with the
-            bone sphere they are (near or far side: the image cannot tell them apart), keeps
-            the heavier side (the previous estimate's side on a near tie) and mirrors the
-            lighter side's particles onto it along their rays, so the mean does not fall
-            between the branches. The motion model carries the cloud through a crossing.
-        estimate_on_sphere: put the Eqn 7 mean back onto the sphere (it falls inside).
-        child_lookahead: weight of the children's evidence in a joint's score: each child's
-            predicted position, put on its sphere around the particle, scored from it (0 in
-            the paper: a joint sees only the limb that ends at it). Off in both presets: the
-            ablation (docs/tracker.md) measured no gain for 17% more time.
-        refine_layers: extra annealing-style layers per joint and frame: resample, jitter
-            by ``sqrt(sigma) * refine_shrink^layer`` and score again (0 in the paper).
-        refine_shrink: how much each layer shrinks the jitter.
-        resample_threshold: resample when ESS < threshold * N.
-        max_combinations: SPF refuses more combinations than this.
+    The longer story of each knob (why robust departs, what the ablation measured) is in
+    docs/tracker.md; the help strings below are what ``--help`` prints.
+
+    Notes on a few knobs:
+        score: ``bhattacharyya`` is the paper's ``L = exp(-lambda (1 - BC))`` against the
+            normalised frame-0 histogram; ``log_odds`` is ``log L = lambda * sum_pixels k *
+            log(p_limb / p_image) / height``: each pixel's colour counts for or against the
+            limb, so the score grows with the length of limb covered and falls past the joint.
+        depth_branch: particles are split by which intersection of their viewing ray with the
+            bone sphere they are (near or far: the image cannot tell them apart); the heavier
+            side is kept (the previous estimate's side on a near tie) and the lighter one
+            mirrored onto it along its rays, so the mean does not fall between the branches.
+        root_step_bound: a tracked root has no sphere to hold it; its estimate may move at
+            most this far from the previous one per frame and must stay in front of the
+            camera (a frame where that acts is marked ``bounded`` in the event).
     """
 
-    algorithm: Algorithm = "jcmm"
-    particles: int = 100
-    seed: int = 0
-    preset: str = "robust"
-    track_root: bool = False
-    sigma: float = 1600.0
-    root_sigma: float = 40.0
-    arm_height: float = 10.0
-    colour_space: Literal["rgb", "hsv"] = "hsv"
-    rgb_bins: int = 8
-    hs_bins: tuple[int, int] = (12, 4)
-    v_bins: int = 4
-    score: Literal["bhattacharyya", "log_odds"] = "log_odds"
-    likelihood_lambda: float = 0.03
-    end_cap: bool = False
-    end_cap_length: float = 8.0
-    end_cap_weight: float = 20.0
-    speed_model: Literal["lsq", "ridge"] = "ridge"
-    speed_window: int = 10
-    ridge: float = 5.0
-    max_speed: float = 60.0
-    depth_branch: bool = True
-    estimate_on_sphere: bool = True
-    child_lookahead: float = 0.0
-    refine_layers: int = 0
-    refine_shrink: float = 0.5
-    resample_threshold: float = 0.5
-    max_combinations: int = 2_000_000
+    algorithm: Literal["jcmm", "spf"] = knob(
+        "jcmm", "jcmm: the joint chain (K*N); spf: all N^K combinations.", tuning=False
+    )
+    particles: int = knob(
+        100, "N, the particles per tracked joint.", valid="[1, inf)", flag="--particles",
+        tuning=False,
+    )  # fmt: skip
+    seed: int = knob(0, "Seed of all randomness.", valid="[0, 2^63)", tuning=False)
+    preset: Literal["paper", "robust"] = knob(
+        "robust", "The preset this configuration came from.", tuning=False
+    )
+    track_root: bool = knob(False, "Track the root too (Eqn 3) instead of holding it (Eqn 13).")
+    sigma: float = knob(
+        1600.0, "Diagonal of Sigma in Eqn 9, read as a variance.", unit="mm^2", valid="[0, inf)"
+    )
+    root_sigma: float = knob(
+        40.0, "Sigma of a tracked root; a torso barely moves.", unit="mm^2", valid="[0, inf)"
+    )
+    root_step_bound: float = knob(
+        150.0, "Most a tracked root's estimate moves per frame.", unit="mm", valid="(0, inf)"
+    )
+    arm_height: float = knob(
+        10.0, "ArmHeight, the rectangle's height.", unit="px", valid="(0, inf)"
+    )
+    colour_space: Literal["rgb", "hsv"] = knob(
+        "hsv", "Histogram colours: rgb bins, or hue-saturation plus brightness bins."
+    )
+    rgb_bins: int = knob(8, "Bins per channel with rgb.", valid="[1, 64]")
+    hs_bins: tuple[int, int] = knob((12, 4), "Hue x saturation bins with hsv.", valid="[1, 64]")
+    v_bins: int = knob(4, "Brightness bins for grey or dark pixels with hsv.", valid="[0, 64]")
+    score: Literal["bhattacharyya", "log_odds"] = knob(
+        "log_odds", "How a rectangle is compared with frame 0."
+    )
+    likelihood_lambda: float = knob(0.03, "Lambda of the score.", valid="(0, inf)")
+    end_cap: bool = knob(False, "Also score a cap beyond the joint (sees the limb's length).")
+    end_cap_length: float = knob(8.0, "Length of the end cap.", unit="px", valid="(0, inf)")
+    end_cap_weight: float = knob(20.0, "Lambda of the end cap.", valid="[0, inf)")
+    speed_model: Literal["lsq", "ridge"] = knob(
+        "ridge", "Eqn 12 fit: plain least squares, or ridge-stabilised and capped."
+    )
+    speed_window: int = knob(10, "Past frames the Eqn 12 fit uses.", valid="[2, 10000]")
+    ridge: float = knob(5.0, "Ridge strength, in pseudo-samples (ridge only).", valid="[0, inf)")
+    max_speed: float = knob(
+        60.0, "Cap on the ridge model's speed.", unit="mm/frame", valid="(0, inf)"
+    )
+    depth_branch: bool = knob(True, "Keep the Eqn 7 estimate on one depth branch.")
+    estimate_on_sphere: bool = knob(True, "Put the Eqn 7 mean back onto the sphere.")
+    child_lookahead: float = knob(
+        0.0, "Weight of the children's predicted limbs in a joint's score.", valid="[0, inf)"
+    )
+    refine_layers: int = knob(
+        0, "Annealing-style refinement layers per joint and frame.", valid="[0, 100]"
+    )
+    refine_shrink: float = knob(0.5, "Jitter shrink per refinement layer.", valid="(0, 1]")
+    resample_threshold: float = knob(0.5, "Resample when ESS < this * N.", valid="[0, 1]")
+    max_combinations: int = knob(
+        2_000_000, "SPF refuses more N^K combinations than this.", valid="[1, inf)"
+    )
 
     def __post_init__(self) -> None:
-        checks = [
-            (self.algorithm in ("jcmm", "spf"), "algorithm must be jcmm or spf"),
-            (self.particles >= 1, "particles must be at least 1"),
-            (self.sigma >= 0 and self.root_sigma >= 0, "sigma must be >= 0"),
-            (self.arm_height > 0, "arm_height must be > 0"),
-            (self.colour_space in ("rgb", "hsv"), "colour_space must be rgb or hsv"),
-            (
-                self.score in ("bhattacharyya", "log_odds"),
-                "score must be bhattacharyya or log_odds",
-            ),
-            (self.speed_model in ("lsq", "ridge"), "speed_model must be lsq or ridge"),
-            (self.speed_window >= 2, "speed_window must be at least 2"),
-            (0 <= self.resample_threshold <= 1, "resample_threshold must be in [0, 1]"),
-            (self.likelihood_lambda > 0, "likelihood_lambda must be > 0"),
-            (self.refine_layers >= 0, "refine_layers must be >= 0"),
-            (0 < self.refine_shrink <= 1, "refine_shrink must be in (0, 1]"),
-            (self.max_speed > 0 and self.ridge >= 0, "max_speed must be > 0, ridge >= 0"),
-            (self.end_cap_length > 0 and self.end_cap_weight >= 0, "bad end cap"),
-            (self.rgb_bins >= 1 and min(self.hs_bins) >= 1 and self.v_bins >= 0, "bad bins"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise ValueError(message)
+        for declared in KNOBS.values():
+            declared.check(getattr(self, declared.name))
 
     def replace(self, **changes: Any) -> TrackerConfig:
         return dataclasses.replace(self, **changes)
@@ -128,6 +220,28 @@ class TrackerConfig:
         out["hs_bins"] = list(self.hs_bins)
         return out
 
+
+def _declare(f: dataclasses.Field) -> Knob:
+    meta = dict(f.metadata["knob"])
+    hint = typing.get_type_hints(TrackerConfig)[f.name]
+    choices: tuple[str, ...] = ()
+    if typing.get_origin(hint) is Literal:
+        kind, choices = "choice", typing.get_args(hint)
+    elif hint is bool:
+        kind = "switch"
+    elif hint is int:
+        kind = "int"
+    elif hint is float:
+        kind = "float"
+    else:
+        assert hint == tuple[int, int], f"no knob kind for {f.name}: {hint}"
+        kind = "pair"
+    flag = meta.pop("flag") or "--" + f.name.replace("_", "-")
+    return Knob(name=f.name, kind=kind, choices=choices, flag=flag, **meta)
+
+
+#: Every field's declaration, in field order.
+KNOBS: dict[str, Knob] = {f.name: _declare(f) for f in dataclasses.fields(TrackerConfig)}
 
 _PAPER = TrackerConfig(
     preset="paper",
@@ -159,3 +273,37 @@ def preset(name: str, **overrides: Any) -> TrackerConfig:
         raise ValueError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}")
     changes = {k: v for k, v in overrides.items() if v is not None}
     return PRESETS[name].replace(**changes)
+
+
+def _shown(value: Any) -> str:
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, tuple):
+        return "x".join(str(v) for v in value)
+    if isinstance(value, float) and value.is_integer():
+        return f"{value:.0f}"
+    if isinstance(value, int) and value >= 10_000:
+        return f"{value:_}".replace("_", " ")
+    return str(value)
+
+
+def knob_table() -> str:
+    """The markdown table of every knob (docs/tracker.md carries it; a test compares):
+    its value in each preset (bold where robust departs), flag, unit, range and help."""
+    lines = [
+        "| field | `paper` | `robust` | CLI flag | unit | valid | meaning |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for k in KNOBS.values():
+        if k.name == "preset":
+            continue
+        values = [_shown(getattr(PRESETS[p], k.name)) for p in ("paper", "robust")]
+        name = f"`{k.name}`"
+        if k.name in ROBUST_SWITCHES:
+            name, values = f"**{name}**", [f"**{v}**" for v in values]
+        metavar = {"switch": " on|off", "choice": " " + "|".join(k.choices), "pair": " HxS"}
+        flag = f"`{k.flag}{metavar.get(k.kind, '')}`".replace("|", "\\|")
+        lines.append(
+            f"| {name} | {values[0]} | {values[1]} | {flag} | {k.unit} | {k.valid} | {k.help} |"
+        )
+    return "\n".join(lines)

@@ -1,17 +1,28 @@
 """The event stream: one plain-data record per video frame, what the tracker saw and did.
 
 Events are frozen dataclasses holding numpy arrays; nothing here knows about Rerun or the CLI.
-Arrays are shared with the tracker's state of that frame and must be treated as read-only.
-Shapes use N for the particles of a joint and C for SPF combinations. See docs/events.md.
+Their arrays are made read-only when the event is built (they are shared with the tracker's
+state of that frame): an observer that writes into one gets a ``ValueError``, never a
+corrupted next frame. Shapes use N for the particles of a joint and C for SPF combinations.
+See docs/events.md.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 __all__ = ["JointStep", "FrameEvent", "CombinationStep"]
+
+
+def _freeze(obj) -> None:
+    """Every numpy array field of the dataclass ``obj`` made read-only."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,6 +50,8 @@ class JointStep:
         resampled: whether the particles were resampled after this frame.
         fallback: whether every particle scored zero and the fallback fired (weights kept
             from the previous frame, estimate = the motion prediction).
+        bounded: whether a tracked root's estimate was held in the scene this frame (it
+            would have moved further than ``root_step_bound`` or behind the camera).
     """
 
     joint: int
@@ -59,6 +72,10 @@ class JointStep:
     ess: float
     resampled: bool
     fallback: bool
+    bounded: bool = False
+
+    def __post_init__(self) -> None:
+        _freeze(self)
 
     @property
     def n_particles(self) -> int:
@@ -81,6 +98,9 @@ class CombinationStep:
     weights: np.ndarray
     log_likelihoods: np.ndarray
 
+    def __post_init__(self) -> None:
+        _freeze(self)
+
 
 @dataclass(frozen=True, eq=False)
 class FrameEvent:
@@ -91,9 +111,12 @@ class FrameEvent:
         joints: one :class:`JointStep` per skeleton joint, in skeleton order.
         estimate: (K, 3) mm, the estimated pose.
         estimate_px: (K, 2) its projection.
+        combinations: SPF's combination weights, None for JCMMPF.
         ground_truth: (K, 3) mm with NaN where unknown, or None when the frame has none.
         ground_truth_px: (K, 2) its projection (NaN where unknown), or None.
-        combinations: SPF's combination weights, None for JCMMPF.
+
+    A filter never sees ground truth: its events have None there, and the driver
+    (:func:`jcmm_viz.pipeline.track`) attaches the clip's with :meth:`with_ground_truth`.
     """
 
     frame: int
@@ -101,10 +124,23 @@ class FrameEvent:
     joints: tuple[JointStep, ...]
     estimate: np.ndarray
     estimate_px: np.ndarray
-    ground_truth: np.ndarray | None
-    ground_truth_px: np.ndarray | None
     combinations: CombinationStep | None = None
+    ground_truth: np.ndarray | None = None
+    ground_truth_px: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        _freeze(self)
+
+    def with_ground_truth(
+        self, ground_truth: np.ndarray | None, ground_truth_px: np.ndarray | None
+    ) -> FrameEvent:
+        """This event with the clip's ground truth of the frame beside the estimate."""
+        return dataclasses.replace(self, ground_truth=ground_truth, ground_truth_px=ground_truth_px)
 
     @property
     def any_fallback(self) -> bool:
         return any(step.fallback for step in self.joints)
+
+    @property
+    def any_bounded(self) -> bool:
+        return any(step.bounded for step in self.joints)

@@ -3,13 +3,15 @@ particle filter over all N^K joint combinations, section 4.3).
 
 Both are steppable objects (``step(frame, image)`` returns a :class:`~jcmm_viz.events.FrameEvent`)
 built on an :class:`ArmModel` (camera, joint tree, bone lengths, appearance), apart from the
-algorithm. :func:`track` drives one over a clip and yields the events. Nothing here knows how
-the events are shown or stored.
+algorithm, and on :class:`~jcmm_viz.parts.Parts` chosen at construction by
+:func:`~jcmm_viz.parts.compose`. A step is a sequence of named stages calling those parts;
+JCMMPF and SPF share every part and differ in how SPF forms and weighs the combinations.
+Nothing here knows ground truth, observers, or how the events are shown or stored: the driver
+(:func:`jcmm_viz.pipeline.track`) does.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,24 +20,16 @@ from jcmm_viz.camera import Camera
 from jcmm_viz.config import TrackerConfig
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.events import CombinationStep, FrameEvent, JointStep
-from jcmm_viz.likelihood import AppearanceModel, ColourBinner, rect_corners
-from jcmm_viz.motion import (
-    SpeedModel,
-    effective_sample_size,
-    normalise_log_weights,
-    sphere_push,
-    systematic_resample,
-)
+from jcmm_viz.likelihood import AppearanceModel, ColourBinner
+from jcmm_viz.motion import effective_sample_size, systematic_resample
+from jcmm_viz.parts import Parts, check_combinations, compose, tracked_joints
+from jcmm_viz.scoring import JointScores, RectangleLikelihood
 from jcmm_viz.skeleton import Skeleton
 
-__all__ = ["ArmModel", "JCMMPF", "SPF", "make_filter", "track"]
+__all__ = ["ArmModel", "JCMMPF", "SPF", "make_filter"]
 
-_EMPTY3 = np.zeros((0, 3))
-#: Branch weights closer to one half than this are a tie (see ``_branch_estimate``).
-BRANCH_TIE = 0.25
-_EMPTY2 = np.zeros((0, 2))
-_EMPTY = np.zeros(0)
-_NAN2 = np.full(2, np.nan)
+_ZERO3 = np.zeros(3)
+_NAN3 = np.full(3, np.nan)
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,9 +86,14 @@ class ArmModel:
         start = reference_pose if start_pose is None else np.asarray(start_pose, dtype=np.float64)
         return cls(camera, skeleton, lengths, start.copy(), appearance)
 
+    def likelihood(self) -> RectangleLikelihood:
+        """The section 3.2 likelihood on this model's camera and appearance."""
+        return RectangleLikelihood(self.camera, self.appearance)
+
 
 class _FilterBase:
-    """What JCMMPF and SPF share: the RNG, the per-joint speed models, the estimate history."""
+    """What JCMMPF and SPF share: the parts, the RNG, the per-joint speed models, the
+    estimate history and the stages that do not depend on how particles are combined."""
 
     def __init__(
         self,
@@ -102,255 +101,192 @@ class _FilterBase:
         config: TrackerConfig,
         *,
         rng: np.random.Generator | int | None = None,
+        parts: Parts | None = None,
     ):
         self.model = model
         self.config = config
+        self.parts = parts or compose(config, model.camera, model.likelihood())
         self.rng = np.random.default_rng(config.seed if rng is None else rng)
-        sk = model.skeleton
-        self.tracked = tuple(j for j in sk.order if sk.parents[j] != -1 or config.track_root)
-        self.speed = {
-            j: SpeedModel(config.speed_model, config.speed_window, config.ridge, config.max_speed)
-            for j in self.tracked
-        }
+        self.tracked = tracked_joints(model.skeleton, config.track_root)
+        self.speed = {j: self.parts.predict.new_speed_model() for j in self.tracked}
         self.estimate = model.start_pose.copy()
-        self.previous = model.start_pose.copy()
         self.velocity = np.zeros_like(self.estimate)
         self.t = 0  # frames since the start
-        self._std = float(np.sqrt(config.sigma))
-        self._root_std = float(np.sqrt(config.root_sigma))
-        self._cam_centre = model.camera.centre_world
-        # A joint that is not tracked stays at its start position: project it once.
-        self._held_px = {
-            j: model.camera.project(model.start_pose[j])[0]
+        n = config.particles
+        self.particles = {j: np.repeat(model.start_pose[j][None], n, axis=0) for j in self.tracked}
+        sk = model.skeleton
+        # A joint that is not tracked stays at its start position (Eqn 13): one step for all.
+        self._held = {
+            j: _held_step(j, sk, model.start_pose[j], model.camera.project(model.start_pose[j])[0])
             for j in range(len(sk.joints))
             if j not in self.tracked
         }
 
-    # -- helpers -----------------------------------------------------------------------
-    def _held_step(self, j: int) -> JointStep:
-        return _held_step(j, self.model.skeleton, self.model.start_pose[j], self._held_px[j])
+    # -- stages shared by both filters --------------------------------------------------
+    def _sphere(self, joint: int, estimate: np.ndarray) -> tuple[np.ndarray, float]:
+        """The constraint sphere of ``joint`` at this frame: centre and radius (NaN for a root)."""
+        p = self.model.skeleton.parents[joint]
+        if p < 0:
+            return _NAN3, float("nan")
+        return estimate[p], float(self.model.bone_lengths[joint])
 
-    def _predict(
-        self, joint: int, particles: np.ndarray, parent_speed: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def _predict(self, joint: int, parent_speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Eqn 9 with Eqn 11-12's mu: ``(predicted particles, mu)``."""
         mu = self.speed[joint].predict(parent_speed) if self.t > 0 else np.zeros(3)
-        std = self._std if self.model.skeleton.parents[joint] >= 0 else self._root_std
-        noise = self.rng.standard_normal(particles.shape) * std
-        return particles + mu + noise, mu
+        root = self.model.skeleton.parents[joint] < 0
+        predicted = self.parts.predict(self.particles[joint], mu, root=root, rng=self.rng)
+        return predicted, mu
 
-    def _visible(self, uv: np.ndarray, in_front: np.ndarray) -> np.ndarray:
-        return in_front & self.model.camera.in_image(uv)
+    def _constrain(self, joint: int, points, centre, radius) -> np.ndarray:
+        """Eqn 10 for a child, nothing for a root."""
+        part = self.parts.constrain_root if np.isnan(radius) else self.parts.constrain
+        return part(points, centre, radius, rng=self.rng)
 
-    def _record_speed(self, new_estimate: np.ndarray) -> None:
-        self.velocity = new_estimate - self.estimate
-        for j in self.tracked:
-            p = self.model.skeleton.parents[j]
-            parent_v = self.velocity[p] if p >= 0 else np.zeros(3)
-            self.speed[j].update(self.velocity[j], parent_v)
-        self.previous = self.estimate
+    def _fallback_estimate(self, joint: int, mu, centre, radius) -> np.ndarray:
+        """Every particle scored zero: the motion prediction of the last estimate, on the sphere."""
+        guess = self.estimate[joint] + mu
+        return self.parts.constrain(guess, centre, radius) if np.isfinite(radius) else guess
+
+    def _bounded(self, joint: int, estimate: np.ndarray, frame: int) -> tuple[np.ndarray, bool]:
+        """A root's estimate held in the scene (RootStepBound); every estimate finite."""
+        bounded = False
+        if self.model.skeleton.parents[joint] < 0:
+            estimate, bounded = self.parts.bound_root(estimate, self.estimate[joint])
+        if not np.all(np.isfinite(estimate)):
+            name = self.model.skeleton.joints[joint]
+            raise TrackingError(f"the estimate of {name} became non-finite at frame {frame}")
+        return estimate, bounded
+
+    def _advance(self, new_estimate: np.ndarray) -> None:
+        """The frame is done: speeds v_t = x_t - x_{t-1} into every speed model (Eqn 11)."""
+        if self.t > 0:
+            self.velocity = new_estimate - self.estimate
+            for j in self.tracked:
+                p = self.model.skeleton.parents[j]
+                parent_v = self.velocity[p] if p >= 0 else _ZERO3
+                self.speed[j].update(self.velocity[j], parent_v)
         self.estimate = new_estimate
+        self.t += 1
 
-    def _branch_estimate(
-        self,
-        joint: int,
-        particles: np.ndarray,
-        weights: np.ndarray,
-        centre: np.ndarray,
-        radius: float,
-        particle_centres: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Eqn 7 with the robust preset's corrections; returns ``(estimate, particles)``.
-
-        With ``depth_branch``, particles are split by which intersection of their viewing
-        ray with the bone sphere they are (near or far side); the lighter side is mirrored
-        to the heavier one along its ray, which keeps its pixel (so its likelihood) but stops
-        the mean from falling between the two branches. ``particle_centres`` ``(M, 3)`` are
-        the sphere centres of the particles when they differ (SPF), else ``centre``.
-        """
-        cfg = self.config
-        if cfg.depth_branch and np.isfinite(radius):
-            centres = (
-                np.broadcast_to(centre, particles.shape)
-                if particle_centres is None
-                else particle_centres
-            )
-            to_cam = particles - self._cam_centre
-            side = np.einsum("ij,ij->i", particles - centres, to_cam) >= 0.0  # True: far side
-            far_weight = float(weights[side].sum())
-            # On a near tie the image cannot choose: stay on the previous estimate's side
-            # (hysteresis; following its momentum instead measured worse).
-            last = self.estimate[joint]
-            prev_far = float(np.dot(last - centre, last - self._cam_centre)) >= 0.0
-            keep_far = far_weight > 0.5 if abs(far_weight - 0.5) > BRANCH_TIE else prev_far
-            flip = side != keep_far
-            if flip.any():
-                particles = particles.copy()
-                ray = to_cam[flip]
-                dist = np.linalg.norm(ray, axis=1)
-                direction = ray / dist[:, None]
-                other = (
-                    2.0 * np.einsum("ij,ij->i", direction, centres[flip] - self._cam_centre) - dist
-                )
-                particles[flip] = self._cam_centre + direction * other[:, None]
-        estimate = weights @ particles
-        if cfg.estimate_on_sphere and np.isfinite(radius):
-            estimate = sphere_push(estimate, centre, radius)
-        return estimate, particles
+    def _event(self, frame, time, steps, estimate, combinations=None) -> FrameEvent:
+        k = len(self.model.skeleton.joints)
+        return FrameEvent(
+            frame=frame,
+            time=time,
+            joints=tuple(steps[j] for j in range(k)),
+            estimate=estimate,
+            # Each joint's step projected its own estimate.
+            estimate_px=np.stack([steps[j].estimate_px for j in range(k)]),
+            combinations=combinations,
+        )
 
 
 class JCMMPF(_FilterBase):
     """The joint-chain particle filter: N particles per joint, visited top-down (Eqn 3/13).
 
-    Each child joint's particles are moved by the motion model (Eqn 9), pushed onto the
-    sphere around the parent's estimate at this frame (Eqn 10), scored by the rectangle
-    histogram (section 3.2), weighted (Eqn 6), averaged (Eqn 7) and resampled when the ESS
-    falls under ``resample_threshold * N``.
+    Each joint's particles are predicted (Eqn 9, 11-12), constrained to the sphere around the
+    parent's estimate at this frame (Eqn 10), scored (section 3.2) and weighted (Eqn 6),
+    optionally refined, averaged (Eqn 7) and resampled when the ESS falls under
+    ``resample_threshold * N``.
     """
 
-    def __init__(
-        self,
-        model: ArmModel,
-        config: TrackerConfig,
-        *,
-        rng: np.random.Generator | int | None = None,
-    ):
-        super().__init__(model, config, rng=rng)
+    def __init__(self, model, config, *, rng=None, parts=None):
+        super().__init__(model, config, rng=rng, parts=parts)
         n = config.particles
-        self.particles = {j: np.repeat(model.start_pose[j][None], n, axis=0) for j in self.tracked}
         self.weights = {j: np.full(n, 1.0 / n) for j in self.tracked}
 
-    def _score(self, bins: np.ndarray, j: int, points: np.ndarray, centre_uv: np.ndarray):
-        """Project ``points`` of joint j and score their rectangles from ``centre_uv``, the
-        pixel of the parent's estimate (NaN behind the camera; a patch for a root):
-        ``(uv, visible, log_lik, rects)``."""
-        cam, cfg, model = self.model.camera, self.config, self.model
-        uv, in_front = cam.project(points)
-        visible = self._visible(uv, in_front)
-        if model.skeleton.parents[j] >= 0:
-            visible &= bool(cam.in_image(centre_uv))
-            ll = model.appearance.log_likelihood(bins, j, centre_uv, uv, visible)
-            rects = rect_corners(np.broadcast_to(centre_uv, uv.shape), uv, cfg.arm_height)
-        else:
-            ll = model.appearance.log_likelihood(bins, j, uv, uv, visible, root=True)
-            h = cfg.arm_height
-            rects = rect_corners(uv - (h, 0), uv + (h, 0), 2 * h)
-        if cfg.child_lookahead > 0 and self.t > 0:
-            ll = ll + cfg.child_lookahead * self._lookahead(bins, j, points, uv, visible)
-        return uv, visible, ll, rects
-
-    def _lookahead(self, bins, j, points, uv, visible) -> np.ndarray:
-        """Evidence from the children: each child's last estimate moved by its last speed,
-        put on its sphere around every particle of j, scored from that particle. The best
-        child limb starts where its parent's joint is."""
-        model = self.model
-        total = np.zeros(len(points))
-        for c in model.skeleton.children(j):
-            guess = self.estimate[c] + self.velocity[c]
-            child = sphere_push(
-                np.broadcast_to(guess, points.shape), points, float(model.bone_lengths[c])
-            )
-            cuv, cfront = model.camera.project(child)
-            vis = visible & self._visible(cuv, cfront)
-            child_ll = model.appearance.log_likelihood(bins, c, uv, cuv, vis)
-            total += np.where(np.isfinite(child_ll), child_ll, 0.0)
-        return total
-
-    def step(
-        self,
-        frame: int,
-        image: np.ndarray,
-        *,
-        time: float = 0.0,
-        ground_truth: np.ndarray | None = None,
-    ) -> FrameEvent:
-        model, cfg, cam = self.model, self.config, self.model.camera
-        sk = model.skeleton
-        bins = model.appearance.frame_bins(image)
+    def step(self, frame: int, image: np.ndarray, *, time: float = 0.0) -> FrameEvent:
+        observation = self.parts.likelihood.observe(image)
         estimate = self.estimate.copy()
-        new_velocity = np.zeros_like(estimate)
+        velocity = np.zeros_like(estimate)  # this frame's, for the children's Eqn 12
         steps: dict[int, JointStep] = {}
-        for j in sk.order:
-            p = sk.parents[j]
-            if j not in self.tracked:  # a root held at its start position (Eqn 13)
-                steps[j] = self._held_step(j)
+        for j in self.model.skeleton.order:
+            if j in self._held:
+                steps[j] = self._held[j]
                 continue
-            parent_speed = new_velocity[p] if p >= 0 else np.zeros(3)
-            predicted, mu = self._predict(j, self.particles[j], parent_speed)
-            centre = estimate[p] if p >= 0 else np.full(3, np.nan)
-            # The parent's pixel: its step projected the same estimate.
-            centre_uv = steps[p].estimate_px if p >= 0 else _NAN2
-            radius = float(model.bone_lengths[j]) if p >= 0 else np.nan
-            pushed = sphere_push(predicted, centre, radius, rng=self.rng) if p >= 0 else predicted
-            uv, visible, ll, rects = self._score(bins, j, pushed, centre_uv)
-            if self.t == 0:  # the start frame: the pose is given, nothing to weigh yet
-                weights, ok = np.full(len(ll), 1.0 / len(ll)), True
-            else:
-                with np.errstate(divide="ignore"):  # a kept weight of 0 is log 0 = -inf
-                    prior = np.log(self.weights[j])
-                weights, ok = normalise_log_weights(prior + ll)
-                for layer in range(cfg.refine_layers if ok else 0):
-                    # Annealing-style refinement: resample, jitter less, re-score.
-                    idx = systematic_resample(weights, cfg.particles, rng=self.rng)
-                    scale = self._std * cfg.refine_shrink ** (layer + 1)
-                    jittered = pushed[idx] + self.rng.standard_normal(pushed.shape) * scale
-                    pushed = (
-                        sphere_push(jittered, centre, radius, rng=self.rng) if p >= 0 else jittered
-                    )
-                    uv, visible, ll, rects = self._score(bins, j, pushed, centre_uv)
-                    weights, ok = normalise_log_weights(ll)
-                    if not ok:
-                        weights, ok = np.full(len(ll), 1.0 / len(ll)), True
-            fallback = not ok
-            if self.t == 0:
-                est, scored = model.start_pose[j].copy(), pushed
-            elif fallback:
-                weights = self.weights[j]
-                guess = self.estimate[j] + mu
-                est = sphere_push(guess, centre, radius) if p >= 0 else guess
-                scored = pushed
-            else:
-                est, scored = self._branch_estimate(j, pushed, weights, centre, radius)
-            if not np.all(np.isfinite(est)):
-                raise TrackingError(
-                    f"the estimate of {sk.joints[j]} became non-finite at frame {frame}"
-                )
-            ess = effective_sample_size(weights)
-            resampled = ess < cfg.resample_threshold * cfg.particles
-            if resampled:
-                idx = systematic_resample(weights, cfg.particles, rng=self.rng)
-                self.particles[j] = scored[idx]
-                self.weights[j] = np.full(cfg.particles, 1.0 / cfg.particles)
-            else:
-                self.particles[j] = scored
-                self.weights[j] = weights
-            estimate[j] = est
-            new_velocity[j] = est - self.estimate[j]
-            est_uv = cam.project(est)[0]
-            steps[j] = JointStep(
-                joint=j,
-                name=sk.joints[j],
-                parent=p,
-                particles_predicted=predicted,
-                particles=scored,
-                log_likelihoods=ll,
-                weights=weights,
-                visible=visible,
-                projected=uv,
-                rects=rects,
-                sphere_centre=centre,
-                sphere_radius=radius,
-                estimate=est,
-                estimate_px=est_uv,
-                speed=mu,
-                ess=ess,
-                resampled=bool(resampled),
-                fallback=fallback,
-            )
-        event = _frame_event(frame, time, sk, steps, estimate, ground_truth, cam)
-        if self.t > 0:
-            self._record_speed(estimate)
-        self.t += 1
+            steps[j] = self._step_joint(j, frame, observation, estimate, velocity)
+            estimate[j] = steps[j].estimate
+            velocity[j] = estimate[j] - self.estimate[j]
+        event = self._event(frame, time, steps, estimate)
+        self._advance(estimate)
         return event
+
+    def _step_joint(self, j, frame, observation, estimate, velocity) -> JointStep:
+        p = self.model.skeleton.parents[j]
+        centre, radius = self._sphere(j, estimate)
+        predicted, mu = self._predict(j, velocity[p] if p >= 0 else _ZERO3)
+        particles = self._constrain(j, predicted, centre, radius)
+        parent = estimate[p] if p >= 0 else None
+        scores = self._score(observation, j, particles, parent)
+        start = self.t == 0
+        weights, ok = self.parts.weigh(None if start else self.weights[j], scores.log_likelihoods)
+        if ok and not start and self.parts.refine is not None:
+            particles, scores, weights = self.parts.refine(
+                particles,
+                scores,
+                weights,
+                lambda points: self._constrain(j, points, centre, radius),
+                lambda points: self._score(observation, j, points, parent),
+                self.rng,
+            )
+        if start:  # the pose is given at the start frame, nothing to weigh yet
+            est = self.model.start_pose[j].copy()
+        elif not ok:
+            weights = self.weights[j]
+            est = self._fallback_estimate(j, mu, centre, radius)
+        else:
+            est, particles = self.parts.estimate(
+                particles, weights, centre, radius, self.estimate[j]
+            )
+        est, bounded = self._bounded(j, est, frame)
+        kept, self.weights[j], ess, resampled = self.parts.resample(particles, weights, self.rng)
+        self.particles[j] = kept
+        return self._joint_step(
+            j, predicted, particles, scores, weights, centre, radius, est, mu, ess,
+            resampled, not ok, bounded,
+        )  # fmt: skip
+
+    def _score(self, observation, j, points, parent) -> JointScores:
+        """The likelihood of joint j's particles, with the children's look-ahead if composed."""
+        scores = self.parts.likelihood.score(observation, j, points, parent)
+        if self.parts.lookahead is None or self.t == 0:
+            return scores
+        model = self.model
+        children = tuple(
+            (c, self.estimate[c] + self.velocity[c], float(model.bone_lengths[c]))
+            for c in model.skeleton.children(j)
+        )
+        extra = self.parts.lookahead(self.parts.likelihood, observation, points, children)
+        return JointScores(
+            scores.log_likelihoods + extra, scores.visible, scores.projected, scores.parent_px
+        )
+
+    def _joint_step(
+        self, j, predicted, particles, scores, weights, centre, radius, est, mu, ess,
+        resampled, fallback, bounded,
+    ) -> JointStep:  # fmt: skip
+        sk = self.model.skeleton
+        return JointStep(
+            joint=j,
+            name=sk.joints[j],
+            parent=sk.parents[j],
+            particles_predicted=predicted,
+            particles=particles,
+            log_likelihoods=scores.log_likelihoods,
+            weights=weights,
+            visible=scores.visible,
+            projected=scores.projected,
+            rects=self.parts.likelihood.outline(j, scores),
+            sphere_centre=centre,
+            sphere_radius=radius,
+            estimate=est,
+            estimate_px=self.model.camera.project(est)[0],
+            speed=mu,
+            ess=ess,
+            resampled=bool(resampled),
+            fallback=fallback,
+            bounded=bounded,
+        )
 
 
 class SPF(_FilterBase):
@@ -360,171 +296,149 @@ class SPF(_FilterBase):
     (one particle per joint) is a full pose: its joints are pushed onto the spheres around
     *that combination's* parent positions, top-down, and each child rectangle is drawn from
     that combination's own parent particle. The combination weights give the estimate (Eqn 7
-    over combinations), and N combinations are resampled every frame to carry on.
+    over combinations), and N combinations are resampled every frame to carry on, so the
+    prior of Eqn 6 is uniform and the weights are the normalised likelihoods.
 
     Unlike JCMMPF, all joints are predicted before any is estimated, so Eqn 12 uses the
-    parent's speed of the previous frame; ``child_lookahead`` and ``refine_layers`` are
-    JCMMPF's only (the combinations already score every child from its own parent).
+    parent's speed of the previous frame; the look-ahead and refinement parts are JCMMPF's
+    only (the combinations already score every child from its own parent).
 
     In the events, a joint's ``particles``/``rects`` show its N particles pushed onto the
     sphere around the parent's estimate, and ``weights`` are the marginal weights (summed
     over the other joints' particles); the combination weights are in ``combinations``.
     """
 
-    def __init__(
-        self,
-        model: ArmModel,
-        config: TrackerConfig,
-        *,
-        rng: np.random.Generator | int | None = None,
-    ):
-        super().__init__(model, config, rng=rng)
+    def __init__(self, model, config, *, rng=None, parts=None):
+        check_combinations(model.skeleton, config)
+        super().__init__(model, config, rng=rng, parts=parts)
         n, k = config.particles, len(self.tracked)
-        if float(n) ** k > config.max_combinations:
-            raise TrackingError(
-                f"SPF needs {n}^{k} = {n**k} combinations, over the limit of {config.max_combinations}"
-            )
-        self.particles = {j: np.repeat(model.start_pose[j][None], n, axis=0) for j in self.tracked}
         grids = np.indices((n,) * k).reshape(k, -1).T
         self.combination_index = np.ascontiguousarray(grids)  # (C, K)
         self.axis = {j: a for a, j in enumerate(self.tracked)}
 
-    def step(
-        self,
-        frame: int,
-        image: np.ndarray,
-        *,
-        time: float = 0.0,
-        ground_truth: np.ndarray | None = None,
-    ) -> FrameEvent:
-        model, cfg, cam = self.model, self.config, self.model.camera
-        sk = model.skeleton
-        n = cfg.particles
-        bins = model.appearance.frame_bins(image)
+    def step(self, frame: int, image: np.ndarray, *, time: float = 0.0) -> FrameEvent:
+        observation = self.parts.likelihood.observe(image)
+        predicted, mus = {}, {}
+        for j in self.tracked:
+            p = self.model.skeleton.parents[j]
+            predicted[j], mus[j] = self._predict(j, self.velocity[p] if p >= 0 else _ZERO3)
+        positions, centres, scores = self._combine(observation, predicted)
+        combo_ll = np.zeros(len(self.combination_index))
+        for s in scores.values():
+            combo_ll += s.log_likelihoods
+        if self.t == 0:
+            weights, ok = self.parts.weigh(None, combo_ll)
+        else:
+            weights, ok = self.parts.weigh.uniform_prior(combo_ll)
+        estimate, bounded = self._estimate_all(frame, positions, centres, weights, mus, ok)
+        # Eqn 7's combinations are resampled every frame, whatever their ESS.
+        ess = effective_sample_size(weights)
+        chosen = systematic_resample(weights, self.config.particles, rng=self.rng)
+        steps = dict(self._held)
+        for j in self.tracked:
+            steps[j] = self._marginal_step(
+                j, predicted[j], scores[j], weights, estimate, mus[j], ess, not ok, bounded[j]
+            )
+            self.particles[j] = positions[j][chosen]
+        combos = CombinationStep(self.tracked, self.combination_index, weights, combo_ll)
+        event = self._event(frame, time, steps, estimate, combos)
+        self._advance(estimate)
+        return event
+
+    def _combine(self, observation, predicted):
+        """Every combination's joint positions, top-down, and their scores. A joint's
+        positions depend only on its own and its ancestors' indices, so a joint whose parent
+        is held needs only its N distinct positions scored."""
         idx = self.combination_index
-        c = idx.shape[0]
-        # Joint positions of every combination, top-down; a joint's positions depend only on
-        # its own and its ancestors' indices, so a first-level joint needs only N of them.
-        combo_pos: dict[int, np.ndarray] = {}
-        combo_centres: dict[int, np.ndarray] = {}
-        combo_ll = np.zeros(c)
-        predicted: dict[int, np.ndarray] = {}
-        mus: dict[int, np.ndarray] = {}
-        per_joint_ll: dict[int, np.ndarray] = {}
-        per_joint_visible: dict[int, np.ndarray] = {}
+        sk = self.model.skeleton
+        likelihood = self.parts.likelihood
+        positions: dict[int, np.ndarray] = {}
+        centres: dict[int, np.ndarray | None] = {}
+        scores: dict[int, JointScores] = {}
         for j in self.tracked:
             p = sk.parents[j]
-            parent_speed = self.velocity[p] if p >= 0 else np.zeros(3)
-            predicted[j], mus[j] = self._predict(j, self.particles[j], parent_speed)
-            mine = predicted[j][idx[:, self.axis[j]]]
-            if p >= 0 and p in combo_pos:
-                centres = combo_pos[p]
-            elif p >= 0:
-                centres = np.broadcast_to(self.estimate[p], mine.shape)  # held root
-            else:
-                centres = None
-            if centres is None:
-                pos = mine
-                uv, front = cam.project(pos)
-                vis = self._visible(uv, front)
-                ll = model.appearance.log_likelihood(bins, j, uv, uv, vis, root=True)
-            elif p in combo_pos:
-                pos = sphere_push(mine, centres, float(model.bone_lengths[j]), rng=self.rng)
-                uv, front = cam.project(pos)
-                cuv, cfront = cam.project(centres)
-                vis = self._visible(uv, front) & self._visible(cuv, cfront)
-                ll = model.appearance.log_likelihood(bins, j, cuv, uv, vis)
-            else:  # parent held: only N distinct positions
-                own = sphere_push(
-                    predicted[j], self.estimate[p], float(model.bone_lengths[j]), rng=self.rng
+            sel = idx[:, self.axis[j]]
+            if p < 0:
+                positions[j] = predicted[j][sel]
+                centres[j] = None
+                scores[j] = likelihood.score(observation, j, positions[j], None)
+            elif p in positions:
+                centres[j] = positions[p]
+                radius = float(self.model.bone_lengths[j])
+                positions[j] = self._constrain(j, predicted[j][sel], centres[j], radius)
+                scores[j] = likelihood.score(observation, j, positions[j], centres[j])
+            else:  # the parent is held: one sphere for all
+                radius = float(self.model.bone_lengths[j])
+                own = self._constrain(j, predicted[j], self.estimate[p], radius)
+                s = likelihood.score(observation, j, own, self.estimate[p])
+                positions[j] = own[sel]
+                centres[j] = np.broadcast_to(self.estimate[p], positions[j].shape)
+                scores[j] = JointScores(
+                    s.log_likelihoods[sel], s.visible[sel], s.projected[sel], s.parent_px
                 )
-                uv_n, front_n = cam.project(own)
-                cuv, cfront = cam.project(self.estimate[p])
-                vis_n = self._visible(uv_n, front_n) & bool(cfront) & bool(cam.in_image(cuv))
-                ll_n = model.appearance.log_likelihood(bins, j, cuv, uv_n, vis_n)
-                sel = idx[:, self.axis[j]]
-                pos, ll, vis = own[sel], ll_n[sel], vis_n[sel]
-            combo_pos[j] = pos
-            combo_centres[j] = centres if centres is not None else pos
-            combo_ll += ll
-            per_joint_ll[j] = ll
-            per_joint_visible[j] = vis
-        if self.t == 0:
-            weights, ok = np.full(c, 1.0 / c), True
-        else:
-            weights, ok = normalise_log_weights(combo_ll)
-        fallback = not ok
+        return positions, centres, scores
+
+    def _estimate_all(self, frame, positions, centres, weights, mus, ok):
+        """Eqn 7 over the combinations, joint by joint top-down (each on its sphere around its
+        parent's estimate); a joint's combination positions may be mirrored by the estimator."""
         estimate = self.estimate.copy()
-        for j in sk.order:
-            if j not in self.tracked:
-                continue
-            p = sk.parents[j]
-            radius = float(model.bone_lengths[j]) if p >= 0 else np.nan
-            centre = estimate[p] if p >= 0 else np.full(3, np.nan)
+        bounded = {}
+        for j in self.tracked:
+            centre, radius = self._sphere(j, estimate)
             if self.t == 0:
-                est = model.start_pose[j].copy()
-            elif fallback:
-                guess = self.estimate[j] + mus[j]
-                est = sphere_push(guess, centre, radius) if p >= 0 else guess
+                est = self.model.start_pose[j].copy()
+            elif not ok:
+                est = self._fallback_estimate(j, mus[j], centre, radius)
             else:
-                est, combo_pos[j] = self._branch_estimate(
-                    j, combo_pos[j], weights, centre, radius, np.asarray(combo_centres[j])
+                own_centres = positions[j] if centres[j] is None else np.asarray(centres[j])
+                est, positions[j] = self.parts.estimate(
+                    positions[j], weights, centre, radius, self.estimate[j], own_centres
                 )
-            estimate[j] = est
-        if not np.all(np.isfinite(estimate)):
-            raise TrackingError(f"the estimate became non-finite at frame {frame}")
-        ess = effective_sample_size(weights)
-        chosen = systematic_resample(weights, n, rng=self.rng)
-        steps: dict[int, JointStep] = {}
-        for j in sk.order:
-            p = sk.parents[j]
-            if j not in self.tracked:
-                steps[j] = self._held_step(j)
-                continue
-            a = self.axis[j]
-            marginal = np.bincount(idx[:, a], weights=weights, minlength=n)
-            ll_max = np.full(n, -np.inf)
-            np.maximum.at(ll_max, idx[:, a], per_joint_ll[j])
-            radius = float(model.bone_lengths[j]) if p >= 0 else np.nan
-            centre = estimate[p] if p >= 0 else np.full(3, np.nan)
-            shown = sphere_push(predicted[j], centre, radius) if p >= 0 else predicted[j]
-            uv, front = cam.project(shown)
-            if p >= 0:
-                cuv = cam.project(centre)[0]
-                rects = rect_corners(np.broadcast_to(cuv, uv.shape), uv, cfg.arm_height)
-            else:
-                rects = rect_corners(
-                    uv - (cfg.arm_height, 0), uv + (cfg.arm_height, 0), 2 * cfg.arm_height
-                )
-            vis_any = np.zeros(n, bool)
-            np.logical_or.at(vis_any, idx[:, a], per_joint_visible[j])
-            steps[j] = JointStep(
-                joint=j,
-                name=sk.joints[j],
-                parent=p,
-                particles_predicted=predicted[j],
-                particles=shown,
-                log_likelihoods=ll_max,
-                weights=marginal,
-                visible=vis_any,
-                projected=uv,
-                rects=rects,
-                sphere_centre=centre,
-                sphere_radius=radius,
-                estimate=estimate[j],
-                estimate_px=cam.project(estimate[j])[0],
-                speed=mus[j],
-                ess=ess,
-                resampled=True,
-                fallback=fallback,
-            )
-            self.particles[j] = combo_pos[j][chosen]
-        combos = CombinationStep(self.tracked, idx, weights, combo_ll)
-        event = _frame_event(frame, time, sk, steps, estimate, ground_truth, cam, combos)
-        if self.t > 0:
-            self._record_speed(estimate)
-        self.t += 1
-        return event
+            estimate[j], bounded[j] = self._bounded(j, est, frame)
+        return estimate, bounded
+
+    def _marginal_step(self, j, predicted, scores, weights, estimate, mu, ess, fallback, bounded):
+        """The event of joint j: its N particles on the sphere around the parent's estimate,
+        with their marginal weights, best log-likelihoods and any-visible flags."""
+        n = self.config.particles
+        sel = self.combination_index[:, self.axis[j]]
+        marginal = np.bincount(sel, weights=weights, minlength=n)
+        ll_max = np.full(n, -np.inf)
+        np.maximum.at(ll_max, sel, scores.log_likelihoods)
+        visible = np.zeros(n, bool)
+        np.logical_or.at(visible, sel, scores.visible)
+        centre, radius = self._sphere(j, estimate)
+        root = np.isnan(radius)
+        shown = predicted if root else self.parts.constrain(predicted, centre, radius)
+        camera = self.model.camera
+        uv = camera.project(shown)[0]
+        parent_px = None if root else camera.project(centre)[0]
+        display = JointScores(ll_max, visible, uv, parent_px)
+        sk = self.model.skeleton
+        return JointStep(
+            joint=j,
+            name=sk.joints[j],
+            parent=sk.parents[j],
+            particles_predicted=predicted,
+            particles=shown,
+            log_likelihoods=ll_max,
+            weights=marginal,
+            visible=visible,
+            projected=uv,
+            rects=self.parts.likelihood.outline(j, display),
+            sphere_centre=centre,
+            sphere_radius=radius,
+            estimate=estimate[j],
+            estimate_px=camera.project(estimate[j])[0],
+            speed=mu,
+            ess=ess,
+            resampled=True,
+            fallback=fallback,
+            bounded=bounded,
+        )
+
+
+_EMPTY3 = np.zeros((0, 3))
 
 
 def _held_step(j: int, sk: Skeleton, position: np.ndarray, position_px: np.ndarray) -> JointStep:
@@ -534,12 +448,12 @@ def _held_step(j: int, sk: Skeleton, position: np.ndarray, position_px: np.ndarr
         parent=sk.parents[j],
         particles_predicted=_EMPTY3,
         particles=_EMPTY3,
-        log_likelihoods=_EMPTY,
-        weights=_EMPTY,
+        log_likelihoods=np.zeros(0),
+        weights=np.zeros(0),
         visible=np.zeros(0, bool),
-        projected=_EMPTY2,
+        projected=np.zeros((0, 2)),
         rects=np.zeros((0, 4, 2)),
-        sphere_centre=np.full(3, np.nan),
+        sphere_centre=_NAN3,
         sphere_radius=float("nan"),
         estimate=position.copy(),
         estimate_px=position_px.copy(),
@@ -550,72 +464,6 @@ def _held_step(j: int, sk: Skeleton, position: np.ndarray, position_px: np.ndarr
     )
 
 
-def _frame_event(frame, time, sk, steps, estimate, ground_truth, cam, combos=None) -> FrameEvent:
-    gt_px = None
-    if ground_truth is not None:
-        gt_px = cam.project(np.nan_to_num(ground_truth, nan=0.0))[0]
-        gt_px[~np.isfinite(ground_truth).all(axis=1)] = np.nan
-    return FrameEvent(
-        frame=frame,
-        time=time,
-        joints=tuple(steps[j] for j in range(len(sk.joints))),
-        estimate=estimate,
-        # Each joint's step projected its own estimate.
-        estimate_px=np.stack([steps[j].estimate_px for j in range(len(sk.joints))]),
-        ground_truth=ground_truth,
-        ground_truth_px=gt_px,
-        combinations=combos,
-    )
-
-
 def make_filter(model: ArmModel, config: TrackerConfig) -> JCMMPF | SPF:
     """The filter ``config.algorithm`` names, seeded by ``config.seed``."""
     return (SPF if config.algorithm == "spf" else JCMMPF)(model, config)
-
-
-#: Frames :func:`track` decodes ahead of the tracker, in a background thread.
-READ_AHEAD = 4
-
-
-def track(
-    clip,
-    config: TrackerConfig,
-    *,
-    start: int = 0,
-    stop: int | None = None,
-    read_ahead: int = READ_AHEAD,
-) -> Iterator[tuple[FrameEvent, np.ndarray]]:
-    """Track ``clip`` (a :class:`jcmm_viz.clip.Clip`) over frames ``[start, stop)``.
-
-    Yields ``(event, image)`` per frame, the image being the decoded BGR frame. The appearance
-    and bone lengths come from frame 0; the track starts from the ground truth at ``start``.
-    The video is decoded ``read_ahead`` frames ahead in a background thread (0: in line);
-    the results are the same either way.
-    """
-    stop = clip.frame_count if stop is None else stop
-    frames = clip.frames(start, stop, read_ahead=read_ahead)
-    reference = clip.ground_truth_at(0)
-    if start == 0:
-        first = next(frames, None)
-        if first is None:
-            return
-        ref_image = first[1]
-        pending = [first]
-    else:
-        ref_image = next(clip.frames(0, 1))[1]
-        pending = []
-    start_pose = clip.ground_truth_at(start)
-    if start_pose is None or not np.isfinite(start_pose).all():
-        raise TrackingError(f"frame {start} has no complete ground truth to start the track from")
-    model = ArmModel.build(clip.camera, clip.skeleton, ref_image, reference, config, start_pose)
-    tracker = make_filter(model, config)
-
-    def all_frames():
-        yield from pending
-        yield from frames
-
-    for index, image in all_frames():
-        event = tracker.step(
-            index, image, time=index / clip.fps, ground_truth=clip.ground_truth_at(index)
-        )
-        yield event, image

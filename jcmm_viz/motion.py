@@ -19,34 +19,32 @@ import math
 
 import numpy as np
 
-__all__ = ["SpeedModel", "sphere_push", "systematic_resample", "effective_sample_size"]
+__all__ = [
+    "LeastSquaresSpeed",
+    "RidgeSpeed",
+    "SpeedModel",
+    "SPEED_MODELS",
+    "sphere_push",
+    "systematic_resample",
+    "effective_sample_size",
+    "normalise_log_weights",
+    "bayes_update",
+]
 
 _EYE2 = np.eye(2)
 #: Ridge's prior coefficients: the child moves with its parent.
 _RIDGE_PRIOR = np.array([0.0, 1.0])
 
 
-class SpeedModel:
-    """The speed mu of one joint, from the history of its and its parent's estimates.
+class _SpeedHistory:
+    """What both speed models of Eqn 11-12 share: the history of one joint's speeds and its
+    parent's, and the Eqn 11 start (mu = 0, then the last speed). A subclass fits Eqn 12
+    (:meth:`_fit`) and may bound the result (:meth:`_limit`)."""
 
-    ``kind="lsq"``: Eqn 12 fitted by plain least squares (``numpy.linalg.lstsq``, minimum
-    norm when under-determined), as written. ``kind="ridge"``: the fit is shrunk towards
-    ``c = (0, 1)`` ("the child moves with its parent") by ``ridge`` pseudo-samples and the
-    speed's norm is capped at ``max_speed`` mm/frame; with few samples it stays near the
-    prior instead of exploding.
-    """
-
-    def __init__(
-        self, kind: str = "lsq", window: int = 10, ridge: float = 5.0, max_speed: float = np.inf
-    ):
-        if kind not in ("lsq", "ridge"):
-            raise ValueError("kind must be lsq or ridge")
+    def __init__(self, window: int = 10):
         if window < 2:
             raise ValueError("window must be at least 2")
-        self.kind = kind
         self.window = int(window)
-        self.ridge = float(ridge)
-        self.max_speed = float(max_speed)
         self._own: list[np.ndarray] = []  # v_{i,s} for s = 1, 2, ...
         self._parent: list[np.ndarray] = []  # v_{F(i),s}
         self.coefficients = np.zeros((3, 2))
@@ -71,8 +69,7 @@ class SpeedModel:
             return np.zeros(3)  # Eqn 11, t = 1: v_0 = 0
         last = self._own[-1]
         if len(self._own) < 2:  # Eqn 11, t = 2: constant speed
-            mu = last.copy()
-            return self._cap(mu) if self.kind == "ridge" else mu
+            return self._limit(last.copy())
         own = np.array(self._own)
         par = np.array(self._parent)
         y = own[1:]  # v_{i,s}
@@ -80,16 +77,40 @@ class SpeedModel:
         X = np.empty((3, len(y), 2))
         X[..., 0] = own[:-1].T
         X[..., 1] = par[1:].T
-        if self.kind == "lsq":
-            c = np.array([np.linalg.lstsq(X[a], y[:, a], rcond=None)[0] for a in range(3)])
-        else:
-            c = self._ridge_fit(X, y)
+        c = self._fit(X, y)
         self.coefficients[:] = c
-        mu = c[:, 0] * last + c[:, 1] * parent_speed
-        return self._cap(mu) if self.kind == "ridge" else mu
+        return self._limit(c[:, 0] * last + c[:, 1] * parent_speed)
 
-    def _ridge_fit(self, X: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """The three axes' ridge coefficients ``(3, 2)``; ``X`` is ``(3, samples, 2)``."""
+    def _fit(self, X: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Coefficients ``(3, 2)`` per axis from ``X`` ``(3, samples, 2)``, ``y`` ``(samples, 3)``."""
+        raise NotImplementedError
+
+    def _limit(self, mu: np.ndarray) -> np.ndarray:
+        return mu
+
+
+class LeastSquaresSpeed(_SpeedHistory):
+    """Eqn 12 as written: per axis, ``mu = alpha v_{i,t-1} + beta v_{F(i),t}`` with the
+    coefficients fitted by plain least squares (``numpy.linalg.lstsq``, minimum norm when
+    under-determined) on the last ``window`` pairs. Unbounded: a near-singular window can
+    predict speeds of metres per frame (tests/test_motion.py measures it)."""
+
+    def _fit(self, X: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return np.array([np.linalg.lstsq(X[a], y[:, a], rcond=None)[0] for a in range(3)])
+
+
+class RidgeSpeed(_SpeedHistory):
+    """Eqn 12 stabilised: the fit is shrunk towards ``c = (0, 1)`` ("the child moves with its
+    parent") by ``ridge`` pseudo-samples (scaled by the regressors' mean square) and the
+    speed's norm is capped at ``max_speed`` mm/frame; with few samples it stays near the
+    prior instead of exploding."""
+
+    def __init__(self, window: int = 10, ridge: float = 5.0, max_speed: float = np.inf):
+        super().__init__(window)
+        self.ridge = float(ridge)
+        self.max_speed = float(max_speed)
+
+    def _fit(self, X: np.ndarray, y: np.ndarray) -> np.ndarray:
         A = np.empty((3, 2, 2))
         b = np.empty((3, 2, 1))
         for axis in range(3):
@@ -99,11 +120,27 @@ class SpeedModel:
             b[axis, :, 0] = Xa.T @ y[:, axis] + lam * _RIDGE_PRIOR
         return np.linalg.solve(A, b)[..., 0]
 
-    def _cap(self, mu: np.ndarray) -> np.ndarray:
+    def _limit(self, mu: np.ndarray) -> np.ndarray:
         norm = math.sqrt(float(mu.dot(mu)))
         if norm > self.max_speed:
             mu = mu * (self.max_speed / norm)
         return mu
+
+
+#: The ``speed_model`` knob's values and the parts they name.
+SPEED_MODELS = {"lsq": LeastSquaresSpeed, "ridge": RidgeSpeed}
+
+
+def SpeedModel(
+    kind: str = "lsq", window: int = 10, ridge: float = 5.0, max_speed: float = np.inf
+) -> LeastSquaresSpeed | RidgeSpeed:
+    """The speed model the ``speed_model`` knob names: :class:`LeastSquaresSpeed` (``lsq``)
+    or :class:`RidgeSpeed` (``ridge``, with ``ridge`` and ``max_speed``)."""
+    if kind == "lsq":
+        return LeastSquaresSpeed(window)
+    if kind == "ridge":
+        return RidgeSpeed(window, ridge, max_speed)
+    raise ValueError(f"kind must be one of {', '.join(SPEED_MODELS)}")
 
 
 def sphere_push(
@@ -165,3 +202,12 @@ def normalise_log_weights(log_w: np.ndarray) -> tuple[np.ndarray, bool]:
     top = log_w[finite].max()
     w = np.where(finite, np.exp(log_w - top), 0.0)
     return w / w.sum(), True
+
+
+def bayes_update(prior: np.ndarray, log_likelihoods: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Eqn 6: ``w_t ∝ w_{t-1} P(z_t | x_t)``, in logs; returns ``(weights, ok)`` as
+    :func:`normalise_log_weights` does. A kept weight of 0 is ``log 0 = -inf``: that particle
+    stays at 0."""
+    with np.errstate(divide="ignore"):
+        log_prior = np.log(prior)
+    return normalise_log_weights(log_prior + log_likelihoods)

@@ -1,27 +1,89 @@
-"""Running a tracker over a clip with observers: the glue the CLI and benchmarks share.
+"""The driver: every run of a tracker over a clip goes through here.
 
-``run`` pulls ``(event, image)`` pairs from :func:`jcmm_viz.filters.track`, hands each to the
-observers (the metrics collector, a recorder, a progress bar, ...), and times the tracking
-apart from the rest. Observers are callables ``observer(event, image)``; the tracker never
-sees them. A run interrupted by an error or Ctrl-C still returns what it saw, marked so.
+:func:`track` builds the model and the filter, decodes the frames (ahead, in a background
+thread), steps the filter and joins the clip's ground truth to each event: the filter never
+sees it. :func:`run` pulls those ``(event, image)`` pairs, hands each to the observers (the
+metrics collector, a recorder, a progress bar, ...), and times the tracking apart from the
+rest. Observers are callables ``observer(event, image)``; the tracker never sees them. A run
+interrupted by an error or Ctrl-C still returns what it saw, marked so.
 """
 
 from __future__ import annotations
 
+import itertools
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from jcmm_viz.camera import Camera
 from jcmm_viz.config import TrackerConfig
+from jcmm_viz.errors import TrackingError
 from jcmm_viz.events import FrameEvent
-from jcmm_viz.filters import READ_AHEAD, track
+from jcmm_viz.filters import ArmModel, make_filter
 from jcmm_viz.metrics import MetricsCollector
 
-__all__ = ["RunResult", "run", "Observer"]
+__all__ = ["RunResult", "run", "track", "Observer", "READ_AHEAD", "attach_ground_truth"]
 
 Observer = Callable[[FrameEvent, np.ndarray], None]
+
+#: Frames :func:`track` decodes ahead of the tracker, in a background thread.
+READ_AHEAD = 4
+
+
+def attach_ground_truth(
+    event: FrameEvent, ground_truth: np.ndarray | None, camera: Camera
+) -> FrameEvent:
+    """``event`` with ``ground_truth`` ``(K, 3)`` (NaN where unknown, or None) and its pixels."""
+    if ground_truth is None:
+        return event
+    gt_px = camera.project(np.nan_to_num(ground_truth, nan=0.0))[0]
+    gt_px[~np.isfinite(ground_truth).all(axis=1)] = np.nan
+    return event.with_ground_truth(ground_truth, gt_px)
+
+
+def track(
+    clip,
+    config: TrackerConfig,
+    *,
+    start: int = 0,
+    stop: int | None = None,
+    read_ahead: int = READ_AHEAD,
+) -> Iterator[tuple[FrameEvent, np.ndarray]]:
+    """Track ``clip`` (a :class:`jcmm_viz.clip.Clip`) over frames ``[start, stop)``.
+
+    Yields ``(event, image)`` per frame, the image being the decoded BGR frame and the event
+    carrying the clip's ground truth of that frame. The appearance and bone lengths come from
+    frame 0; the track starts from the ground truth at ``start``. The video is decoded
+    ``read_ahead`` frames ahead in a background thread (0: in line); the results are the same
+    either way.
+    """
+    stop = clip.frame_count if stop is None else stop
+    frames = clip.frames(start, stop, read_ahead=read_ahead)
+    try:
+        reference = clip.ground_truth_at(0)
+        if start == 0:
+            first = next(frames, None)
+            if first is None:
+                return
+            ref_image = first[1]
+            pending = [first]
+        else:
+            ref_image = next(clip.frames(0, 1))[1]
+            pending = []
+        start_pose = clip.ground_truth_at(start)
+        if start_pose is None or not np.isfinite(start_pose).all():
+            raise TrackingError(
+                f"frame {start} has no complete ground truth to start the track from"
+            )
+        model = ArmModel.build(clip.camera, clip.skeleton, ref_image, reference, config, start_pose)
+        tracker = make_filter(model, config)
+        for index, image in itertools.chain(pending, frames):
+            event = tracker.step(index, image, time=index / clip.fps)
+            yield attach_ground_truth(event, clip.ground_truth_at(index), clip.camera), image
+    finally:
+        frames.close()
 
 
 @dataclass
@@ -80,7 +142,7 @@ def run(
     only in ``total_s``. Exceptions listed in ``catch`` (e.g. ``KeyboardInterrupt``) end the
     run early and are stored in ``interrupted``; others propagate after the observers saw
     every completed frame. ``read_ahead`` frames are decoded ahead in a background thread
-    (see :func:`jcmm_viz.filters.track`).
+    (see :func:`track`).
     """
     observers = list(observers)
     result = RunResult(config, MetricsCollector(clip.skeleton.joints))

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from jcmm_viz import bench, filters, likelihood
+from jcmm_viz import bench, filters, likelihood, pipeline
 from jcmm_viz.cli.main import cli
 from jcmm_viz.clip import load_clip
 from jcmm_viz.config import TrackerConfig
@@ -119,7 +119,7 @@ def _events(clip, config, backend: str = "auto"):
 
     filters.ArmModel.build = build
     try:
-        return [event for event, _ in filters.track(clip, config)]
+        return [event for event, _ in pipeline.track(clip, config)]
     finally:
         filters.ArmModel.build = original
 
@@ -153,7 +153,7 @@ def test_runs_are_bit_identical_to_the_pinned_runs(pin_clip, name: str, backend:
 def test_decoding_in_line_or_ahead_gives_the_pinned_run(pin_clip, name: str) -> None:
     config = pinned_config(name)
     for read_ahead in (0, 1):
-        events = [e for e, _ in filters.track(pin_clip, config, read_ahead=read_ahead)]
+        events = [e for e, _ in pipeline.track(pin_clip, config, read_ahead=read_ahead)]
         assert _fingerprint(events) == PINNED[name][2]
 
 

@@ -12,8 +12,8 @@ from jcmm_viz import synth
 from jcmm_viz.clip import load_clip
 from jcmm_viz.config import preset
 from jcmm_viz.errors import TrackingError
-from jcmm_viz.filters import JCMMPF, SPF, ArmModel, track
-from jcmm_viz.pipeline import run
+from jcmm_viz.filters import JCMMPF, SPF, ArmModel
+from jcmm_viz.pipeline import run, track
 from jcmm_viz.skeleton import Skeleton
 
 FRAMES = 150
@@ -191,7 +191,7 @@ def test_a_two_arm_tree_from_a_shoulder_centre(short_clip):
         cfg = config.replace(particles=30 if cls is JCMMPF else 4)
         tracker = cls(model, cfg)
         for i in range(10):
-            event = tracker.step(i, frames[i], ground_truth=poses[i])
+            event = tracker.step(i, frames[i])
         assert event.estimate.shape == (5, 3)
         assert [s.name for s in event.joints] == list(skeleton.joints)
         assert event.joints[0].n_particles == 0  # the held root

@@ -1,0 +1,355 @@
+"""The parts a filter step is made of, one job each, and :func:`compose`, the one place that
+turns a :class:`~jcmm_viz.config.TrackerConfig` into parts.
+
+A step of either filter reads: **predict** (Eqn 9 with the speed model of Eqn 11-12) ->
+**constrain** (Eqn 10) -> **weigh** (Eqn 6 with a :class:`~jcmm_viz.scoring.Likelihood`) ->
+[**refine**] -> **estimate** (Eqn 7) -> **resample** (the ESS policy). Every part is chosen at
+construction; a variant of a stage is another part, never a flag tested inside the step.
+
+The parts hold no per-frame state: what a joint carries from frame to frame (its particles,
+weights and speed history) belongs to the filter. They draw randomness only from the ``rng``
+they are handed, in a fixed order, so a run is bit-identical for a seed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from jcmm_viz.camera import MIN_DEPTH_MM, Camera
+from jcmm_viz.config import TrackerConfig
+from jcmm_viz.errors import TrackingError
+from jcmm_viz.motion import (
+    LeastSquaresSpeed,
+    RidgeSpeed,
+    bayes_update,
+    effective_sample_size,
+    normalise_log_weights,
+    sphere_push,
+    systematic_resample,
+)
+from jcmm_viz.scoring import Likelihood
+from jcmm_viz.skeleton import Skeleton
+
+__all__ = [
+    "Prediction",
+    "SphereConstraint",
+    "Unconstrained",
+    "BayesWeighting",
+    "ChildLookahead",
+    "AnnealedRefinement",
+    "WeightedMean",
+    "DepthBranchMean",
+    "OnSphere",
+    "RootStepBound",
+    "ESSResampling",
+    "Parts",
+    "compose",
+    "tracked_joints",
+    "check_combinations",
+    "BRANCH_TIE",
+]
+
+#: Branch weights closer to one half than this are a tie (see :class:`DepthBranchMean`).
+BRANCH_TIE = 0.25
+
+
+# ----------------------------------------------------------------------------- predict
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Eqn 9: ``x_t = x_{t-1} + v_t``, ``v_t ~ N(mu, sigma I)``; mu comes from the joint's speed
+    model (Eqn 11-12, :mod:`jcmm_viz.motion`), ``std = sqrt(sigma)`` per axis (a tracked root
+    has its own, ``sqrt(root_sigma)``)."""
+
+    std: float
+    root_std: float
+    new_speed_model: Callable[[], LeastSquaresSpeed | RidgeSpeed]
+
+    def __call__(
+        self, particles: np.ndarray, mu: np.ndarray, *, root: bool, rng: np.random.Generator
+    ) -> np.ndarray:
+        std = self.root_std if root else self.std
+        noise = rng.standard_normal(particles.shape) * std
+        return particles + mu + noise
+
+
+# ----------------------------------------------------------------------------- constrain
+
+
+@dataclass(frozen=True)
+class SphereConstraint:
+    """Eqn 10: each particle moved radially onto the sphere of the bone's length around its
+    parent (``centre`` ``(3,)`` or one per particle ``(M, 3)``). A particle at the centre has
+    no direction and gets one drawn from ``rng``."""
+
+    def __call__(self, points, centre, radius: float, *, rng=None) -> np.ndarray:
+        return sphere_push(points, centre, radius, rng=rng)
+
+
+@dataclass(frozen=True)
+class Unconstrained:
+    """A root has no parent, so no sphere: its particles stay where the prediction put them."""
+
+    def __call__(self, points, centre, radius: float, *, rng=None) -> np.ndarray:
+        return points
+
+
+# ----------------------------------------------------------------------------- weigh
+
+
+@dataclass(frozen=True)
+class BayesWeighting:
+    """Eqn 6: ``w_t ∝ w_{t-1} P(z_t | x_t)`` with ``P`` from the likelihood; at the start frame
+    the pose is given, so every particle weighs the same. Returns ``(weights, ok)``, ``ok``
+    False when every particle scored zero (the caller's fallback)."""
+
+    def __call__(
+        self, prior: np.ndarray | None, log_likelihoods: np.ndarray
+    ) -> tuple[np.ndarray, bool]:
+        if prior is None:
+            return np.full(len(log_likelihoods), 1.0 / len(log_likelihoods)), True
+        return bayes_update(prior, log_likelihoods)
+
+    def uniform_prior(self, log_likelihoods: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Eqn 6 right after resampling: the prior is uniform, the weights are the normalised
+        likelihoods (SPF resamples every frame)."""
+        return normalise_log_weights(log_likelihoods)
+
+
+@dataclass(frozen=True)
+class ChildLookahead:
+    """An extra likelihood term (not in the paper): each child's last estimate moved by its
+    last speed, put on its sphere around every particle of the joint, and scored from that
+    particle, times ``weight``. The best child limb starts where its parent's joint is."""
+
+    weight: float
+
+    def __call__(
+        self,
+        likelihood: Likelihood,
+        observation,
+        points: np.ndarray,
+        children: tuple[tuple[int, np.ndarray, float], ...],
+    ) -> np.ndarray:
+        """``children``: ``(joint, guessed position (3,), bone length)`` of each child."""
+        total = np.zeros(len(points))
+        for child, guess, length in children:
+            placed = sphere_push(np.broadcast_to(guess, points.shape), points, length)
+            ll = likelihood.score(observation, child, placed, points).log_likelihoods
+            total += np.where(np.isfinite(ll), ll, 0.0)
+        return self.weight * total
+
+
+@dataclass(frozen=True)
+class AnnealedRefinement:
+    """Annealing-style layers after the weighing (not in the paper): per layer, resample,
+    jitter by ``std * shrink^layer``, constrain and score again; weights are the new
+    likelihoods alone (uniform if all score zero)."""
+
+    layers: int
+    shrink: float
+    std: float
+
+    def __call__(self, particles, scores, weights, constrain, score, rng):
+        """``constrain(points)`` and ``score(points) -> JointScores`` are the joint's own."""
+        n = len(particles)
+        for layer in range(self.layers):
+            idx = systematic_resample(weights, n, rng=rng)
+            scale = self.std * self.shrink ** (layer + 1)
+            jittered = particles[idx] + rng.standard_normal(particles.shape) * scale
+            particles = constrain(jittered)
+            scores = score(particles)
+            weights, ok = normalise_log_weights(scores.log_likelihoods)
+            if not ok:
+                weights = np.full(n, 1.0 / n)
+        return particles, scores, weights
+
+
+# ----------------------------------------------------------------------------- estimate
+
+
+@dataclass(frozen=True)
+class WeightedMean:
+    """Eqn 7 as written: ``x_hat = sum_i w_i x_i``. Returns ``(estimate, particles)``."""
+
+    def __call__(self, particles, weights, centre, radius, previous, particle_centres=None):
+        return weights @ particles, particles
+
+
+@dataclass(frozen=True)
+class DepthBranchMean:
+    """Eqn 7 on one depth branch. A viewing ray meets the bone's sphere twice (near and far
+    side) and one camera cannot tell the two apart, so the mean of a cloud spread over both
+    falls between them. The particles are split by side (``(x - centre) . (x - camera) >= 0``
+    is far); the side with more than half the weight is kept, or on a tie (within
+    :data:`BRANCH_TIE` of one half) the side of the previous estimate (hysteresis), and the
+    other side's particles are mirrored onto it along their rays (same pixel, so the same
+    likelihood). Roots (no sphere) get the plain mean."""
+
+    camera_centre: np.ndarray
+    tie: float = BRANCH_TIE
+
+    def __call__(self, particles, weights, centre, radius, previous, particle_centres=None):
+        if not np.isfinite(radius):
+            return weights @ particles, particles
+        cam = self.camera_centre
+        centres = (
+            np.broadcast_to(centre, particles.shape)
+            if particle_centres is None
+            else particle_centres
+        )
+        to_cam = particles - cam
+        side = np.einsum("ij,ij->i", particles - centres, to_cam) >= 0.0  # True: far side
+        far_weight = float(weights[side].sum())
+        prev_far = float(np.dot(previous - centre, previous - cam)) >= 0.0
+        keep_far = far_weight > 0.5 if abs(far_weight - 0.5) > self.tie else prev_far
+        flip = side != keep_far
+        if flip.any():
+            particles = particles.copy()
+            ray = to_cam[flip]
+            dist = np.linalg.norm(ray, axis=1)
+            direction = ray / dist[:, None]
+            other = 2.0 * np.einsum("ij,ij->i", direction, centres[flip] - cam) - dist
+            particles[flip] = cam + direction * other[:, None]
+        return weights @ particles, particles
+
+
+@dataclass(frozen=True)
+class OnSphere:
+    """The ``inner`` estimate put back onto the sphere (a mean of points on a sphere falls
+    inside it; Eqn 10 applied to the estimate). Roots are left as they are."""
+
+    inner: WeightedMean | DepthBranchMean
+
+    def __call__(self, particles, weights, centre, radius, previous, particle_centres=None):
+        estimate, particles = self.inner(
+            particles, weights, centre, radius, previous, particle_centres
+        )
+        if np.isfinite(radius):
+            estimate = sphere_push(estimate, centre, radius)
+        return estimate, particles
+
+
+@dataclass(frozen=True)
+class RootStepBound:
+    """Keeps a tracked root's estimate in the scene: a root has no sphere to hold it, and the
+    paper's unbounded Eqn 12 fit can run it off to 1e49 mm. The estimate may move at most
+    ``max_step`` mm from the previous one (a longer step is cut to that length, same
+    direction) and must stay at least MIN_DEPTH_MM in front of ``camera`` (else the previous
+    estimate is kept). Returns ``(estimate, bounded)``."""
+
+    max_step: float
+    camera: Camera
+
+    def __call__(self, estimate: np.ndarray, previous: np.ndarray) -> tuple[np.ndarray, bool]:
+        step = estimate - previous
+        length = float(np.sqrt(step @ step)) if np.isfinite(step).all() else np.inf
+        bounded = False
+        if length > self.max_step:
+            estimate = (
+                previous + step * (self.max_step / length) if np.isfinite(length) else previous
+            )
+            bounded = True
+        if self.camera.world_to_camera(estimate)[2] < MIN_DEPTH_MM:
+            estimate, bounded = previous.copy(), True
+        return estimate, bounded
+
+
+# ----------------------------------------------------------------------------- resample
+
+
+@dataclass(frozen=True)
+class ESSResampling:
+    """Systematic resampling when the effective sample size ``1 / sum w^2`` falls under
+    ``threshold * N`` (weights then uniform). Returns ``(particles, weights, ess, resampled)``."""
+
+    threshold: float
+
+    def __call__(self, particles, weights, rng):
+        ess = effective_sample_size(weights)
+        n = len(weights)
+        if ess < self.threshold * n:
+            idx = systematic_resample(weights, n, rng=rng)
+            return particles[idx], np.full(n, 1.0 / n), ess, True
+        return particles, weights, ess, False
+
+
+# ----------------------------------------------------------------------------- compose
+
+
+@dataclass(frozen=True)
+class Parts:
+    """The parts of one filter, chosen by :func:`compose`."""
+
+    predict: Prediction
+    constrain: SphereConstraint
+    constrain_root: Unconstrained
+    likelihood: Likelihood
+    weigh: BayesWeighting
+    lookahead: ChildLookahead | None
+    refine: AnnealedRefinement | None
+    estimate: WeightedMean | DepthBranchMean | OnSphere
+    bound_root: RootStepBound
+    resample: ESSResampling
+
+    def describe(self) -> dict[str, str]:
+        """Stage -> the part's repr: what a configuration composes (docs/architecture.md)."""
+        return {name: repr(getattr(self, name)) for name in self.__dataclass_fields__}
+
+
+def compose(config: TrackerConfig, camera: Camera, likelihood: Likelihood) -> Parts:
+    """The parts ``config`` names: the only place that reads the behaviour knobs."""
+    std = float(np.sqrt(config.sigma))
+    if config.speed_model == "lsq":
+
+        def new_speed_model():
+            return LeastSquaresSpeed(config.speed_window)
+    else:
+
+        def new_speed_model():
+            return RidgeSpeed(config.speed_window, config.ridge, config.max_speed)
+
+    estimate: WeightedMean | DepthBranchMean | OnSphere = (
+        DepthBranchMean(camera.centre_world) if config.depth_branch else WeightedMean()
+    )
+    if config.estimate_on_sphere:
+        estimate = OnSphere(estimate)
+    return Parts(
+        predict=Prediction(std, float(np.sqrt(config.root_sigma)), new_speed_model),
+        constrain=SphereConstraint(),
+        constrain_root=Unconstrained(),
+        likelihood=likelihood,
+        weigh=BayesWeighting(),
+        lookahead=ChildLookahead(config.child_lookahead) if config.child_lookahead > 0 else None,
+        refine=(
+            AnnealedRefinement(config.refine_layers, config.refine_shrink, std)
+            if config.refine_layers > 0
+            else None
+        ),
+        estimate=estimate,
+        bound_root=RootStepBound(config.root_step_bound, camera),
+        resample=ESSResampling(config.resample_threshold),
+    )
+
+
+def tracked_joints(skeleton: Skeleton, track_root: bool) -> tuple[int, ...]:
+    """The joints a filter samples, top-down: every child joint, and the roots when
+    ``track_root`` (else they are held at their start position, Eqn 13)."""
+    return tuple(j for j in skeleton.order if skeleton.parents[j] != -1 or track_root)
+
+
+def check_combinations(skeleton: Skeleton, config: TrackerConfig) -> int:
+    """The number of SPF combinations N^K of ``config`` on ``skeleton``; raises
+    :class:`TrackingError` when it is over ``config.max_combinations``."""
+    k = len(tracked_joints(skeleton, config.track_root))
+    n = config.particles
+    if float(n) ** k > config.max_combinations:
+        raise TrackingError(
+            f"SPF needs {n}^{k} = {n**k} combinations, over the limit of "
+            f"{config.max_combinations}; use fewer particles"
+        )
+    return n**k

@@ -1,0 +1,94 @@
+"""The likelihood seam: how the weigh stage of a filter scores 3D particles against a frame.
+
+A filter only ever calls a :class:`Likelihood`: ``observe(image)`` once per frame, then
+``score(observation, joint, points, parent)`` for 3D particles of a joint with the 3D position
+(or positions) of its parent, and gets back :class:`JointScores` (log-likelihoods, which
+particles could be scored, and what to draw of them). :class:`RectangleLikelihood` is the
+paper's section 3.2 on one calibrated camera: the colour histogram of the rectangle between a
+joint's projection and its parent's (a patch for a root). Another cue, or a sum over several
+camera views, is another ``Likelihood``; the filters do not change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from jcmm_viz.camera import Camera
+from jcmm_viz.likelihood import AppearanceModel, rect_corners
+
+__all__ = ["JointScores", "Likelihood", "RectangleLikelihood"]
+
+
+@dataclass(frozen=True, eq=False)
+class JointScores:
+    """What scoring M particles of one joint gave.
+
+    Attributes:
+        log_likelihoods: (M,) ``log P(z | x)``; ``-inf`` where the particle could not be scored.
+        visible: (M,) bool, the particle (and its parent end) seen by the camera.
+        projected: (M, 2) the particles' pixels (NaN behind the camera), for display.
+        parent_px: (2,) or (M, 2) the parent end's pixels (NaN behind the camera); None for a
+            root, whose patch is centred on its own pixel.
+    """
+
+    log_likelihoods: np.ndarray
+    visible: np.ndarray
+    projected: np.ndarray
+    parent_px: np.ndarray | None
+
+
+class Likelihood(Protocol):
+    """What the filters' weigh stage needs from an observation model."""
+
+    def observe(self, image: np.ndarray) -> Any:
+        """Per-frame preparation of ``image`` (BGR), passed back to :meth:`score`."""
+
+    def score(
+        self, observation: Any, joint: int, points: np.ndarray, parent: np.ndarray | None
+    ) -> JointScores:
+        """Scores of ``points`` ``(M, 3)`` mm of ``joint`` whose parent end is ``parent``
+        (``(3,)`` shared, ``(M, 3)`` per particle, or None for a root)."""
+
+    def outline(self, joint: int, scores: JointScores) -> np.ndarray:
+        """``(M, 4, 2)`` corners of what was scored, for display."""
+
+
+class RectangleLikelihood:
+    """Section 3.2 on one camera: the weighted colour histogram of the ArmHeight px rectangle
+    from the parent's projection to the joint's, against the frame-0 appearance (a square
+    patch around a root's projection). A particle that, or whose parent, projects behind the
+    camera or outside the image scores ``-inf``."""
+
+    def __init__(self, camera: Camera, appearance: AppearanceModel):
+        self.camera = camera
+        self.appearance = appearance
+        self.arm_height = float(appearance.arm_height)
+
+    def observe(self, image: np.ndarray):
+        return self.appearance.frame_bins(image)
+
+    def _visible(self, uv: np.ndarray, in_front: np.ndarray) -> np.ndarray:
+        return in_front & self.camera.in_image(uv)
+
+    def score(
+        self, observation, joint: int, points: np.ndarray, parent: np.ndarray | None
+    ) -> JointScores:
+        uv, in_front = self.camera.project(points)
+        visible = self._visible(uv, in_front)
+        if parent is None:
+            ll = self.appearance.log_likelihood(observation, joint, uv, uv, visible, root=True)
+            return JointScores(ll, visible, uv, None)
+        parent_uv, parent_front = self.camera.project(parent)
+        visible &= self._visible(parent_uv, parent_front)
+        ll = self.appearance.log_likelihood(observation, joint, parent_uv, uv, visible)
+        return JointScores(ll, visible, uv, parent_uv)
+
+    def outline(self, joint: int, scores: JointScores) -> np.ndarray:
+        uv = scores.projected
+        if scores.parent_px is None:
+            h = self.arm_height
+            return rect_corners(uv - (h, 0), uv + (h, 0), 2 * h)
+        return rect_corners(np.broadcast_to(scores.parent_px, uv.shape), uv, self.arm_height)
