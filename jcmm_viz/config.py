@@ -81,6 +81,20 @@ class Knob:
         lo_bracket, lo, hi, hi_bracket = match.groups()
         return _bound(lo), _bound(hi), lo_bracket == "[", hi_bracket == "]"
 
+    def phrase(self) -> str:
+        """The valid range in words: ``at least 1``, ``>= 0``, ``between 0 and 1``, ..."""
+        if not self.valid:
+            return " or ".join(self.choices) if self.choices else "on or off"
+        lo, hi, lo_closed, hi_closed = self.bounds()
+        low = f"{lo:g}"
+        if math.isinf(hi):
+            if lo_closed:
+                return f"at least {low}" if self.kind in ("int", "pair") else f">= {low}"
+            return f"> {low}"
+        if lo_closed and hi_closed:
+            return f"between {low} and {hi:g}"
+        return f"in {self.valid}"
+
     def check(self, value: Any) -> None:
         """Raise :class:`ConfigError` naming the knob when ``value`` is not valid."""
         if self.kind == "switch":
@@ -109,7 +123,7 @@ class Knob:
         above = value >= lo if lo_closed else value > lo
         below = value <= hi if hi_closed else value < hi
         if not (above and below):
-            raise ConfigError(f"{self.name} must be in {self.valid}, not {value!r}")
+            raise ConfigError(f"{self.name} must be {self.phrase()}, not {value!r}")
 
 
 def knob(

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jcmm_viz.camera import MIN_DEPTH_MM, Camera
+from jcmm_viz.camera import Camera
 from jcmm_viz.config import TrackerConfig
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.motion import (
@@ -237,10 +237,11 @@ class OnSphere:
 @dataclass(frozen=True)
 class RootStepBound:
     """Keeps a tracked root's estimate in the scene: a root has no sphere to hold it, and the
-    paper's unbounded Eqn 12 fit can run it off to 1e49 mm. The estimate may move at most
+    paper's unbounded Eqn 12 fit ran it off to 1e50 mm. The estimate may move at most
     ``max_step`` mm from the previous one (a longer step is cut to that length, same
-    direction) and must stay at least MIN_DEPTH_MM in front of ``camera`` (else the previous
-    estimate is kept). Returns ``(estimate, bounded)``."""
+    direction), and must stay in what ``camera`` sees (at least MIN_DEPTH_MM in front, its
+    pixel inside the image); otherwise the previous estimate is kept. Returns
+    ``(estimate, bounded)``, ``bounded`` True when either rule acted."""
 
     max_step: float
     camera: Camera
@@ -248,13 +249,14 @@ class RootStepBound:
     def __call__(self, estimate: np.ndarray, previous: np.ndarray) -> tuple[np.ndarray, bool]:
         step = estimate - previous
         length = float(np.sqrt(step @ step)) if np.isfinite(step).all() else np.inf
-        bounded = False
-        if length > self.max_step:
-            estimate = (
-                previous + step * (self.max_step / length) if np.isfinite(length) else previous
-            )
-            bounded = True
-        if self.camera.world_to_camera(estimate)[2] < MIN_DEPTH_MM:
+        if length <= self.max_step:
+            bounded = False
+        elif np.isfinite(length):
+            estimate, bounded = previous + step * (self.max_step / length), True
+        else:
+            estimate, bounded = previous.copy(), True
+        uv, in_front = self.camera.project(estimate)
+        if not (in_front and self.camera.in_image(uv)):
             estimate, bounded = previous.copy(), True
         return estimate, bounded
 

@@ -1,7 +1,9 @@
 """Options shared by the commands that track (``track``, the default ``record``, ``bench``).
 
-Each option validates in its callback and raises ``click.BadParameter``; ``tracker_options``
-adds them all, and ``config_from_options`` turns the parsed values into a TrackerConfig.
+The tracker's options are built from the knob declarations of :mod:`jcmm_viz.config` (type,
+range, unit, help): one per knob, none written here. Each validates in its callback and
+raises ``click.BadParameter``; ``tracker_options`` adds them all, and ``config_from_options``
+turns the parsed values into a TrackerConfig.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from pathlib import Path
 
 import click
 
-from jcmm_viz.config import PRESETS, TrackerConfig, preset
+from jcmm_viz.config import KNOBS, PRESETS, ConfigError, Knob, TrackerConfig, preset
 from jcmm_viz.errors import JcmmError
 
 __all__ = [
@@ -22,32 +24,9 @@ __all__ = [
     "config_from_options",
     "load_clip_or_fail",
     "TRACKER_KEYS",
+    "knob_option",
     "report_errors",
 ]
-
-
-def _positive_int(ctx, param, value):
-    if value is not None and value < 1:
-        raise click.BadParameter("must be at least 1")
-    return value
-
-
-def _non_negative(ctx, param, value):
-    if value is not None and not value >= 0:
-        raise click.BadParameter("must be >= 0")
-    return value
-
-
-def _positive(ctx, param, value):
-    if value is not None and not value > 0:
-        raise click.BadParameter("must be > 0")
-    return value
-
-
-def _fraction(ctx, param, value):
-    if value is not None and not 0 <= value <= 1:
-        raise click.BadParameter("must be between 0 and 1")
-    return value
 
 
 def _frame_range(ctx, param, value):
@@ -61,208 +40,78 @@ def _frame_range(ctx, param, value):
         raise click.BadParameter(str(exc)) from None
 
 
-_SWITCH = click.Choice(["on", "off"])
+def _checked(declared: Knob):
+    """A click callback that refuses what ``declared`` does not allow, in its words."""
+
+    def callback(ctx, param, value):
+        if value is None:
+            return None
+        if declared.kind == "switch":
+            value = value == "on"
+        elif declared.kind == "pair":
+            try:
+                value = tuple(int(v) for v in value.lower().split("x"))
+            except ValueError:
+                raise click.BadParameter(f"{value!r} is not HUExSAT, e.g. 12x4") from None
+        try:
+            declared.check(value)
+        except ConfigError:
+            raise click.BadParameter(f"must be {declared.phrase()}") from None
+        return value
+
+    return callback
 
 
-def _switch(ctx, param, value):
-    return None if value is None else value == "on"
+def _shown_default(value) -> str:
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, tuple):
+        return "x".join(map(str, value))
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
-def _bin_pair(ctx, param, value):
-    if value is None:
-        return None
-    try:
-        hue, sat = (int(v) for v in value.lower().split("x"))
-    except ValueError:
-        raise click.BadParameter(f"{value!r} is not HUExSAT, e.g. 12x4") from None
-    if hue < 1 or sat < 1:
-        raise click.BadParameter("both bin counts must be at least 1")
-    return (hue, sat)
+def knob_option(declared: Knob):
+    """The click option of one declared knob: its type, range check, and help with the unit
+    and each preset's value."""
+    kinds = {
+        "float": dict(type=float),
+        "int": dict(type=int),
+        "switch": dict(type=click.Choice(["on", "off"])),
+        "choice": dict(type=click.Choice(list(declared.choices))),
+        "pair": dict(metavar="HxS"),
+    }
+    unit = f" [{declared.unit}]" if declared.unit else ""
+    presets = ", ".join(
+        f"{name} {_shown_default(getattr(cfg, declared.name))}" for name, cfg in PRESETS.items()
+    ).capitalize()
+    names = [declared.flag] + (["-n"] if declared.name == "particles" else [])
+    if declared.name == "preset":
+        return click.option(
+            *names, declared.name, default="robust", show_default=True,
+            type=click.Choice(sorted(PRESETS)),
+            help="paper: the paper as written; robust: what makes it track.",
+        )  # fmt: skip
+    return click.option(
+        *names,
+        declared.name,
+        default=None,
+        callback=_checked(declared),
+        help=f"{declared.help.rstrip('.')}{unit}. {presets}.",
+        **kinds[declared.kind],
+    )
 
 
-# (option name, config field, click kwargs): one per tuning knob.
-_KNOBS = [
-    (
-        "--sigma",
-        "sigma",
-        dict(
-            type=float,
-            callback=_non_negative,
-            help="Diagonal of Sigma in Eqn 9, a variance in mm^2 (paper 40).",
-        ),
-    ),
-    (
-        "--root-sigma",
-        "root_sigma",
-        dict(type=float, callback=_non_negative, help="Sigma of a tracked root, mm^2."),
-    ),
-    (
-        "--arm-height",
-        "arm_height",
-        dict(type=float, callback=_positive, help="ArmHeight: rectangle height in px (paper 10)."),
-    ),
-    (
-        "--colour-space",
-        "colour_space",
-        dict(type=click.Choice(["rgb", "hsv"]), help="Histogram colour space."),
-    ),
-    (
-        "--likelihood-lambda",
-        "likelihood_lambda",
-        dict(
-            type=float,
-            callback=_positive,
-            help="Lambda of the score (bhattacharyya: L = exp(-lambda (1 - BC))).",
-        ),
-    ),
-    (
-        "--end-cap",
-        "end_cap",
-        dict(
-            type=_SWITCH,
-            callback=_switch,
-            help="Score a cap beyond the joint (sees the limb's length).",
-        ),
-    ),
-    (
-        "--end-cap-length",
-        "end_cap_length",
-        dict(type=float, callback=_positive, help="End cap length in px."),
-    ),
-    (
-        "--end-cap-weight",
-        "end_cap_weight",
-        dict(type=float, callback=_non_negative, help="End cap lambda."),
-    ),
-    (
-        "--speed-model",
-        "speed_model",
-        dict(
-            type=click.Choice(["lsq", "ridge"]),
-            help="Eqn 12 fit: plain least squares or ridge-stabilised.",
-        ),
-    ),
-    (
-        "--speed-window",
-        "speed_window",
-        dict(type=int, callback=_positive_int, help="Past frames the Eqn 12 fit uses."),
-    ),
-    (
-        "--ridge",
-        "ridge",
-        dict(
-            type=float, callback=_non_negative, help="Ridge strength of the stabilised speed model."
-        ),
-    ),
-    (
-        "--max-speed",
-        "max_speed",
-        dict(type=float, callback=_positive, help="Speed cap of the stabilised model, mm/frame."),
-    ),
-    (
-        "--depth-branch",
-        "depth_branch",
-        dict(type=_SWITCH, callback=_switch, help="Keep the estimate on one depth branch."),
-    ),
-    (
-        "--estimate-on-sphere",
-        "estimate_on_sphere",
-        dict(type=_SWITCH, callback=_switch, help="Put the Eqn 7 mean back on the sphere."),
-    ),
-    (
-        "--score",
-        "score",
-        dict(
-            type=click.Choice(["bhattacharyya", "log_odds"]),
-            help="How a rectangle is compared with frame 0.",
-        ),
-    ),
-    (
-        "--child-lookahead",
-        "child_lookahead",
-        dict(
-            type=float,
-            callback=_non_negative,
-            help="Weight of the children's limbs in a joint's score.",
-        ),
-    ),
-    (
-        "--refine-layers",
-        "refine_layers",
-        dict(type=int, callback=_non_negative, help="Annealing-style refinement layers per joint."),
-    ),
-    (
-        "--resample-threshold",
-        "resample_threshold",
-        dict(type=float, callback=_fraction, help="Resample when ESS < this * N."),
-    ),
-    (
-        "--rgb-bins",
-        "rgb_bins",
-        dict(type=int, callback=_positive_int, help="Bins per channel with --colour-space rgb."),
-    ),
-    (
-        "--hs-bins",
-        "hs_bins",
-        dict(callback=_bin_pair, metavar="HxS", help="Hue x saturation bins with hsv, e.g. 12x4."),
-    ),
-    (
-        "--v-bins",
-        "v_bins",
-        dict(type=int, callback=_non_negative, help="Brightness bins for grey pixels with hsv."),
-    ),
-    (
-        "--refine-shrink",
-        "refine_shrink",
-        dict(type=float, callback=_positive, help="Jitter shrink per refinement layer (0, 1]."),
-    ),
-    (
-        "--max-combinations",
-        "max_combinations",
-        dict(type=int, callback=_positive_int, help="SPF refuses more N^K combinations than this."),
-    ),
-    (
-        "--track-root",
-        "track_root",
-        dict(
-            type=_SWITCH,
-            callback=_switch,
-            help="Track the root too (Eqn 3) instead of holding it (Eqn 13).",
-        ),
-    ),
-]
-
-TRACKER_KEYS = ("preset", "particles", "algorithm", "seed") + tuple(field for _, field, _ in _KNOBS)
+TRACKER_KEYS = tuple(KNOBS)
 
 
 def tracker_options(func):
-    """Add ``--sidecar --preset --particles --algorithm --seed --frames`` and every knob."""
+    """Add ``--sidecar``, ``--frames`` and one option per declared knob (config.KNOBS)."""
     decorators = [
         click.option(
             "--sidecar",
             type=click.Path(dir_okay=False, path_type=Path),
             help="The JSON sidecar (default: CLIP with .json).",
         ),
-        click.option(
-            "--preset",
-            type=click.Choice(sorted(PRESETS)),
-            default="robust",
-            show_default=True,
-            help="paper: the paper as written; robust: tracks.",
-        ),
-        click.option(
-            "--particles",
-            "-n",
-            type=int,
-            callback=_positive_int,
-            help="Particles per joint, N (default 100).",
-        ),
-        click.option(
-            "--algorithm",
-            type=click.Choice(["jcmm", "spf"]),
-            help="jcmm (joint chain, K*N) or spf (N^K combinations).",
-        ),
-        click.option("--seed", type=int, help="Seed for all randomness (default 0)."),
         click.option(
             "--frames",
             "frame_range",
@@ -271,7 +120,7 @@ def tracker_options(func):
             help="Track frames A..B-1 only.",
         ),
     ]
-    decorators += [click.option(name, field, default=None, **kw) for name, field, kw in _KNOBS]
+    decorators += [knob_option(declared) for declared in KNOBS.values()]
     for decorator in reversed(decorators):
         func = decorator(func)
     return func
