@@ -432,18 +432,47 @@ def test_cli_bvh_errors_without_mocap(tmp_path: Path) -> None:
     assert "bad.bvh: line 9: unknown channel 'Qrotation'" in result.output
 
 
-@needs_mocap
-@pytest.mark.slow
-def test_track_the_real_punch(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+# Measured at 10c1afb (robust, N=100, seed 0, the first 60 frames at 25 fps), docs/tracker.md
+# "Real motion: the CMU punch": shoulder held (0 mm); elbow 292.9 mm mean 3D (max 503.7), 27.89
+# px, lost 91.5%; wrist 254.1 mm (max 480.7), 24.27 px, lost 96.6%. Standing still at frame
+# 0 would be 115.6 px off at the wrist, 30.5 px at the elbow. Along the camera's depth axis the
+# mean absolute error is 259 mm (elbow) and 236 mm (wrist), across it 24-105 mm.
+_PUNCH_DEPTH = (
+    "one view cannot see depth, and the punch (CMU 02_05) goes across the body (the wrist "
+    "374 mm towards the subject's left) and towards the camera (150-316 mm in front of the "
+    "shoulder; the forearm's image shrinks from 65 to 1 px at frame 9, the upper arm's from 72 "
+    "to 10 px at frame 30): measured (robust, N=100, seed 0, 60 frames) "
+)
+
+
+@pytest.fixture(scope="module")
+def punch_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """One tracking run of the punch's first 60 frames (rendered), shared by the tests below:
+    the summary, the per-frame pixel errors and the error of standing still at frame 0."""
     from jcmm_viz.clip import load_clip
     from jcmm_viz.config import preset
     from jcmm_viz.pipeline import run
 
     trajectory = bvh.camera_arm(_path("02_05"), seed=0, frames=60)
-    video, _ = synth.write_clip(tmp_path, trajectory=trajectory, seed=0, name="punch")
-    result = run(load_clip(video), preset("robust", particles=100))
-    assert result.frames == 60 and result.interrupted is None
-    summary = result.metrics.summary()
+    folder = tmp_path_factory.mktemp("punch")
+    video, _ = synth.write_clip(folder, trajectory=trajectory, seed=0, name="punch")
+    clip = load_clip(video)
+    result = run(clip, preset("robust", particles=100))
+    uv = clip.camera.project(clip.ground_truth.reshape(-1, 3))[0].reshape(-1, 3, 2)
+    return {
+        "result": result,
+        "summary": result.metrics.summary(),
+        "pixels": np.array(result.metrics.pixel_errors),  # (59, 3), frames 1..59
+        "still_px": np.linalg.norm(uv[1:] - uv[0], axis=2).mean(axis=0),  # (3,)
+    }
+
+
+@needs_mocap
+@pytest.mark.slow
+def test_track_the_real_punch(punch_run: dict, capsys: pytest.CaptureFixture[str]) -> None:
+    """What the tracker does achieve on the real punch: it follows the wrist in the image.
+    The 3D outcome, which it does not achieve, is the strict xfails below."""
+    result, summary = punch_run["result"], punch_run["summary"]
     with capsys.disabled():
         print()
         for joint, m in summary.items():
@@ -452,10 +481,47 @@ def test_track_the_real_punch(tmp_path: Path, capsys: pytest.CaptureFixture[str]
                 f"{m.mean_3d:6.1f} mm  max {m.max_3d:6.1f} mm  {m.mean_px:6.2f} px  "
                 f"lost {100 * m.lost_fraction:4.1f}%"
             )
+    assert result.frames == 60 and result.interrupted is None
+    assert set(summary) == {"right_shoulder", "right_elbow", "right_wrist"}
+    assert all(m.frames == 59 for m in summary.values())  # the start frame is not counted
     for m in summary.values():
         assert math.isfinite(m.mean_3d) and math.isfinite(m.mean_px)
-    # It follows the wrist in the image: well under the error of standing still at frame 0.
-    clip = load_clip(video)
-    uv = clip.camera.project(clip.ground_truth[:, 2])[0]
-    still = float(np.linalg.norm(uv[1:] - uv[0], axis=1).mean())
-    assert summary["right_wrist"].mean_px < 0.5 * still
+    # The shoulder is held at its frame-0 position (Eqn 13) and the clip pins it: exact (up
+    # to rounding, 3e-14 mm measured).
+    assert summary["right_shoulder"].max_3d < 1e-9
+    # The wrist in the image: 24.3 px measured, against 115.6 px for standing still at frame
+    # 0 (a ratio of 0.21); the paper preset, which loses it, is at 83.8 px.
+    still = punch_run["still_px"]
+    assert still[2] == pytest.approx(115.6, abs=0.1)  # the motion, not the tracker
+    assert summary["right_wrist"].mean_px < 36.0
+    assert summary["right_wrist"].mean_px < 0.35 * still[2]
+    # The start, before the forearm points at the camera (frame 9): frames 1-6 measured at
+    # 2-5 px (elbow) and 1-7 px (wrist).
+    assert punch_run["pixels"][:6, 1].max() < 10.0
+    assert punch_run["pixels"][:6, 2].max() < 15.0
+
+
+@needs_mocap
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason=_PUNCH_DEPTH + "the wrist is lost (3D error over 100 mm) on 96.6% of the frames, "
+    "254.1 mm mean 3D error, 236 mm of it along the camera's depth axis, while it is only "
+    "24.3 px off in the image",
+)
+def test_track_the_real_punch_keeps_the_wrist(punch_run: dict) -> None:
+    assert punch_run["summary"]["right_wrist"].lost_fraction < 0.10
+
+
+@needs_mocap
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason=_PUNCH_DEPTH + "the elbow is lost on 91.5% of the frames, 292.9 mm mean 3D error, "
+    "259 mm of it along the camera's depth axis; its image error (27.9 px) is barely under "
+    "that of standing still (30.5 px)",
+)
+def test_track_the_real_punch_keeps_the_elbow(punch_run: dict) -> None:
+    assert punch_run["summary"]["right_elbow"].lost_fraction < 0.10
