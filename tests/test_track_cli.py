@@ -215,8 +215,23 @@ def test_synth_offers_every_motion():
     assert set(MOTION_CHOICES) == set(synth.MOTIONS)
 
 
-def test_spf_with_too_many_combinations_is_one_line(sample):
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["track", "{video}", "--algorithm", "spf", "-n", "5000"],
+        ["{video}", "--algorithm", "spf", "-n", "5000", "-o", "{out}/x.rrd"],
+        ["{video}", "--compare", "-n", "5000", "-o", "{out}/x.rrd"],
+        ["bench", "{video}", "--particles", "5000", "--out", "{out}/bench"],
+    ],
+    ids=["track", "record", "compare", "bench"],
+)
+def test_spf_over_its_limit_is_the_same_usage_error_in_every_command(sample, tmp_path, command):
     video, _ = sample
-    result = CliRunner().invoke(cli, ["track", str(video), "--algorithm", "spf", "-n", "5000"])
-    assert result.exit_code == 1
-    assert result.output.count("\n") == 1 and "combinations" in result.output
+    args = [a.format(video=video, out=tmp_path) for a in command]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 2, result.output
+    errors = [line for line in result.output.splitlines() if line.startswith("Error: ")]
+    assert len(errors) == 1, result.output
+    assert "--particles" in errors[0] and "5000^2 = 25000000 combinations" in errors[0]
+    assert "over the limit of 2000000" in errors[0]
+    assert "Traceback" not in result.output and not list(tmp_path.iterdir())

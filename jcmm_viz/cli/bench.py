@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import shlex
 import sys
@@ -9,8 +10,14 @@ from pathlib import Path
 
 import click
 
-from jcmm_viz.cli.options import _frame_range, frame_bounds, load_clip_or_fail, report_errors
-from jcmm_viz.config import PRESETS, TrackerConfig
+from jcmm_viz.cli.options import (
+    _frame_range,
+    check_spf,
+    frame_bounds,
+    load_clip_or_fail,
+    report_errors,
+)
+from jcmm_viz.config import PRESETS, preset
 
 __all__ = ["bench"]
 
@@ -161,6 +168,7 @@ def bench(
     paper's Tables 1-3 (JCMMPF accuracy by N, time per frame of JCMMPF and SPF, their
     accuracy side by side) with the paper's figures beside ours, results.json and plots."""
     from jcmm_viz import bench as lib
+    from jcmm_viz.parts import tracked_joints
 
     if plots == "matplotlib" and not lib.have_matplotlib():
         raise click.BadParameter("matplotlib is not installed", param_hint="--plots")
@@ -176,16 +184,10 @@ def bench(
         if clip.ground_truth_at(start) is None:
             raise click.ClickException(f"{path}: frame {start} has no ground truth to start from")
         parents = clip.skeleton.parents
-        k = sum(1 for p in parents if p >= 0)  # the presets hold the roots (Eqn 13)
+        k = len(tracked_joints(clip.skeleton, PRESETS[presets[0]].track_root))
         if "spf" in algorithms:
-            limit = TrackerConfig().max_combinations
-            too_many = [n for n in particles if n**k > limit]
-            if too_many:
-                raise click.BadParameter(
-                    f"SPF with N={too_many[0]} on {path} needs {too_many[0]}^{k} = "
-                    f"{too_many[0] ** k} combinations, over the limit of {limit}",
-                    param_hint="--particles",
-                )
+            for preset_name, n in itertools.product(presets, particles):
+                check_spf(preset(preset_name, particles=n, algorithm="spf"), clip.skeleton, path)
         spf_stop = min(stop, start + spf_frames) if spf_frames else stop
         infos[key] = dict(
             joint=lib.focus_joint(clip.skeleton.joints, parents),

@@ -24,6 +24,7 @@ __all__ = [
     "config_from_options",
     "load_clip_or_fail",
     "TRACKER_KEYS",
+    "check_spf",
     "knob_option",
     "report_errors",
 ]
@@ -133,6 +134,21 @@ def config_from_options(options: dict) -> TrackerConfig:
         return preset(options.get("preset") or "robust", **values)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from None
+
+
+def check_spf(config: TrackerConfig, skeleton, where: Path | str | None = None) -> None:
+    """SPF's combination limit (:func:`jcmm_viz.parts.check_combinations`) as a usage error
+    on ``--particles`` (exit 2), the same in every command, before anything is written."""
+    if config.algorithm != "spf":
+        return
+    from jcmm_viz.errors import TrackingError
+    from jcmm_viz.parts import check_combinations
+
+    try:
+        check_combinations(skeleton, config)
+    except TrackingError as exc:
+        message = f"{where}: {exc}" if where is not None else str(exc)
+        raise click.BadParameter(message, param_hint="--particles") from None
 
 
 def load_clip_or_fail(clip_path: Path, sidecar: Path | None):

@@ -14,6 +14,7 @@ import click
 
 from jcmm_viz.cli.options import (
     DeferredCtrlC,
+    check_spf,
     config_from_options,
     frame_bounds,
     load_clip_or_fail,
@@ -53,18 +54,6 @@ def _progress(total: int, label: str):
     except ImportError:  # pragma: no cover
         return None
     return progress_observer(total, label)
-
-
-def _check_spf(config, clip) -> None:
-    """Refuse an SPF run that would need too many combinations, before anything is written."""
-    sk = clip.skeleton
-    k = sum(1 for p in sk.parents if p != -1 or config.track_root)
-    if float(config.particles) ** k > config.max_combinations:
-        raise click.BadParameter(
-            f"SPF needs {config.particles}^{k} = {config.particles**k} combinations, over the "
-            f"limit of {config.max_combinations}; use fewer particles",
-            param_hint="--particles",
-        )
 
 
 def _target(clip_path: Path, output: Path | None, bundle) -> Path:
@@ -139,8 +128,7 @@ def record(
     else:
         configs = [("", config)]
     for _, cfg in configs:
-        if cfg.algorithm == "spf":
-            _check_spf(cfg, bundle)
+        check_spf(cfg, bundle.skeleton)
 
     recording = Recording(
         target,

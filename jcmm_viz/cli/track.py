@@ -10,6 +10,7 @@ import click
 
 from jcmm_viz.cli.options import (
     DeferredCtrlC,
+    check_spf,
     config_from_options,
     frame_bounds,
     load_clip_or_fail,
@@ -94,6 +95,7 @@ def track(clip: Path, sidecar, frame_range, metrics_path, **options) -> None:
 
     config = config_from_options(options)
     bundle = load_clip_or_fail(clip, sidecar)
+    check_spf(config, bundle.skeleton)
     start, stop = frame_bounds(frame_range, bundle.frame_count, clip)
     progress = progress_observer(stop - start)
     with DeferredCtrlC() as ctrl_c:
