@@ -152,3 +152,57 @@ def test_config_is_frozen_and_serialisable() -> None:
     assert data["sigma"] == 1600.0 and data["preset"] == "robust"
     assert set(data) == {f.name for f in dataclasses.fields(TrackerConfig)}
     assert TrackerConfig(**{**data, "hs_bins": tuple(data["hs_bins"])}) == cfg
+
+
+def test_docs_knob_table_is_the_declared_one() -> None:
+    from pathlib import Path
+
+    from jcmm_viz.config import knob_table
+
+    text = (Path(__file__).parents[1] / "docs" / "tracker.md").read_text()
+    start = text.index("<!-- knob-table")
+    body = text[text.index("\n", start) + 1 : text.index("<!-- /knob-table -->")]
+    assert body.strip() == knob_table().strip(), "regenerate with jcmm_viz.config.knob_table()"
+
+
+def test_every_knob_has_one_cli_option_made_from_its_declaration() -> None:
+    import click
+
+    from jcmm_viz.cli.track import track
+    from jcmm_viz.config import KNOBS
+
+    options = {p.name: p for p in track.params if isinstance(p, click.Option)}
+    for name, declared in KNOBS.items():
+        option = options[name]
+        assert declared.flag in option.opts
+        if declared.kind == "choice":
+            assert sorted(option.type.choices) == sorted(declared.choices)
+        if name != "preset":
+            assert declared.help.rstrip(".") in option.help
+            assert option.default is None  # the preset's value applies
+
+
+@pytest.mark.parametrize(
+    "field, value, phrase",
+    [
+        ("sigma", float("inf"), "sigma must be finite"),
+        ("likelihood_lambda", float("inf"), "likelihood_lambda must be finite"),
+        ("seed", -1, "seed must be in [0, 2^63)"),
+        ("seed", 2**63, "seed must be in [0, 2^63)"),
+        ("particles", 2.5, "particles must be a whole number"),
+        ("depth_branch", 1, "depth_branch must be on or off"),
+        ("resample_threshold", 2.0, "resample_threshold must be between 0 and 1"),
+        ("root_step_bound", 0.0, "root_step_bound must be > 0"),
+    ],
+)
+def test_declared_ranges_refuse_with_the_knob_named(field, value, phrase) -> None:
+    from jcmm_viz.config import ConfigError
+
+    with pytest.raises(ConfigError) as info:
+        TrackerConfig(**{field: value})
+    assert phrase in str(info.value)
+
+
+def test_seed_bounds_are_inclusive_below_and_exclusive_above() -> None:
+    assert TrackerConfig(seed=0).seed == 0
+    assert TrackerConfig(seed=2**63 - 1).seed == 2**63 - 1
