@@ -13,6 +13,7 @@ they are handed, in a fixed order, so a run is bit-identical for a seed.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -307,13 +308,11 @@ def compose(config: TrackerConfig, camera: Camera, likelihood: Likelihood) -> Pa
     """The parts ``config`` names: the only place that reads the behaviour knobs."""
     std = float(np.sqrt(config.sigma))
     if config.speed_model == "lsq":
-
-        def new_speed_model():
-            return LeastSquaresSpeed(config.speed_window)
+        new_speed_model = functools.partial(LeastSquaresSpeed, config.speed_window)
     else:
-
-        def new_speed_model():
-            return RidgeSpeed(config.speed_window, config.ridge, config.max_speed)
+        new_speed_model = functools.partial(
+            RidgeSpeed, config.speed_window, config.ridge, config.max_speed
+        )
 
     estimate: WeightedMean | DepthBranchMean | OnSphere = (
         DepthBranchMean(camera.centre_world) if config.depth_branch else WeightedMean()
