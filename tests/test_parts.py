@@ -1,0 +1,594 @@
+"""The stage parts of jcmm_viz.parts, checked against numbers solved by hand.
+
+Every expected value is a literal or a short closed form derived in the test's docstring or
+comments, never computed by calling the code under test. Fixtures have a few particles; the
+randomness comes from stub generators whose draws are chosen. tests/test_by_hand.py already
+checks the motion.py functions the parts call (sphere_push, systematic_resample, ...).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from jcmm_viz.camera import Camera
+from jcmm_viz.parts import (
+    BRANCH_TIE,
+    AnnealedRefinement,
+    BayesWeighting,
+    ChildLookahead,
+    DepthBranchMean,
+    ESSResampling,
+    OnSphere,
+    Prediction,
+    RootStepBound,
+    SphereConstraint,
+    Unconstrained,
+    WeightedMean,
+)
+from jcmm_viz.scoring import JointScores
+
+LOG2 = math.log(2.0)
+
+
+class _StubRng:
+    """An rng stand-in: ``random()`` returns ``u``; ``standard_normal(shape)`` returns the next
+    of the chosen ``normals`` (zeros once they run out). Records every call."""
+
+    def __init__(self, u: float = 0.5, normals=()):
+        self.u = u
+        self.normals = [np.asarray(n, dtype=np.float64) for n in normals]
+        self.random_calls = 0
+        self.normal_shapes: list[tuple[int, ...]] = []
+
+    def random(self) -> float:
+        self.random_calls += 1
+        return self.u
+
+    def standard_normal(self, shape):
+        shape = tuple(shape)
+        self.normal_shapes.append(shape)
+        if self.normals:
+            return self.normals.pop(0).reshape(shape)
+        return np.zeros(shape)
+
+
+def _camera(eye, target, image_size=(64, 48), focal=60.0) -> Camera:
+    """A pinhole camera like tests/conftest.py's ``clip_camera`` (world z up)."""
+    width, height = image_size
+    K = [[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0.0, 0.0, 1.0]]
+    return Camera.look_at(eye=eye, target=target, up=[0.0, 0.0, 1.0], K=K, image_size=image_size)
+
+
+def clip_camera() -> Camera:
+    """tests/conftest.py's camera: 64x48 px, f = 60 px, at (0, -2500, 1200) looking along +y."""
+    return _camera([0.0, -2500.0, 1200.0], [0.0, 0.0, 1200.0])
+
+
+# ============================================================================ weigh (Eqn 6)
+
+
+def test_bayes_weighting_prior_times_likelihood() -> None:
+    """w ∝ w_prev * L: (0.5, 0.25, 0.25) * (1, 2, 2) = (0.5, 0.5, 0.5) -> 1/3 each."""
+    w, ok = BayesWeighting()(np.array([0.5, 0.25, 0.25]), np.array([0.0, LOG2, LOG2]))
+    np.testing.assert_allclose(w, [1 / 3, 1 / 3, 1 / 3], rtol=1e-12)
+    assert ok is True
+
+
+def test_bayes_weighting_zero_prior_stays_zero() -> None:
+    """(0, 0.5, 0.5) * (10, 1, 3) = (0, 0.5, 1.5) -> (0, 1/4, 3/4): the best-scoring particle
+    had weight 0 and keeps it (log 0 = -inf)."""
+    w, ok = BayesWeighting()(np.array([0.0, 0.5, 0.5]), np.log([10.0, 1.0, 3.0]))
+    np.testing.assert_allclose(w, [0.0, 0.25, 0.75], rtol=1e-12)
+    assert w[0] == 0.0
+    assert ok is True
+
+
+def test_bayes_weighting_all_impossible_is_uniform_and_not_ok() -> None:
+    """Every L = 0: no posterior; the weights are uniform 1/4 and ok is False (the fallback)."""
+    w, ok = BayesWeighting()(np.array([0.1, 0.2, 0.3, 0.4]), np.full(4, -np.inf))
+    np.testing.assert_array_equal(w, [0.25] * 4)
+    assert ok is False
+
+
+@pytest.mark.parametrize(
+    "ll", [[0.0, math.log(5.0), -np.inf], [-np.inf, -np.inf, -np.inf], [1e3, -1e3, 0.0]]
+)
+def test_bayes_weighting_start_frame_is_uniform_whatever_the_scores(ll) -> None:
+    """prior None (the start frame, the pose is given): 1/3 each, ok True, even when every
+    particle scored zero."""
+    w, ok = BayesWeighting()(None, np.array(ll))
+    np.testing.assert_array_equal(w, [1 / 3] * 3)
+    assert ok is True
+
+
+def test_bayes_weighting_uniform_prior_is_the_normalised_likelihood() -> None:
+    """Right after resampling (SPF): L = (1, 3, 0, 4) -> (1, 3, 0, 4) / 8; all zero -> uniform,
+    ok False."""
+    weigh = BayesWeighting()
+    w, ok = weigh.uniform_prior(np.log([1.0, 3.0, 1.0, 4.0]) + [0, 0, -np.inf, 0])
+    np.testing.assert_allclose(w, [0.125, 0.375, 0.0, 0.5], rtol=1e-12)
+    assert ok is True
+    # The same as Eqn 6 with a uniform prior.
+    w2, _ = weigh(np.full(4, 0.25), np.log([1.0, 3.0, 1.0, 4.0]) + [0, 0, -np.inf, 0])
+    np.testing.assert_allclose(w2, [0.125, 0.375, 0.0, 0.5], rtol=1e-12)
+    w, ok = weigh.uniform_prior(np.full(2, -np.inf))
+    np.testing.assert_array_equal(w, [0.5, 0.5])
+    assert ok is False
+
+
+# ============================================================================ estimate (Eqn 7)
+
+
+def test_weighted_mean_eqn7() -> None:
+    """0.5 (0, 0, 0) + 0.25 (4, 8, 12) + 0.25 (8, -4, 4) = (3, 1, 4); the particles come back
+    untouched (the same array)."""
+    particles = np.array([[0.0, 0.0, 0.0], [4.0, 8.0, 12.0], [8.0, -4.0, 4.0]])
+    estimate, out = WeightedMean()(
+        particles, np.array([0.5, 0.25, 0.25]), np.zeros(3), 5.0, np.zeros(3)
+    )
+    np.testing.assert_allclose(estimate, [3.0, 1.0, 4.0], rtol=0, atol=1e-12)
+    assert out is particles
+
+
+# ----------------------------------------------------------------------------- depth branches
+#
+# Camera centre c = 0, sphere centre m = (0, 1250, 0), radius r = 850; |m|^2 = 1562500.
+# A unit ray d from c meets the sphere at t = d.m ± sqrt((d.m)^2 - |m|^2 + r^2):
+#   d1 = (0, 1, 0):      d.m = 1250, sqrt(1562500 - 1562500 + 722500) = 850 -> t = 400, 2100
+#                        near (0, 400, 0),      far (0, 2100, 0)
+#   d2 = (0.6, 0.8, 0):  d.m = 1000, sqrt(1000000 - 1562500 + 722500) = 400 -> t = 600, 1400
+#                        near (360, 480, 0),    far (840, 1120, 0)
+#   d3 = (0, 0.8, 0.6):  near (0, 480, 360),    far (0, 1120, 840)
+#   d4 = (-0.6, 0.8, 0): near (-360, 480, 0),   far (-840, 1120, 0)
+# Check: |(840, 1120 - 1250, 0)|^2 = 705600 + 16900 = 722500 = 850^2.
+# Side ((x - m).(x - c) >= 0 is far): (0, 2100, 0): (0, 850, 0).(0, 2100, 0) > 0, far;
+# (360, 480, 0): (360, -770, 0).(360, 480, 0) = 129600 - 369600 < 0, near.
+# Mirroring along the ray: t -> 2 d.m - t (the two roots sum to 2 d.m): 400 <-> 2100, ...
+
+_M = np.array([0.0, 1250.0, 0.0])
+_R = 850.0
+_NEAR = {
+    1: [0.0, 400.0, 0.0],
+    2: [360.0, 480.0, 0.0],
+    3: [0.0, 480.0, 360.0],
+    4: [-360.0, 480.0, 0.0],
+}
+_FAR = {
+    1: [0.0, 2100.0, 0.0],
+    2: [840.0, 1120.0, 0.0],
+    3: [0.0, 1120.0, 840.0],
+    4: [-840.0, 1120.0, 0.0],
+}
+# Particles: far on rays 1 and 2, near on rays 3 and 4.
+_CLOUD = np.array([_FAR[1], _FAR[2], _NEAR[3], _NEAR[4]])
+
+
+def _origin_camera() -> Camera:
+    """A camera at the origin looking along +y (image 400 x 400, f = 100 px)."""
+    return _camera([0.0, 0.0, 0.0], [0.0, 1.0, 0.0], image_size=(400, 400), focal=100.0)
+
+
+def test_depth_branch_fixture_is_on_the_sphere() -> None:
+    """The hand-solved hits are on the sphere and on their rays (a check of the fixture)."""
+    for k, d in {1: (0, 1, 0), 2: (0.6, 0.8, 0), 3: (0, 0.8, 0.6), 4: (-0.6, 0.8, 0)}.items():
+        for point in (_NEAR[k], _FAR[k]):
+            assert np.linalg.norm(np.subtract(point, _M)) == pytest.approx(_R, rel=1e-12)
+            np.testing.assert_allclose(np.array(point) / np.linalg.norm(point), d, atol=1e-12)
+
+
+def test_depth_branch_heavy_far_side_mirrors_the_near_particles() -> None:
+    """Weights (0.5, 0.3, 0.1, 0.1): far weight 0.8, |0.8 - 0.5| = 0.3 > 0.25, far is kept even
+    though the previous estimate was near. Particles 2, 3 mirror to the far hits of rays 3, 4:
+    (0, 1120, 840), (-840, 1120, 0). Estimate 0.5 (0, 2100, 0) + 0.3 (840, 1120, 0) +
+    0.1 (0, 1120, 840) + 0.1 (-840, 1120, 0) = (252 - 84, 1050 + 336 + 224, 84)
+    = (168, 1610, 84). The input cloud is not modified."""
+    camera = _origin_camera()
+    np.testing.assert_allclose(camera.centre_world, 0.0, atol=1e-12)
+    part = DepthBranchMean(camera.centre_world)
+    assert part.tie == BRANCH_TIE == 0.25
+    cloud = _CLOUD.copy()
+    weights = np.array([0.5, 0.3, 0.1, 0.1])
+    for previous in (_NEAR[1], _FAR[1]):
+        estimate, mirrored = part(cloud, weights, _M, _R, np.array(previous))
+        np.testing.assert_allclose(estimate, [168.0, 1610.0, 84.0], rtol=1e-12)
+        np.testing.assert_allclose(
+            mirrored, [_FAR[1], _FAR[2], _FAR[3], _FAR[4]], rtol=1e-12, atol=1e-9
+        )
+        np.testing.assert_array_equal(cloud, _CLOUD)
+    # Same ray, same pixel: the likelihood cannot tell the mirrored particle from the original.
+    np.testing.assert_allclose(camera.project(mirrored)[0], camera.project(cloud)[0], atol=1e-9)
+
+
+def test_depth_branch_heavy_near_side_mirrors_the_far_particles() -> None:
+    """Weights (0.1, 0.1, 0.4, 0.4): far weight 0.2, near kept whatever the previous side.
+    Particles 0, 1 mirror to (0, 400, 0), (360, 480, 0). Estimate 0.1 (0, 400, 0) +
+    0.1 (360, 480, 0) + 0.4 (0, 480, 360) + 0.4 (-360, 480, 0)
+    = (36 - 144, 40 + 48 + 192 + 192, 144) = (-108, 472, 144)."""
+    part = DepthBranchMean(np.zeros(3))
+    for previous in (_NEAR[1], _FAR[1]):
+        estimate, mirrored = part(
+            _CLOUD, np.array([0.1, 0.1, 0.4, 0.4]), _M, _R, np.array(previous)
+        )
+        np.testing.assert_allclose(estimate, [-108.0, 472.0, 144.0], rtol=1e-12)
+        np.testing.assert_allclose(mirrored, [_NEAR[1], _NEAR[2], _NEAR[3], _NEAR[4]], atol=1e-9)
+
+
+def test_depth_branch_tie_keeps_the_previous_side() -> None:
+    """Weights (0.4, 0.2, 0.2, 0.2): far weight 0.6, within 0.25 of one half: a tie.
+    Previous far (0, 2100, 0): far kept, particles 2, 3 mirrored to far; estimate
+    0.4 (0, 2100, 0) + 0.2 ((840, 1120, 0) + (0, 1120, 840) + (-840, 1120, 0))
+    = (0, 840 + 672, 168) = (0, 1512, 168).
+    Previous near (0, 400, 0): near kept, particles 0, 1 mirrored to (0, 400, 0),
+    (360, 480, 0); estimate 0.4 (0, 400, 0) + 0.2 ((360, 480, 0) + (0, 480, 360) +
+    (-360, 480, 0)) = (0, 160 + 288, 72) = (0, 448, 72)."""
+    part = DepthBranchMean(np.zeros(3))
+    weights = np.array([0.4, 0.2, 0.2, 0.2])
+    estimate, mirrored = part(_CLOUD, weights, _M, _R, np.array(_FAR[1]))
+    np.testing.assert_allclose(estimate, [0.0, 1512.0, 168.0], rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(mirrored, [_FAR[1], _FAR[2], _FAR[3], _FAR[4]], atol=1e-9)
+    estimate, mirrored = part(_CLOUD, weights, _M, _R, np.array(_NEAR[1]))
+    np.testing.assert_allclose(estimate, [0.0, 448.0, 72.0], rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(mirrored, [_NEAR[1], _NEAR[2], _NEAR[3], _NEAR[4]], atol=1e-9)
+
+
+def test_depth_branch_tie_boundary_and_decisive_weight() -> None:
+    """Far weight 0.75 = 0.5 + 0.25 exactly (binary-exact weights 0.5 + 0.25): "within" the
+    tie, so the previous side wins (near here). Far weight 0.8 keeps far whatever the previous
+    (tested above); a tie of 0 makes 0.6 decisive."""
+    weights = np.array([0.5, 0.25, 0.125, 0.125])
+    _, mirrored = DepthBranchMean(np.zeros(3))(_CLOUD, weights, _M, _R, np.array(_NEAR[1]))
+    np.testing.assert_allclose(mirrored, [_NEAR[1], _NEAR[2], _NEAR[3], _NEAR[4]], atol=1e-9)
+    strict = DepthBranchMean(np.zeros(3), tie=0.0)
+    _, mirrored = strict(_CLOUD, np.array([0.4, 0.2, 0.2, 0.2]), _M, _R, np.array(_NEAR[1]))
+    np.testing.assert_allclose(mirrored, [_FAR[1], _FAR[2], _FAR[3], _FAR[4]], atol=1e-9)
+
+
+def test_depth_branch_root_gets_the_plain_mean() -> None:
+    """Radius NaN (a root, no sphere): Eqn 7 as written, the cloud returned as is:
+    0.5 (0, 2100, 0) + 0.5 (0, 480, 360) = (0, 1290, 180)."""
+    cloud = np.array([_FAR[1], _NEAR[3]])
+    estimate, out = DepthBranchMean(np.zeros(3))(
+        cloud, np.array([0.5, 0.5]), np.full(3, np.nan), float("nan"), np.array(_NEAR[1])
+    )
+    np.testing.assert_allclose(estimate, [0.0, 1290.0, 180.0], rtol=1e-12)
+    assert out is cloud
+
+
+def test_depth_branch_per_particle_centres() -> None:
+    """SPF: each combination has its own parent position. Particle 0 on the sphere around
+    m = (0, 1250, 0) (far hit of d1, (0, 2100, 0)); particles 1, 2 around m' = (0, 0, 1250),
+    the same numbers with y and z swapped: ray (0, 0, 1) hits at 400 (near) and 2100, ray
+    (0.6, 0, 0.8) at (360, 0, 480) and (840, 0, 1120) (far). Particle 1 = (0, 0, 400) is near
+    around its own centre ((0, 0, -850).(0, 0, 400) < 0; around m it would count as far,
+    (0, -1250, 400).(0, 0, 400) > 0). Weights (0.6, 0.2, 0.2): far weight 0.8, far kept,
+    particle 1 mirrored along its ray with its own centre: t = 2 * 1250 - 400 = 2100,
+    (0, 0, 2100). Estimate 0.6 (0, 2100, 0) + 0.2 (0, 0, 2100) + 0.2 (840, 0, 1120)
+    = (168, 1260, 420 + 224) = (168, 1260, 644)."""
+    m2 = np.array([0.0, 0.0, 1250.0])
+    cloud = np.array([_FAR[1], [0.0, 0.0, 400.0], [840.0, 0.0, 1120.0]])
+    centres = np.array([_M, m2, m2])
+    estimate, mirrored = DepthBranchMean(np.zeros(3))(
+        cloud, np.array([0.6, 0.2, 0.2]), _M, _R, np.array(_FAR[1]), centres
+    )
+    np.testing.assert_allclose(estimate, [168.0, 1260.0, 644.0], rtol=1e-12)
+    np.testing.assert_allclose(
+        mirrored, [_FAR[1], [0.0, 0.0, 2100.0], [840.0, 0.0, 1120.0]], atol=1e-9
+    )
+
+
+def test_on_sphere_pulls_the_mean_back_onto_the_sphere() -> None:
+    """Sphere centre (1, 2, 3), radius 5; points at offsets (3, 4, 0) and (-3, 4, 0). Their
+    mean offset (0, 4, 0) lies inside; pushed radially to (0, 5, 0): the estimate (1, 7, 3).
+    Radius NaN (a root): the mean (1, 6, 3) is left where it is."""
+    centre = np.array([1.0, 2.0, 3.0])
+    particles = centre + np.array([[3.0, 4.0, 0.0], [-3.0, 4.0, 0.0]])
+    weights = np.array([0.5, 0.5])
+    part = OnSphere(WeightedMean())
+    estimate, out = part(particles, weights, centre, 5.0, centre)
+    np.testing.assert_allclose(estimate, [1.0, 7.0, 3.0], rtol=1e-12)
+    assert out is particles
+    estimate, _ = part(particles, weights, np.full(3, np.nan), float("nan"), centre)
+    np.testing.assert_allclose(estimate, [1.0, 6.0, 3.0], rtol=1e-12)
+
+
+def test_on_sphere_around_the_depth_branch() -> None:
+    """OnSphere(DepthBranchMean) on the tie fixture with the previous estimate far: the branch
+    mean (0, 1512, 168) is (0, 262, 168) from m, |.| = sqrt(68644 + 28224) = sqrt(96868);
+    pushed to m + 850 (0, 262, 168) / sqrt(96868). The mirrored cloud is passed through."""
+    estimate, mirrored = OnSphere(DepthBranchMean(np.zeros(3)))(
+        _CLOUD, np.array([0.4, 0.2, 0.2, 0.2]), _M, _R, np.array(_FAR[1])
+    )
+    expected = _M + 850.0 * np.array([0.0, 262.0, 168.0]) / math.sqrt(96868.0)
+    np.testing.assert_allclose(estimate, expected, rtol=1e-12)
+    np.testing.assert_allclose(mirrored, [_FAR[1], _FAR[2], _FAR[3], _FAR[4]], atol=1e-9)
+
+
+# ============================================================================ resample
+
+
+def test_ess_resampling_below_threshold_resamples() -> None:
+    """N = 4, threshold 0.5: resample when ESS < 2. Weights (0.7, 0.1, 0.1, 0.1):
+    sum w^2 = 0.49 + 0.03 = 0.52, ESS = 1/0.52 = 1.923 < 2. Systematic with u = 0.5:
+    positions (0.5 + k) / 4 = 0.125, 0.375, 0.625, 0.875 against the cumulative
+    (0.7, 0.8, 0.9, 1.0) -> indices 0, 0, 0, 2; weights then uniform 1/4."""
+    particles = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0], [3.0, 0, 0]])
+    rng = _StubRng(u=0.5)
+    out, weights, ess, resampled = ESSResampling(0.5)(
+        particles, np.array([0.7, 0.1, 0.1, 0.1]), rng
+    )
+    assert resampled is True
+    assert ess == pytest.approx(1 / 0.52, rel=1e-12)
+    np.testing.assert_array_equal(out, [[0.0, 0, 0], [0.0, 0, 0], [0.0, 0, 0], [2.0, 0, 0]])
+    np.testing.assert_array_equal(weights, [0.25] * 4)
+    assert rng.random_calls == 1
+    # u = 0.9: positions 0.225, 0.475, 0.725, 0.975 -> 0, 0, 1, 3.
+    out, *_ = ESSResampling(0.5)(particles, np.array([0.7, 0.1, 0.1, 0.1]), _StubRng(u=0.9))
+    np.testing.assert_array_equal(out[:, 0], [0.0, 0.0, 1.0, 3.0])
+
+
+@pytest.mark.parametrize(
+    ("weights", "ess"),
+    [
+        ([0.4, 0.2, 0.2, 0.2], 1 / 0.28),  # 0.16 + 0.12 = 0.28, ESS 3.57 >= 2
+        ([0.5, 0.5, 0.0, 0.0], 2.0),  # 0.25 + 0.25 = 0.5, ESS = 2 exactly: not under 2
+    ],
+)
+def test_ess_resampling_at_or_above_threshold_keeps(weights, ess) -> None:
+    """ESS >= threshold * N: the particles and weights come back as they are, no draw."""
+    particles = np.arange(12.0).reshape(4, 3)
+    weights = np.array(weights)
+    rng = _StubRng()
+    out, w, got_ess, resampled = ESSResampling(0.5)(particles, weights, rng)
+    assert resampled is False
+    assert got_ess == pytest.approx(ess, rel=1e-12)
+    assert out is particles and w is weights
+    assert rng.random_calls == 0
+
+
+# ============================================================================ predict (Eqn 9)
+
+
+def test_prediction_eqn9_with_fixed_noise() -> None:
+    """x_t = x_{t-1} + mu + std * n. std 2 (sigma = 4), mu (10, 0, -1), n chosen:
+    (0, 0, 0) + (10, 0, -1) + 2 (1, -1, 0) = (12, -2, -1)
+    (5, 5, 5) + (10, 0, -1) + 2 (0.5, 2, -2) = (16, 9, 0).
+    A root uses root_std 0.5: (0, 0, 0) + mu + 0.5 (1, -1, 0) = (10.5, -0.5, -1)."""
+    particles = np.array([[0.0, 0.0, 0.0], [5.0, 5.0, 5.0]])
+    noise = [[1.0, -1.0, 0.0], [0.5, 2.0, -2.0]]
+    mu = np.array([10.0, 0.0, -1.0])
+    part = Prediction(2.0, 0.5, lambda: None)
+    rng = _StubRng(normals=[noise])
+    out = part(particles, mu, root=False, rng=rng)
+    np.testing.assert_array_equal(out, [[12.0, -2.0, -1.0], [16.0, 9.0, 0.0]])
+    assert rng.normal_shapes == [(2, 3)]
+    out = part(particles, mu, root=True, rng=_StubRng(normals=[noise]))
+    np.testing.assert_array_equal(out, [[10.5, -0.5, -1.0], [15.25, 6.0, 3.0]])
+    np.testing.assert_array_equal(particles, [[0.0, 0.0, 0.0], [5.0, 5.0, 5.0]])
+
+
+# ============================================================================ constrain (Eqn 10)
+
+
+def test_sphere_constraint_and_unconstrained() -> None:
+    """Radius 10 around (0, 0, 0): (3, 4, 0) -> (6, 8, 0). Per-particle centres:
+    (10, 0, 5) around (10, 0, 0) -> (10, 0, 10). A point on its centre takes its direction
+    from the rng: draw (0, 0, -2) -> centre + (0, 0, -10). Unconstrained (a root) returns the
+    very points whatever the centre and radius."""
+    part = SphereConstraint()
+    np.testing.assert_allclose(part(np.array([[3.0, 4.0, 0.0]]), np.zeros(3), 10.0), [[6, 8, 0]])
+    points = np.array([[3.0, 4.0, 0.0], [10.0, 0.0, 5.0]])
+    centres = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
+    np.testing.assert_allclose(part(points, centres, 10.0), [[6, 8, 0], [10, 0, 10]])
+    rng = _StubRng(normals=[[[0.0, 0.0, -2.0]]])
+    out = part(np.array([[1.0, 2.0, 3.0]]), np.array([1.0, 2.0, 3.0]), 10.0, rng=rng)
+    np.testing.assert_allclose(out, [[1.0, 2.0, -7.0]])
+    assert rng.normal_shapes == [(1, 3)]
+    assert Unconstrained()(points, np.zeros(3), 10.0, rng=rng) is points
+    assert Unconstrained()(points, np.full(3, np.nan), float("nan")) is points
+
+
+# ============================================================================ root bound
+
+
+def test_root_step_bound_cuts_a_long_step() -> None:
+    """clip_camera sees (0, 0, 1200) at the image centre. A step (0, 180, 240) is 300 mm; with
+    max_step 150 it is halved: (0, 90, 120), the estimate (0, 90, 1320) (2590 mm in front,
+    pixel (31.5, 23.5 - 60 * 120 / 2590) inside the image), bounded."""
+    previous = np.array([0.0, 0.0, 1200.0])
+    estimate, bounded = RootStepBound(150.0, clip_camera())(
+        previous + [0.0, 180.0, 240.0], previous
+    )
+    np.testing.assert_allclose(estimate, [0.0, 90.0, 1320.0], rtol=1e-12)
+    assert bounded is True
+
+
+def test_root_step_bound_leaves_a_short_step() -> None:
+    """A step (30, 0, 40), 50 mm <= 150: the estimate as it is, not bounded. A step of exactly
+    max_step (0, 90, 120) = 150 mm is not cut either."""
+    previous = np.array([0.0, 0.0, 1200.0])
+    part = RootStepBound(150.0, clip_camera())
+    estimate, bounded = part(np.array([30.0, 0.0, 1240.0]), previous)
+    np.testing.assert_array_equal(estimate, [30.0, 0.0, 1240.0])
+    assert bounded is False
+    estimate, bounded = part(np.array([0.0, 90.0, 1320.0]), previous)
+    np.testing.assert_array_equal(estimate, [0.0, 90.0, 1320.0])
+    assert bounded is False
+
+
+@pytest.mark.parametrize(
+    "estimate",
+    [
+        [np.nan, 0.0, 1200.0],  # non-finite
+        [0.0, np.inf, 1200.0],  # non-finite
+        [0.0, -3000.0, 1200.0],  # 500 mm behind the camera (eye y = -2500)
+        [0.0, -2499.5, 1200.0],  # 0.5 mm in front: under MIN_DEPTH_MM = 1
+        [2000.0, 0.0, 1200.0],  # u = 31.5 + 60 * 2000 / 2500 = 79.5 > 63.5: right of the image
+        [0.0, 0.0, 3200.0],  # v = 23.5 - 60 * 2000 / 2500 = -24.5 < -0.5: above the image
+    ],
+)
+def test_root_step_bound_keeps_the_previous_estimate(estimate) -> None:
+    """Outside what the camera sees (max_step large, so only that rule acts): previous kept
+    (a copy, not the caller's array), bounded."""
+    previous = np.array([0.0, 0.0, 1200.0])
+    out, bounded = RootStepBound(1e6, clip_camera())(np.array(estimate), previous)
+    np.testing.assert_array_equal(out, [0.0, 0.0, 1200.0])
+    assert out is not previous
+    assert bounded is True
+
+
+def test_root_step_bound_cut_step_still_outside_keeps_previous() -> None:
+    """previous (1400, 0, 1200) projects to u = 31.5 + 60 * 1400 / 2500 = 65.1, already
+    outside; a step (300, 0, 0) is cut to (150, 0, 0), (1550, 0, 1200), u = 68.7: outside, so
+    the previous estimate is returned."""
+    previous = np.array([1400.0, 0.0, 1200.0])
+    out, bounded = RootStepBound(150.0, clip_camera())(np.array([1700.0, 0.0, 1200.0]), previous)
+    np.testing.assert_array_equal(out, previous)
+    assert bounded is True
+
+
+# ============================================================================ lookahead, refine
+
+
+class _StubLikelihood:
+    """A Likelihood whose scores are chosen: ``table[(observation, joint)]`` -> log-likelihoods.
+    Records every ``score`` call as ``(observation, joint, points, parent)``."""
+
+    def __init__(self, table):
+        self.table = table
+        self.calls: list[tuple] = []
+        self.observed: list = []
+
+    def observe(self, image):
+        self.observed.append(image)
+        return image
+
+    def score(self, observation, joint, points, parent):
+        points = np.array(points)
+        self.calls.append(
+            (observation, joint, points, None if parent is None else np.array(parent))
+        )
+        ll = np.array(self.table[(observation, joint)], dtype=np.float64)
+        assert ll.shape == (len(points),)
+        n = len(points)
+        return JointScores(
+            ll, np.isfinite(ll), np.zeros((n, 2)), None if parent is None else np.zeros(2)
+        )
+
+    def outline(self, joint, scores):
+        return np.zeros((len(scores.log_likelihoods), 4, 2))
+
+
+def test_child_lookahead_sums_the_finite_child_scores() -> None:
+    """Joint particles P = (3, 4, 0), (0, 0, 5), (-6, 0, -8); child 1 guessed at g = 0 with
+    bone 10: each guess pushed onto the sphere of radius 10 around its particle,
+    P + 10 (g - P) / |g - P|: (3, 4, 0) + 2 (-3, -4, 0) = (-3, -4, 0); (0, 0, 5) + 2 (0, 0, -5)
+    = (0, 0, -5); (-6, 0, -8) + (6, 0, 8) = (0, 0, 0). Child 2 guessed at (0, 0, 5) with bone 5:
+    (3, 4, 0) -> (0, 0, 5) - (3, 4, 0) = (-3, -4, 5), |.| = sqrt(50), placed at
+    P + 5 (-3, -4, 5) / sqrt(50); (0, 0, 5) sits on the guess -> +x: (5, 0, 5);
+    (-6, 0, -8) -> (6, 0, 13) / sqrt(205) * 5 from P.
+    Scores child 1 (log 2, -inf, 1), child 2 (0.5, 2, -inf); -inf counts 0:
+    total (log 2 + 0.5, 2, 1), times weight 1.5."""
+    points = np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 5.0], [-6.0, 0.0, -8.0]])
+    stub = _StubLikelihood({("obs", 1): [LOG2, -np.inf, 1.0], ("obs", 2): [0.5, 2.0, -np.inf]})
+    children = ((1, np.zeros(3), 10.0), (2, np.array([0.0, 0.0, 5.0]), 5.0))
+    extra = ChildLookahead(1.5)(stub, "obs", points, children)
+    np.testing.assert_allclose(extra, [1.5 * (LOG2 + 0.5), 3.0, 1.5], rtol=1e-12)
+    assert [(c[0], c[1]) for c in stub.calls] == [("obs", 1), ("obs", 2)]
+    np.testing.assert_allclose(stub.calls[0][2], [[-3, -4, 0], [0, 0, -5], [0, 0, 0]], atol=1e-12)
+    s50, s205 = math.sqrt(50.0), math.sqrt(205.0)
+    np.testing.assert_allclose(
+        stub.calls[1][2],
+        [
+            [3 - 15 / s50, 4 - 20 / s50, 25 / s50],
+            [5.0, 0.0, 5.0],
+            [-6 + 30 / s205, 0.0, -8 + 65 / s205],
+        ],
+        rtol=1e-12,
+    )
+    # Every child is scored from the joint's particle itself.
+    for call in stub.calls:
+        np.testing.assert_array_equal(call[3], points)
+
+
+def test_child_lookahead_without_children_is_zero() -> None:
+    stub = _StubLikelihood({})
+    np.testing.assert_array_equal(ChildLookahead(2.0)(stub, "obs", np.zeros((2, 3)), ()), [0, 0])
+    assert stub.calls == []
+
+
+def _refine_fixture():
+    particles = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [20.0, 0.0, 0.0]])
+    weights = np.array([0.2, 0.5, 0.3])
+    scores = JointScores(np.zeros(3), np.ones(3, bool), np.zeros((3, 2)), None)
+    return particles, weights, scores
+
+
+def test_annealed_refinement_one_layer() -> None:
+    """One layer, std 4, shrink 0.5: jitter scale 4 * 0.5 = 2. Resample (0.2, 0.5, 0.3) with
+    u = 0.9: positions 0.3, 0.633, 0.967 against the cumulative (0.2, 0.7, 1.0) -> 1, 1, 2:
+    (10, 0, 0), (10, 0, 0), (20, 0, 0). Noise (1, 0, 0), (0, -1, 0), (0, 0, 0.5) times 2:
+    (12, 0, 0), (10, -2, 0), (20, 0, 1). The stub constraint adds (0, 0, 100); the stub score
+    gives (log 1, log 3, -inf): weights (1/4, 3/4, 0), the new likelihoods alone (the old
+    weights do not enter)."""
+    particles, weights, scores = _refine_fixture()
+    rng = _StubRng(u=0.9, normals=[[[1.0, 0, 0], [0, -1.0, 0], [0, 0, 0.5]]])
+    seen: dict[str, list] = {"constrain": [], "score": []}
+
+    def constrain(points):
+        seen["constrain"].append(np.array(points))
+        return points + [0.0, 0.0, 100.0]
+
+    new_scores = JointScores(
+        np.array([0.0, math.log(3.0), -np.inf]), np.ones(3, bool), np.zeros((3, 2)), None
+    )
+
+    def score(points):
+        seen["score"].append(np.array(points))
+        return new_scores
+
+    out, got_scores, w = AnnealedRefinement(1, 0.5, 4.0)(
+        particles, scores, weights, constrain, score, rng
+    )
+    np.testing.assert_array_equal(seen["constrain"][0], [[12, 0, 0], [10, -2, 0], [20, 0, 1]])
+    np.testing.assert_array_equal(out, [[12, 0, 100], [10, -2, 100], [20, 0, 101]])
+    np.testing.assert_array_equal(seen["score"][0], out)
+    assert got_scores is new_scores
+    np.testing.assert_allclose(w, [0.25, 0.75, 0.0], rtol=1e-12)
+    assert rng.random_calls == 1 and rng.normal_shapes == [(3, 3)]
+
+
+def test_annealed_refinement_two_layers_and_all_impossible() -> None:
+    """Two layers, std 4, shrink 0.5: scales 2 then 1. Layer 1 as in the one-layer test but
+    the stub score gives (-inf, -inf, -inf): uniform 1/3. Layer 2 resamples uniform weights
+    with u = 0.9: positions 0.3, 0.633, 0.967 against (1/3, 2/3, 1) -> 0, 1, 2 (the layer-1
+    cloud (12, 0, 0), (10, -2, 0), (20, 0, 1) in order), noise (0, 0, 1) each times 1:
+    (12, 0, 1), (10, -2, 1), (20, 0, 2); identity constraint; scores (log 1, log 1, log 2):
+    weights (1/4, 1/4, 1/2)."""
+    particles, weights, scores = _refine_fixture()
+    rng = _StubRng(u=0.9, normals=[[[1.0, 0, 0], [0, -1.0, 0], [0, 0, 0.5]], [[0, 0, 1.0]] * 3])
+    layer_scores = [np.full(3, -np.inf), np.array([0.0, 0.0, LOG2])]
+    seen = []
+
+    def score(points):
+        seen.append(np.array(points))
+        return JointScores(layer_scores[len(seen) - 1], np.ones(3, bool), np.zeros((3, 2)), None)
+
+    out, _, w = AnnealedRefinement(2, 0.5, 4.0)(particles, scores, weights, lambda p: p, score, rng)
+    np.testing.assert_array_equal(seen[0], [[12, 0, 0], [10, -2, 0], [20, 0, 1]])
+    np.testing.assert_array_equal(out, [[12, 0, 1], [10, -2, 1], [20, 0, 2]])
+    np.testing.assert_allclose(w, [0.25, 0.25, 0.5], rtol=1e-12)
+    assert rng.random_calls == 2
+
+
+def test_annealed_refinement_all_impossible_is_uniform() -> None:
+    """The only layer scores every particle zero: weights uniform 1/3 (not NaN)."""
+    particles, weights, scores = _refine_fixture()
+    impossible = JointScores(np.full(3, -np.inf), np.zeros(3, bool), np.zeros((3, 2)), None)
+    _, got, w = AnnealedRefinement(1, 0.5, 4.0)(
+        particles, scores, weights, lambda p: p, lambda p: impossible, _StubRng(u=0.5)
+    )
+    np.testing.assert_array_equal(w, [1 / 3] * 3)
+    assert got is impossible
