@@ -14,6 +14,9 @@ import numpy as np
 import pytest
 
 from jcmm_viz.camera import Camera
+from jcmm_viz.config import preset
+from jcmm_viz.errors import TrackingError
+from jcmm_viz.motion import LeastSquaresSpeed, RidgeSpeed
 from jcmm_viz.parts import (
     BRANCH_TIE,
     AnnealedRefinement,
@@ -27,8 +30,12 @@ from jcmm_viz.parts import (
     SphereConstraint,
     Unconstrained,
     WeightedMean,
+    check_combinations,
+    compose,
+    tracked_joints,
 )
 from jcmm_viz.scoring import JointScores
+from jcmm_viz.skeleton import Skeleton
 
 LOG2 = math.log(2.0)
 
@@ -592,3 +599,95 @@ def test_annealed_refinement_all_impossible_is_uniform() -> None:
     )
     np.testing.assert_array_equal(w, [1 / 3] * 3)
     assert got is impossible
+
+
+# ============================================================================ compose
+
+
+def _arm() -> Skeleton:
+    return Skeleton(("right_shoulder", "right_elbow", "right_wrist"), (-1, 0, 1))
+
+
+def test_compose_paper_preset() -> None:
+    """paper: Eqn 12 by plain least squares, Eqn 7 as written (no sphere push, no branch),
+    no look-ahead, no refinement; std = sqrt(40) for joints and the root; ESS threshold 0.5;
+    the root bound 150 mm on the given camera; the given likelihood."""
+    camera, stub = clip_camera(), _StubLikelihood({})
+    parts = compose(preset("paper"), camera, stub)
+    assert type(parts.estimate) is WeightedMean
+    assert parts.lookahead is None and parts.refine is None
+    assert parts.predict.std == math.sqrt(40.0) and parts.predict.root_std == math.sqrt(40.0)
+    speed = parts.predict.new_speed_model()
+    assert type(speed) is LeastSquaresSpeed and speed.window == 10
+    assert speed is not parts.predict.new_speed_model()  # one model per joint
+    assert parts.likelihood is stub
+    assert isinstance(parts.weigh, BayesWeighting)
+    assert isinstance(parts.constrain, SphereConstraint)
+    assert isinstance(parts.constrain_root, Unconstrained)
+    assert parts.resample == ESSResampling(0.5)
+    assert parts.bound_root.max_step == 150.0 and parts.bound_root.camera is camera
+    assert set(parts.describe()) == {
+        "predict", "constrain", "constrain_root", "likelihood", "weigh", "lookahead",
+        "refine", "estimate", "bound_root", "resample",
+    }  # fmt: skip
+
+
+def test_compose_robust_preset() -> None:
+    """robust: ridge Eqn 12 (window 10, ridge 5, cap 60 mm/frame), the mean on the depth
+    branch then on the sphere, camera centre from the camera; std = sqrt(1600) = 40 and
+    root_std = sqrt(40)."""
+    camera = clip_camera()
+    parts = compose(preset("robust"), camera, _StubLikelihood({}))
+    assert type(parts.estimate) is OnSphere
+    assert type(parts.estimate.inner) is DepthBranchMean
+    np.testing.assert_allclose(parts.estimate.inner.camera_centre, [0.0, -2500.0, 1200.0])
+    assert parts.estimate.inner.tie == 0.25
+    speed = parts.predict.new_speed_model()
+    assert type(speed) is RidgeSpeed
+    assert (speed.window, speed.ridge, speed.max_speed) == (10, 5.0, 60.0)
+    assert parts.predict.std == 40.0 and parts.predict.root_std == math.sqrt(40.0)
+    assert parts.lookahead is None and parts.refine is None
+
+
+def test_compose_optional_parts() -> None:
+    """child_lookahead = 1 adds ChildLookahead(1.0); refine_layers = 2 adds
+    AnnealedRefinement(2, shrink 0.5, the joints' std: 40 robust, sqrt(40) paper). Without
+    the depth branch but on the sphere: OnSphere(WeightedMean)."""
+    camera, stub = clip_camera(), _StubLikelihood({})
+    parts = compose(preset("robust", child_lookahead=1.0), camera, stub)
+    assert parts.lookahead == ChildLookahead(1.0)
+    parts = compose(preset("robust", refine_layers=2), camera, stub)
+    assert parts.refine == AnnealedRefinement(2, 0.5, 40.0)
+    parts = compose(preset("paper", refine_layers=2, refine_shrink=0.25), camera, stub)
+    assert parts.refine == AnnealedRefinement(2, 0.25, math.sqrt(40.0))
+    parts = compose(preset("robust", depth_branch=False), camera, stub)
+    assert type(parts.estimate) is OnSphere and type(parts.estimate.inner) is WeightedMean
+
+
+def test_tracked_joints() -> None:
+    """Top-down, roots only with track_root. Arm (-1, 0, 1): (1, 2) / (0, 1, 2).
+    A 5-joint tree with parents (2, -1, 1, 2, 0): depths 1:0, 2:1, 0:2, 3:2, 4:3, so the
+    order is 1, 2, 0, 3, 4; held root: (2, 0, 3, 4). A 5-joint forest (-1, 0, -1, 2, 2):
+    roots 0, 2 at depth 0, then 1, 3, 4: (0, 2, 1, 3, 4) / (1, 3, 4)."""
+    assert tracked_joints(_arm(), False) == (1, 2)
+    assert tracked_joints(_arm(), True) == (0, 1, 2)
+    tree = Skeleton(tuple("abcde"), (2, -1, 1, 2, 0))
+    assert tracked_joints(tree, False) == (2, 0, 3, 4)
+    assert tracked_joints(tree, True) == (1, 2, 0, 3, 4)
+    forest = Skeleton(tuple("abcde"), (-1, 0, -1, 2, 2))
+    assert tracked_joints(forest, False) == (1, 3, 4)
+    assert tracked_joints(forest, True) == (0, 2, 1, 3, 4)
+
+
+@pytest.mark.parametrize(
+    ("n", "track_root", "count"),
+    [(10, False, 100), (10, True, 1000), (7, True, 343), (1, True, 1)],
+)
+def test_check_combinations_exactly_at_the_limit(n, track_root, count) -> None:
+    """N^K combinations, K = 2 (root held) or 3 on the arm: a limit of N^K passes and returns
+    N^K; a limit of N^K - 1 (N^K is limit + 1) raises TrackingError."""
+    config = preset("robust", particles=n, track_root=track_root)
+    assert check_combinations(_arm(), config.replace(max_combinations=count)) == count
+    if count > 1:
+        with pytest.raises(TrackingError, match=rf"{n}\^{2 + track_root} = {count}"):
+            check_combinations(_arm(), config.replace(max_combinations=count - 1))
