@@ -16,6 +16,7 @@ import pytest
 from jcmm_viz.camera import Camera
 from jcmm_viz.config import preset
 from jcmm_viz.errors import TrackingError
+from jcmm_viz.filters import JCMMPF, ArmModel
 from jcmm_viz.motion import LeastSquaresSpeed, RidgeSpeed
 from jcmm_viz.parts import (
     BRANCH_TIE,
@@ -691,3 +692,182 @@ def test_check_combinations_exactly_at_the_limit(n, track_root, count) -> None:
     if count > 1:
         with pytest.raises(TrackingError, match=rf"{n}\^{2 + track_root} = {count}"):
             check_combinations(_arm(), config.replace(max_combinations=count - 1))
+
+
+# ============================================================================ a JCMMPF step by hand
+#
+# A 2-joint chain: the shoulder S = (0, 0, 1200) is the root, held (Eqn 13); the elbow is
+# tracked on the sphere |x - S| = 500. paper preset (lsq speed, Eqn 7 as written), N = 3,
+# sigma = 0 (no noise: predicted = previous particles + mu). The likelihood is a stub whose
+# log-likelihoods per frame are chosen; the "image" handed to step() is the frame number.
+# The elbow's particles start on the cloud a, b, c (offsets from S, all of length 500):
+#   a = (300, 0, -400), b = (-300, 0, -400), c = (0, 0, -500) = the start pose's elbow.
+
+_S = np.array([0.0, 0.0, 1200.0])
+_A = np.array([300.0, 0.0, -400.0])
+_B = np.array([-300.0, 0.0, -400.0])
+_C = np.array([0.0, 0.0, -500.0])
+
+
+def _chain_filter(table, *, wrist=None, u=0.9):
+    """JCMMPF on the chain (with a wrist 300 below the elbow if ``wrist`` gives its cloud)."""
+    if wrist is None:
+        skeleton = Skeleton(("shoulder", "elbow"), (-1, 0))
+        lengths = np.array([np.nan, 500.0])
+        start = np.array([_S, _S + _C])
+    else:
+        skeleton = Skeleton(("shoulder", "elbow", "wrist"), (-1, 0, 1))
+        lengths = np.array([np.nan, 500.0, 300.0])
+        start = np.array([_S, _S + _C, _S + _C + [0.0, 0.0, -300.0]])
+    camera = clip_camera()
+    # The stub likelihood never reads an appearance.
+    model = ArmModel(camera, skeleton, lengths, start, appearance=None)
+    config = preset("paper", particles=3, sigma=0.0)
+    stub = _StubLikelihood(table)
+    tracker = JCMMPF(model, config, parts=compose(config, camera, stub))
+    assert tracker.tracked == ((1,) if wrist is None else (1, 2))
+    # The filter's per-joint state: the elbow's cloud (it starts on the start pose otherwise).
+    tracker.particles[1] = _S + np.array([_A, _B, _C])
+    if wrist is not None:
+        tracker.particles[2] = np.asarray(wrist, dtype=np.float64)
+    tracker.rng = _StubRng(u=u)
+    return tracker, stub
+
+
+def test_jcmmpf_three_frames_by_hand() -> None:
+    """Frame 0 (start): the pose is given; weights 1/3 whatever the scores, estimate the start
+    elbow S + c, ESS 3 >= 1.5, not resampled; mu = 0.
+    Frame 1: mu = 0 (no speed yet, Eqn 11); L = (1, 1, 2) times the prior 1/3 ->
+    (1/4, 1/4, 1/2); estimate S + (a + b + 2c) / 4 = S + (0, 0, -450);
+    ESS = 1 / (1/16 + 1/16 + 1/4) = 8/3 >= 1.5: kept. The elbow moved v_1 = (0, 0, 50).
+    Frame 2: mu = v_1 = (0, 0, 50) (Eqn 11, t = 2). Predicted a + mu = (300, 0, -350),
+    |.| = sqrt(212500) = 50 sqrt(85), pushed to 500 (300, 0, -350) / (50 sqrt 85)
+    = (3000, 0, -3500) / sqrt 85; b likewise (-3000, 0, -3500) / sqrt 85; c + mu =
+    (0, 0, -450) -> (0, 0, -500). L = (16, 1, 1) times the kept (1/4, 1/4, 1/2) ->
+    (4, 1/4, 1/2) / (19/4) = (16, 1, 2) / 19. Estimate S + (15/19 * 3000 / sqrt 85, 0,
+    -17/19 * 3500 / sqrt 85 - 1000 / 19). ESS = 19^2 / (256 + 1 + 4) = 361/261 = 1.383 < 1.5:
+    resampled. Systematic with u = 0.9: positions 0.3, 0.633, 0.967 against the cumulative
+    (16/19, 17/19, 1) = (0.842, 0.895, 1) -> 0, 0, 2; weights then 1/3."""
+    table = {
+        (0, 1): [math.log(5.0), 0.0, -np.inf],
+        (1, 1): [0.0, 0.0, LOG2],
+        (2, 1): [math.log(16.0), 0.0, 0.0],
+    }
+    tracker, stub = _chain_filter(table)
+    events = [tracker.step(f, f, time=f / 25.0) for f in range(3)]
+    cloud = _S + np.array([_A, _B, _C])
+    r85 = math.sqrt(85.0)
+
+    for f, event in enumerate(events):
+        assert event.frame == f and event.time == f / 25.0
+        shoulder, elbow = event.joints
+        # The held shoulder: no particles, at S, no sphere.
+        assert shoulder.n_particles == 0 and not shoulder.bounded
+        np.testing.assert_array_equal(shoulder.estimate, _S)
+        np.testing.assert_array_equal(event.estimate[0], _S)
+        # The elbow's sphere: around the shoulder's estimate, the bone length.
+        np.testing.assert_array_equal(elbow.sphere_centre, _S)
+        assert elbow.sphere_radius == 500.0
+        assert elbow.fallback is False and elbow.bounded is False
+        np.testing.assert_array_equal(event.estimate[1], elbow.estimate)
+        assert not event.any_fallback and not event.any_bounded
+    assert stub.observed == [0, 1, 2]
+    assert [(c[0], c[1]) for c in stub.calls] == [(0, 1), (1, 1), (2, 1)]
+    for *_, parent in stub.calls:
+        np.testing.assert_array_equal(parent, _S)
+
+    e0, e1, e2 = (event.joints[1] for event in events)
+    np.testing.assert_array_equal(e0.speed, [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(e0.particles, cloud, rtol=1e-12)
+    np.testing.assert_array_equal(e0.weights, [1 / 3] * 3)
+    np.testing.assert_array_equal(e0.log_likelihoods, [math.log(5.0), 0.0, -np.inf])
+    np.testing.assert_array_equal(e0.estimate, _S + _C)
+    assert e0.ess == pytest.approx(3.0, rel=1e-12) and e0.resampled is False
+
+    np.testing.assert_array_equal(e1.speed, [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(e1.particles, cloud, rtol=1e-12)
+    np.testing.assert_allclose(e1.weights, [0.25, 0.25, 0.5], rtol=1e-12)
+    np.testing.assert_allclose(e1.estimate, _S + [0.0, 0.0, -450.0], rtol=1e-12)
+    assert e1.ess == pytest.approx(8 / 3, rel=1e-12) and e1.resampled is False
+
+    np.testing.assert_allclose(e2.speed, [0.0, 0.0, 50.0], atol=1e-9)
+    np.testing.assert_allclose(e2.particles_predicted, cloud + [0.0, 0.0, 50.0], atol=1e-9)
+    pushed = _S + np.array(
+        [[3000 / r85, 0.0, -3500 / r85], [-3000 / r85, 0.0, -3500 / r85], [0.0, 0.0, -500.0]]
+    )
+    np.testing.assert_allclose(e2.particles, pushed, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(e2.weights, [16 / 19, 1 / 19, 2 / 19], rtol=1e-12)
+    expected = _S + [15 / 19 * 3000 / r85, 0.0, -17 / 19 * 3500 / r85 - 1000 / 19]
+    np.testing.assert_allclose(e2.estimate, expected, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(events[2].estimate_px[1], e2.estimate_px)
+    assert e2.ess == pytest.approx(361 / 261, rel=1e-12) and e2.resampled is True
+    # What the filter carries to frame 3: the resampled cloud 0, 0, 2 with uniform weights.
+    np.testing.assert_allclose(tracker.particles[1], pushed[[0, 0, 2]], rtol=1e-12, atol=1e-9)
+    np.testing.assert_array_equal(tracker.weights[1], [1 / 3] * 3)
+    assert tracker.rng.random_calls == 1  # one systematic draw, at frame 2 only
+
+
+def test_jcmmpf_fallback_by_hand() -> None:
+    """Frame 1 scores every particle zero: the fallback. Weights kept from frame 0 (1/3),
+    estimate the motion prediction of the last estimate on the sphere: S + c + mu (mu = 0)
+    = S + (0, 0, -500); ESS 3, not resampled. The elbow did not move (v_1 = 0), so at frame 2
+    mu = 0 and the cloud stays; L = (1, 3, 0) times the kept 1/3 -> (1/4, 3/4, 0); estimate
+    S + (a + 3b) / 4 = S + (75 - 225, 0, -400) = S + (-150, 0, -400);
+    ESS = 1 / (1/16 + 9/16) = 1.6 >= 1.5: kept."""
+    table = {
+        (0, 1): [0.0, 0.0, 0.0],
+        (1, 1): [-np.inf, -np.inf, -np.inf],
+        (2, 1): [0.0, math.log(3.0), -np.inf],
+    }
+    tracker, _ = _chain_filter(table)
+    events = [tracker.step(f, f) for f in range(3)]
+    e1, e2 = events[1].joints[1], events[2].joints[1]
+    assert e1.fallback is True and events[1].any_fallback
+    np.testing.assert_array_equal(e1.weights, [1 / 3] * 3)
+    np.testing.assert_allclose(e1.estimate, _S + _C, rtol=1e-12)
+    assert e1.ess == pytest.approx(3.0, rel=1e-12) and e1.resampled is False
+    assert e2.fallback is False
+    np.testing.assert_array_equal(e2.speed, [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(e2.weights, [0.25, 0.75, 0.0], rtol=1e-12)
+    np.testing.assert_allclose(e2.estimate, _S + [-150.0, 0.0, -400.0], rtol=1e-12)
+    assert e2.ess == pytest.approx(1.6, rel=1e-12) and e2.resampled is False
+    assert tracker.rng.random_calls == 0
+
+
+def test_jcmmpf_child_sphere_is_the_parents_estimate_of_this_frame() -> None:
+    """The arm: the wrist is visited after the elbow and its sphere (radius 300) is centred on
+    the elbow's estimate of *this* frame (Eqn 10 with x_{F(i),t}). Frame 1: the elbow as in
+    the three-frame test, E1 = S + (0, 0, -450). The wrist's cloud, offsets from the start
+    elbow E0 = S + c: (0, 0, -300), (0, 0, 300), (0, -300, 0); from E1 they are (0, 0, -350),
+    (0, 0, 250), (0, -300, -50) (|.| = sqrt(92500)), pushed to radius 300: (0, 0, -300),
+    (0, 0, 300), 300 (0, -300, -50) / sqrt(92500). L = (1, 1, 1): weights 1/3; estimate
+    E1 + (0, -30000, -5000) / sqrt(92500) (the mean; the two z offsets cancel)."""
+    e0 = _S + _C
+    wrist = e0 + np.array([[0.0, 0.0, -300.0], [0.0, 0.0, 300.0], [0.0, -300.0, 0.0]])
+    table = {
+        (0, 1): [0.0, 0.0, 0.0],
+        (0, 2): [0.0, 0.0, 0.0],
+        (1, 1): [0.0, 0.0, LOG2],
+        (1, 2): [0.0, 0.0, 0.0],
+    }
+    tracker, stub = _chain_filter(table, wrist=wrist)
+    tracker.step(0, 0)
+    event = tracker.step(1, 1)
+    e1 = _S + [0.0, 0.0, -450.0]
+    np.testing.assert_allclose(event.joints[1].estimate, e1, rtol=1e-12)
+    w = event.joints[2]
+    np.testing.assert_allclose(w.sphere_centre, e1, rtol=1e-12)
+    assert w.sphere_radius == 300.0
+    r = math.sqrt(92500.0)
+    np.testing.assert_allclose(
+        w.particles,
+        e1 + np.array([[0.0, 0.0, -300.0], [0.0, 0.0, 300.0], [0.0, -90000 / r, -15000 / r]]),
+        rtol=1e-12,
+        atol=1e-9,
+    )
+    np.testing.assert_allclose(w.weights, [1 / 3] * 3, rtol=1e-12)
+    np.testing.assert_allclose(w.estimate, e1 + [0.0, -30000 / r, -5000 / r], rtol=1e-12)
+    # The stub scored the wrist from the elbow's frame-1 estimate.
+    observation, joint, _, parent = stub.calls[-1]
+    assert (observation, joint) == (1, 2)
+    np.testing.assert_allclose(parent, e1, rtol=1e-12)
