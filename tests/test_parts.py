@@ -13,7 +13,9 @@ import math
 import numpy as np
 import pytest
 
+from jcmm_viz import synth
 from jcmm_viz.camera import Camera
+from jcmm_viz.clip import load_clip
 from jcmm_viz.config import preset
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.filters import JCMMPF, ArmModel
@@ -35,6 +37,7 @@ from jcmm_viz.parts import (
     compose,
     tracked_joints,
 )
+from jcmm_viz.pipeline import track
 from jcmm_viz.scoring import JointScores
 from jcmm_viz.skeleton import Skeleton
 
@@ -871,3 +874,142 @@ def test_jcmmpf_child_sphere_is_the_parents_estimate_of_this_frame() -> None:
     observation, joint, _, parent = stub.calls[-1]
     assert (observation, joint) == (1, 2)
     np.testing.assert_allclose(parent, e1, rtol=1e-12)
+
+
+# ============================================================================ read-only events
+
+
+@pytest.fixture(scope="module")
+def frontal_clip(tmp_path_factory):
+    video, _ = synth.write_clip(
+        tmp_path_factory.mktemp("frontal5"), frames=5, seed=0, motion="frontal"
+    )
+    return load_clip(video)
+
+
+def _track_estimates(clip, config, observer=None, stop=3) -> np.ndarray:
+    estimates = []
+    for event, image in track(clip, config, stop=stop):
+        if observer is not None:
+            observer(event, image)
+        estimates.append(event.estimate.copy())
+    return np.array(estimates)
+
+
+def _writes(event) -> list:
+    """The writes an observer might try: into a tracked joint's particles and weights, the
+    pose estimate, and the held shoulder's step (shared by every frame)."""
+
+    def particles():
+        event.joints[1].particles[0, 0] = 0.0
+
+    def weights():
+        event.joints[1].weights[0] = 1.0
+
+    def estimate():
+        event.estimate[2] += 100.0
+
+    def held():
+        event.joints[0].estimate[0] = 0.0
+
+    return [particles, weights, estimate, held]
+
+
+def test_event_arrays_are_read_only(frontal_clip) -> None:
+    """Every write raises ValueError (3 frames x 4 writes); a run whose observer tries (and
+    catches the error) gives bit-identical estimates to a run without it."""
+    config = preset("robust", particles=20)
+    failures = []
+
+    def meddler(event, image):
+        before = event.estimate.copy()
+        for write in _writes(event):
+            with pytest.raises(ValueError, match="read-only"):
+                write()
+            failures.append(write.__name__)
+        np.testing.assert_array_equal(event.estimate, before)
+
+    tried = _track_estimates(frontal_clip, config, meddler)
+    plain = _track_estimates(frontal_clip, config)
+    assert len(failures) == 3 * 4
+    assert tried.shape == (3, 3, 3)
+    np.testing.assert_array_equal(tried, plain)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="events.py promises 'never a corrupted next frame', but the frozen arrays own "
+    "their data and are the tracker's own state (FrameEvent.estimate is the filter's "
+    "self.estimate), so an observer can set flags.writeable = True again and write: adding "
+    "100 mm to each frame's wrist estimate corrupts the speed model and moves the wrist "
+    "estimates of frames 2 and 3 by 9.0 and 21.7 mm (robust, N = 20); read-only views of a "
+    "private copy would refuse the flag",
+)
+def test_event_arrays_cannot_be_made_writeable_again(frontal_clip) -> None:
+    config = preset("robust", particles=20)
+
+    def flipper(event, image):
+        try:
+            event.estimate.flags.writeable = True
+        except ValueError:
+            return
+        event.estimate[2] += 100.0
+
+    recorded = []
+
+    def record(event, image):
+        recorded.append(event.estimate.copy())  # before the flipper touched it
+        flipper(event, image)
+
+    _track_estimates(frontal_clip, config, record, stop=4)
+    plain = _track_estimates(frontal_clip, config, stop=4)
+    np.testing.assert_array_equal(np.array(recorded), plain)
+
+
+# ============================================================================ tracked root
+
+
+@pytest.fixture(scope="module")
+def paper_tracked_root(tmp_path_factory):
+    """preset paper with the root tracked, N = 50, on a 40-frame frontal clip."""
+    video, _ = synth.write_clip(
+        tmp_path_factory.mktemp("frontal40"), frames=40, seed=0, motion="frontal"
+    )
+    clip = load_clip(video)
+    events = [event for event, _ in track(clip, preset("paper", track_root=True, particles=50))]
+    return clip, events
+
+
+def test_paper_tracked_root_stays_finite_and_bounded(paper_tracked_root) -> None:
+    """Before RootStepBound the paper's unbounded Eqn 12 fit ran the root to 1e50 mm. Now:
+    every estimate finite and within 20 m of the origin (measured: max |coordinate| 5071 mm),
+    no root step longer than 150 mm, and the bound acts (measured: on frames 8-39, 32 of 40;
+    asserted at least 10) and only on the root."""
+    clip, events = paper_tracked_root
+    assert len(events) == 40
+    estimates = np.array([event.estimate for event in events])
+    assert np.isfinite(estimates).all()
+    assert np.abs(estimates).max() < 20_000.0
+    steps = np.linalg.norm(np.diff(estimates[:, 0], axis=0), axis=1)
+    assert steps.max() <= 150.0 + 1e-9
+    bounded = [event.frame for event in events if event.any_bounded]
+    assert len(bounded) >= 10
+    assert all(not step.bounded for event in events for step in event.joints[1:])
+    assert all(events[f].joints[0].bounded for f in bounded)
+    # A bounded step is cut to exactly 150 mm (or the estimate kept: 0 mm).
+    for f in bounded:
+        assert steps[f - 1] == pytest.approx(150.0, rel=1e-9) or steps[f - 1] == 0.0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="RootStepBound bounds the estimate, not the speed model: the lsq Eqn 12 fit learns "
+    "the capped 150 mm steps and keeps predicting them, so the tracked root walks away from "
+    "the camera at the bound (3.46 m to 8.43 m deep in 40 frames; 4976 mm from the true "
+    "shoulder at frame 39, the particles ~270 mm ahead of the estimate)",
+)
+def test_paper_tracked_root_stays_near_the_shoulder(paper_tracked_root) -> None:
+    clip, events = paper_tracked_root
+    estimates = np.array([event.estimate for event in events])
+    error = np.linalg.norm(estimates[:, 0] - clip.ground_truth[: len(events), 0], axis=1)
+    assert error.max() < 500.0
