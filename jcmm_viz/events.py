@@ -18,11 +18,14 @@ __all__ = ["JointStep", "FrameEvent", "CombinationStep"]
 
 
 def _freeze(obj) -> None:
-    """Every numpy array field of the dataclass ``obj`` made read-only."""
+    """Every numpy array field of the dataclass ``obj`` made read-only, for good: the array is
+    frozen and the event holds a view of it, and numpy refuses to make a view of a read-only
+    array writeable again (``flags.writeable = True`` raises)."""
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         if isinstance(value, np.ndarray):
             value.flags.writeable = False
+            object.__setattr__(obj, f.name, value.view())
 
 
 @dataclass(frozen=True, eq=False)

@@ -238,7 +238,10 @@ class JCMMPF(_FilterBase):
             est, particles = self.parts.estimate(
                 particles, weights, centre, radius, self.estimate[j]
             )
-        est, bounded = self._bounded(j, est, frame)
+        held, bounded = self._bounded(j, est, frame)
+        if bounded:
+            particles = self.parts.bound_root.recentre(particles, est, held)
+        est = held
         kept, self.weights[j], ess, resampled = self.parts.resample(particles, weights, self.rng)
         self.particles[j] = kept
         return self._joint_step(
@@ -395,6 +398,8 @@ class SPF(_FilterBase):
                     positions[j], weights, centre, radius, self.estimate[j], own_centres
                 )
             estimate[j], bounded[j] = self._bounded(j, est, frame)
+            if bounded[j]:
+                positions[j] = self.parts.bound_root.recentre(positions[j], est, estimate[j])
         return estimate, bounded
 
     def _marginal_step(self, j, predicted, scores, weights, estimate, mu, ess, fallback, bounded):

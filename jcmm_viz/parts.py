@@ -238,28 +238,32 @@ class OnSphere:
 @dataclass(frozen=True)
 class RootStepBound:
     """Keeps a tracked root's estimate in the scene: a root has no sphere to hold it, and the
-    paper's unbounded Eqn 12 fit ran it off to 1e50 mm. The estimate may move at most
-    ``max_step`` mm from the previous one (a longer step is cut to that length, same
-    direction), and must stay in what ``camera`` sees (at least MIN_DEPTH_MM in front, its
-    pixel inside the image); otherwise the previous estimate is kept. Returns
-    ``(estimate, bounded)``, ``bounded`` True when either rule acted."""
+    paper's unbounded Eqn 12 fit ran it off to 1e50 mm. An estimate that moved more than
+    ``max_step`` mm from the previous one, or left what ``camera`` sees (less than
+    MIN_DEPTH_MM in front of it, or its pixel outside the image), or is not finite, is not
+    plausible: the previous estimate is kept (so the speed model records no motion and stops
+    feeding on its own extrapolation) and the cloud is moved with it (:meth:`recentre`).
+    Returns ``(estimate, bounded)``."""
 
     max_step: float
     camera: Camera
 
     def __call__(self, estimate: np.ndarray, previous: np.ndarray) -> tuple[np.ndarray, bool]:
         step = estimate - previous
-        length = float(np.sqrt(step @ step)) if np.isfinite(step).all() else np.inf
-        if length <= self.max_step:
-            bounded = False
-        elif np.isfinite(length):
-            estimate, bounded = previous + step * (self.max_step / length), True
-        else:
-            estimate, bounded = previous.copy(), True
-        uv, in_front = self.camera.project(estimate)
-        if not (in_front and self.camera.in_image(uv)):
-            estimate, bounded = previous.copy(), True
-        return estimate, bounded
+        plausible = bool(np.isfinite(step).all()) and float(np.sqrt(step @ step)) <= self.max_step
+        if plausible:
+            uv, in_front = self.camera.project(estimate)
+            plausible = bool(in_front) and bool(self.camera.in_image(uv))
+        return (estimate, False) if plausible else (previous.copy(), True)
+
+    @staticmethod
+    def recentre(particles: np.ndarray, unbounded: np.ndarray, held: np.ndarray) -> np.ndarray:
+        """The particles moved by ``held - unbounded`` (all at ``held`` if that is not finite)."""
+        shift = held - unbounded
+        if not np.isfinite(shift).all():
+            return np.broadcast_to(held, particles.shape).copy()
+        moved = particles + shift
+        return moved if np.isfinite(moved).all() else np.broadcast_to(held, particles.shape).copy()
 
 
 # ----------------------------------------------------------------------------- resample
