@@ -22,12 +22,13 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 import threading
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from jcmm_viz.threads import configure_threads
 
 __all__ = [
     "ColourBinner",
@@ -38,10 +39,6 @@ __all__ = [
     "bhattacharyya",
     "HAVE_NUMBA",
 ]
-
-# numba's OpenMP threads wait for work by sleeping, not spinning (the default spin keeps a
-# core busy between the tracker's kernel calls); a value the user set is kept.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 try:  # pragma: no cover - exercised when numba is installed (it is a core dependency)
     import numba
@@ -570,8 +567,9 @@ def rect_histograms(
     # Many rectangles: shared among numba's threads (the same sums, bit for bit). One caller
     # at a time (numba's workqueue threading layer is not re-entrant); another caller
     # meanwhile runs the serial kernel.
-    if a.shape[0] >= PARALLEL_MIN_RECTANGLES and numba.get_num_threads() > 1:
-        if _PARALLEL_LOCK.acquire(blocking=False):
+    if a.shape[0] >= PARALLEL_MIN_RECTANGLES:
+        configure_threads()  # before numba.get_num_threads() starts the threads
+        if numba.get_num_threads() > 1 and _PARALLEL_LOCK.acquire(blocking=False):
             try:
                 return _rect_histograms_parallel(*args)
             finally:

@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import functools
+import json
+import os
+import subprocess
+import sys
 
 import cv2
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
+from jcmm_viz.cli.main import cli
 from jcmm_viz.likelihood import (
     HAVE_NUMBA,
     MIN_RECT_LENGTH,
@@ -17,6 +23,7 @@ from jcmm_viz.likelihood import (
     rect_corners,
     rect_histograms,
 )
+from jcmm_viz.threads import configure_threads
 
 BACKENDS = [
     "numpy",
@@ -502,3 +509,48 @@ def test_references_are_normalised_and_offimage_reference_is_rejected(scene) -> 
             end_cap_length=8.0,
             end_cap_weight=20.0,
         )
+
+
+# ----------------------------------------------------------------------------- thread settings
+
+#: Run in a fresh interpreter without OMP_WAIT_POLICY: importing the likelihood (and the CLI)
+#: changes no environment variable; the first parallel rect_histograms call sets the policy.
+#: The third-party modules come first: importing cv2 sets LD_LIBRARY_PATH.
+_IMPORT_AND_SHARE = """
+import json, os
+import cv2, numba, numpy as np
+before = dict(os.environ)
+import jcmm_viz.cli.main
+from jcmm_viz import likelihood
+imported = dict(os.environ)
+bins = np.zeros((20, 30), np.int32)
+a = np.zeros((likelihood.PARALLEL_MIN_RECTANGLES, 2))
+likelihood.rect_histograms(bins, 1, a, a + 10.0, 4.0, backend="numba")
+print(json.dumps([imported == before, os.environ.get("OMP_WAIT_POLICY")]))
+"""
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
+def test_importing_changes_no_environment_and_sharing_sets_the_wait_policy() -> None:
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    done = subprocess.run(
+        [sys.executable, "-c", _IMPORT_AND_SHARE], env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout.splitlines()[-1]) == [True, "PASSIVE"]
+
+
+def test_configure_threads_keeps_the_users_wait_policy(monkeypatch) -> None:
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    configure_threads()
+    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
+    configure_threads()
+    assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
+
+
+def test_the_cli_configures_threads_before_any_command(monkeypatch) -> None:
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    result = CliRunner().invoke(cli, ["synth", "--help"])  # the group callback still runs
+    assert result.exit_code == 0, result.output
+    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"

@@ -7,6 +7,7 @@ import sys
 import click
 
 from jcmm_viz import __version__
+from jcmm_viz.threads import configure_threads
 
 
 class DefaultToRecord(click.Group):
@@ -33,6 +34,7 @@ def cli() -> None:
 
     `jcmm-viz CLIP` tracks CLIP and writes CLIP.rrd (a Rerun recording) beside it.
     """
+    configure_threads()  # before any command starts numba's threads
 
 
 def _register() -> None:
