@@ -23,7 +23,8 @@ from __future__ import annotations
 import itertools
 import math
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -31,6 +32,7 @@ import numpy as np
 from jcmm_viz.threads import configure_threads
 
 __all__ = [
+    "BinTables",
     "ColourBinner",
     "FrameBins",
     "AppearanceModel",
@@ -55,6 +57,68 @@ MIN_RECT_LENGTH = 1.0
 # ----------------------------------------------------------------------------- colour bins
 
 
+class BinTables(NamedTuple):
+    """A binner's look-up tables, built once with it, read-only, in the order the numba kernel
+    takes them. They alone decide a pixel's bin (:func:`_opencv_bins`)."""
+
+    #: 0: rgb. 1: hsv, the kernel bins pixels itself (OpenCV's 8-bit BGR -> HSV, replicated
+    #: exactly). 2: hsv, but the replica disagrees with this OpenCV: a frame is binned whole.
+    mode: int
+    rgb: np.ndarray  # (3, 256) int32 per-channel tables whose sum is a (B, G, R) pixel's bin
+    hsv: np.ndarray  # (180, 256, 64) int32 (hue, saturation, value >> 2) -> bin; (1, 1, 1) for rgb
+    sdiv: np.ndarray  # (256,) int64: OpenCV's saturation division table
+    hdiv: np.ndarray  # (256,) int64: OpenCV's hue division table
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
+
+
+def _hsv_div_tables() -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's 8-bit HSV division tables (hsv_shift 12, hue range 180)."""
+    i = np.arange(1, 256, dtype=np.float64)
+    sdiv = np.zeros(256, np.int64)
+    hdiv = np.zeros(256, np.int64)
+    sdiv[1:] = np.rint((255 << 12) / i)  # cvRound: half to even, like np.rint
+    hdiv[1:] = np.rint((180 << 12) / (6.0 * i))
+    return _read_only(sdiv), _read_only(hdiv)
+
+
+_HSV_DIV = _hsv_div_tables()
+#: The hsv table of an rgb binner, never read.
+_NO_HSV = _read_only(np.zeros((1, 1, 1), np.int32))
+
+
+def _rgb_lut(bins: int) -> np.ndarray:
+    q = (np.arange(256) * bins) // 256
+    return _read_only(np.stack([q * bins**2, q * bins, q]).astype(np.int32))
+
+
+def _hsv_lut(hs_bins, v_bins, min_saturation, min_value) -> np.ndarray:
+    nh, ns = hs_bins
+    nv = max(v_bins, 1)
+    h = np.arange(180)[:, None, None]
+    s = np.arange(256)[None, :, None]
+    v = (np.arange(64) * 4 + 2)[None, None, :]
+    hbin = (h * nh) // 180
+    s_span = 256 - min_saturation
+    sbin = np.clip(((s - min_saturation) * ns) // s_span, 0, ns - 1)
+    coloured = hbin * ns + sbin
+    grey = nh * ns + np.minimum((v * nv) // 256, nv - 1)
+    is_grey = (s < min_saturation) | (v < min_value)
+    return _read_only(np.where(is_grey, grey, coloured).astype(np.int32))
+
+
+def _opencv_bins(bgr: np.ndarray, tables: BinTables) -> np.ndarray:
+    """``(H, W)`` int32 bins of a whole ``(H, W, 3)`` uint8 BGR image, by numpy and OpenCV."""
+    if tables.mode == 0:
+        rgb = tables.rgb
+        return rgb[0][bgr[..., 0]] + rgb[1][bgr[..., 1]] + rgb[2][bgr[..., 2]]
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    return tables.hsv[hsv[..., 0], hsv[..., 1], hsv[..., 2] >> 2]
+
+
 @dataclass(frozen=True)
 class ColourBinner:
     """Maps a BGR image to an image of histogram bin indices, once per frame.
@@ -63,6 +127,10 @@ class ColourBinner:
     bins for the coloured pixels plus ``v_bins`` brightness bins for the dark or grey ones
     (saturation below ``min_saturation`` or value below ``min_value``), after Perez et al.
     2002: hue and saturation stay put when the light gets brighter or dimmer.
+
+    A value: equal and hashed by its parameters. ``tables`` is derived from them when the
+    binner is built (an hsv binner also checks then that the kernel's colour conversion
+    matches this OpenCV's) and never changes; it takes no part in equality.
     """
 
     colour_space: str = "hsv"
@@ -71,6 +139,20 @@ class ColourBinner:
     v_bins: int = 4
     min_saturation: int = 40
     min_value: int = 40
+    tables: BinTables = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        rgb = _rgb_lut(self.rgb_bins)
+        if self.colour_space == "rgb":
+            tables = BinTables(0, rgb, _NO_HSV, *_HSV_DIV)
+        else:
+            hsv = _hsv_lut(self.hs_bins, self.v_bins, self.min_saturation, self.min_value)
+            tables = BinTables(1, rgb, hsv, *_HSV_DIV)
+            if not _hsv_replica_ok(tables):  # pragma: no cover - an OpenCV rounding otherwise
+                tables = tables._replace(mode=2)
+        # A derived field of a frozen dataclass is set this way (dataclasses' own __init__
+        # does the same), once, here.
+        object.__setattr__(self, "tables", tables)
 
     @property
     def n_bins(self) -> int:
@@ -82,60 +164,13 @@ class ColourBinner:
         """``(H, W, 3)`` uint8 BGR -> ``(H, W)`` int32 bin indices."""
         if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
             raise ValueError("expected an (H, W, 3) uint8 BGR image")
-        if self.colour_space == "rgb":
-            lut = self._rgb_lut()
-            return lut[0][bgr[..., 0]] + lut[1][bgr[..., 1]] + lut[2][bgr[..., 2]]
-        hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
-        return self._hsv_lut()[hsv[..., 0], hsv[..., 1], hsv[..., 2] >> 2]
+        return _opencv_bins(bgr, self.tables)
 
     def frame(self, bgr: np.ndarray) -> FrameBins:
         """The bins of ``bgr`` computed on demand (by the numba kernel, pixel by pixel, the
         first time a rectangle reaches it): a tracker frame only needs the pixels its
         rectangles cover, not the whole image."""
         return FrameBins(self, bgr)
-
-    def _kernel_tables(self):
-        """``(mode, rgb_lut, hsv_lut, sdiv, hdiv)`` for the numba kernel: mode 0 is rgb,
-        1 hsv (OpenCV's 8-bit BGR -> HSV, replicated exactly), 2 "no lazy binning" (the
-        replica disagrees with this OpenCV: bins come from :meth:`__call__`)."""
-        tables = self.__dict__.get("_kernel")
-        if tables is None:
-            empty = np.zeros((1, 1, 1), np.int32)
-            if self.colour_space == "rgb":
-                tables = (0, self._rgb_lut(), empty, *_HSV_DIV)
-            elif _hsv_replica_ok(self):
-                tables = (1, self._rgb_lut(), self._hsv_lut(), *_HSV_DIV)
-            else:  # pragma: no cover - an OpenCV whose HSV rounding differs
-                tables = (2, self._rgb_lut(), empty, *_HSV_DIV)
-            object.__setattr__(self, "_kernel", tables)
-        return tables
-
-    def _rgb_lut(self) -> np.ndarray:
-        """Per-channel tables ``(3, 256)`` whose sum is the bin of a (B, G, R) pixel."""
-        lut = self.__dict__.get("_rgb")
-        if lut is None:
-            q = (np.arange(256) * self.rgb_bins) // 256
-            lut = np.stack([q * self.rgb_bins**2, q * self.rgb_bins, q]).astype(np.int32)
-            object.__setattr__(self, "_rgb", lut)
-        return lut
-
-    def _hsv_lut(self) -> np.ndarray:
-        lut = self.__dict__.get("_hsv")
-        if lut is None:
-            nh, ns = self.hs_bins
-            nv = max(self.v_bins, 1)
-            h = np.arange(180)[:, None, None]
-            s = np.arange(256)[None, :, None]
-            v = (np.arange(64) * 4 + 2)[None, None, :]
-            hbin = (h * nh) // 180
-            s_span = 256 - self.min_saturation
-            sbin = np.clip(((s - self.min_saturation) * ns) // s_span, 0, ns - 1)
-            coloured = hbin * ns + sbin
-            grey = nh * ns + np.minimum((v * nv) // 256, nv - 1)
-            is_grey = (s < self.min_saturation) | (v < self.min_value)
-            lut = np.where(is_grey, grey, coloured).astype(np.int32)
-            object.__setattr__(self, "_hsv", lut)
-        return lut
 
 
 class FrameBins:
@@ -166,7 +201,7 @@ class FrameBins:
         if cache is None:
             cache = buffers[shape] = np.zeros(shape, np.int64)  # generation 0: never used
         self.cache = cache
-        if binner._kernel_tables()[0] == 2:  # pragma: no cover - no exact replica: bin now
+        if binner.tables.mode == 2:  # pragma: no cover - no exact replica: bin now
             cache[...] = (self.generation << 32) | self.full()
 
     @property
@@ -191,38 +226,26 @@ class FrameBins:
 _GENERATIONS = itertools.count(1)
 
 
-def _hsv_div_tables() -> tuple[np.ndarray, np.ndarray]:
-    """OpenCV's 8-bit HSV division tables (hsv_shift 12, hue range 180)."""
-    i = np.arange(1, 256, dtype=np.float64)
-    sdiv = np.zeros(256, np.int64)
-    hdiv = np.zeros(256, np.int64)
-    sdiv[1:] = np.rint((255 << 12) / i)  # cvRound: half to even, like np.rint
-    hdiv[1:] = np.rint((180 << 12) / (6.0 * i))
-    return sdiv, hdiv
-
-
-_HSV_DIV = _hsv_div_tables()
-
-
-def _lazy_bins_of_every_pixel(bgr, mode, rgb_lut, hsv_lut) -> np.ndarray:
-    """The numba kernel's on-demand bins of every pixel of ``bgr`` (int64): one rectangle
-    covering the whole image, so that each pixel is binned once (tests, replica check)."""
+def _lazy_bins_of_every_pixel(bgr: np.ndarray, tables: BinTables) -> np.ndarray:
+    """The numba kernel's on-demand bins of every pixel of ``bgr`` (int64) with ``tables``:
+    one rectangle covering the whole image, so that each pixel is binned once (tests,
+    replica check)."""
     height, width = bgr.shape[:2]
     cache = np.zeros((height, width), np.int64)
     a = np.array([[-1.0, (height - 1) / 2]])
     d, n, length = _frame(a, np.array([[width + 1.0, (height - 1) / 2]]))
-    out = np.zeros((1, int(hsv_lut.max() if mode else rgb_lut.sum(0).max()) + 1))
+    top = tables.hsv.max() if tables.mode else tables.rgb.sum(0).max()
+    out = np.zeros((1, int(top) + 1))
     _rect_histograms_numba(
-        cache, 1, np.ascontiguousarray(bgr), mode, rgb_lut, hsv_lut, *_HSV_DIV,
-        a, d, n, length, height / 2 + 1.0, out,
-    )  # fmt: skip
+        cache, 1, np.ascontiguousarray(bgr), *tables, a, d, n, length, height / 2 + 1.0, out
+    )
     return cache & 0xFFFFFFFF
 
 
-def _hsv_replica_ok(binner: ColourBinner) -> bool:
-    """Whether the kernel's BGR -> bin equals ``binner``'s (cv2.cvtColor) on a sample of
-    colours: greys, the saturation and value thresholds, the hue sextants' edges and random
-    ones (a few microseconds, once per binner). The tests check all 2^24 colours."""
+def _hsv_replica_ok(tables: BinTables) -> bool:
+    """Whether the kernel's BGR -> bin with hsv ``tables`` equals cv2.cvtColor's on a sample
+    of colours: greys, the saturation and value thresholds, the hue sextants' edges and random
+    ones (a few milliseconds, once per binner). The tests check all 2^24 colours."""
     if not HAVE_NUMBA:
         return False
     rng = np.random.default_rng(0)
@@ -230,8 +253,8 @@ def _hsv_replica_ok(binner: ColourBinner) -> bool:
     grid = np.array(np.meshgrid(*[levels] * 3)).reshape(3, -1).T
     sample = np.concatenate([grid, rng.integers(0, 256, (3000, 3))]).astype(np.uint8)
     sample = sample.reshape(40, -1, 3)
-    got = _lazy_bins_of_every_pixel(sample, 1, binner._rgb_lut(), binner._hsv_lut())
-    return bool(np.array_equal(got, binner(sample)))
+    got = _lazy_bins_of_every_pixel(sample, tables)
+    return bool(np.array_equal(got, _opencv_bins(sample, tables)))
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -517,7 +540,8 @@ if HAVE_NUMBA:
 PARALLEL_MIN_RECTANGLES = 1024
 _PARALLEL_LOCK = threading.Lock()
 _NO_BGR = np.zeros((1, 1, 3), np.uint8)
-_PLAIN_TABLES = (0, np.zeros((3, 1), np.int32), np.zeros((1, 1, 1), np.int32), *_HSV_DIV)
+#: The tables of a bin image given whole (generation 0: the kernel bins nothing).
+_PLAIN_TABLES = BinTables(0, _read_only(np.zeros((3, 1), np.int32)), _NO_HSV, *_HSV_DIV)
 
 
 def rect_histograms(
@@ -557,7 +581,7 @@ def rect_histograms(
     d, n, length = _frame(a, b)
     out = np.zeros((a.shape[0], n_bins))
     if isinstance(bins, FrameBins):
-        mode, rgb_lut, hsv_lut, sdiv, hdiv = bins.binner._kernel_tables()
+        mode, rgb_lut, hsv_lut, sdiv, hdiv = bins.binner.tables
         cache, bgr, generation = bins.cache, bins.bgr, bins.generation
     else:
         cache = bins.astype(np.int64)

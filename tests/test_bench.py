@@ -170,12 +170,14 @@ def test_on_demand_bins_equal_opencv_on_every_colour() -> None:
     code = np.arange(180 * 256 * 64, dtype=np.int32).reshape(180, 256, 64)
     hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV).astype(np.int32)
     want = (hsv[..., 0] * 256 + hsv[..., 1]) * 64 + (hsv[..., 2] >> 2)
+    code.flags.writeable = False  # like a binner's tables (the kernel's argument types)
     rgb = ColourBinner("rgb")
-    got = likelihood._lazy_bins_of_every_pixel(bgr, 1, rgb._rgb_lut(), code)
+    got = likelihood._lazy_bins_of_every_pixel(bgr, rgb.tables._replace(mode=1, hsv=code))
     np.testing.assert_array_equal(got, want)
-    got = likelihood._lazy_bins_of_every_pixel(bgr, 0, rgb._rgb_lut(), code[:1, :1, :1])
+    got = likelihood._lazy_bins_of_every_pixel(bgr, rgb.tables)
     np.testing.assert_array_equal(got, rgb(bgr))
-    assert likelihood._hsv_replica_ok(ColourBinner("hsv", hs_bins=(7, 3), min_value=10))
+    hsv_binner = ColourBinner("hsv", hs_bins=(7, 3), min_value=10)
+    assert hsv_binner.tables.mode == 1 and likelihood._hsv_replica_ok(hsv_binner.tables)
 
 
 def _random_scene(rng, m: int, width: int = 640, height: int = 480):
@@ -245,7 +247,7 @@ def test_parallel_kernel_equals_the_serial_one() -> None:
     binner = ColourBinner("hsv")
     bgr, a, b = _random_scene(rng, 500)
     d, n, length = likelihood._frame(a, b)
-    tables = binner._kernel_tables()
+    tables = binner.tables
     outs = []
     for kernel in (likelihood._rect_histograms_numba, likelihood._rect_histograms_parallel):
         frame = binner.frame(bgr)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import os
@@ -37,8 +38,8 @@ def _shared(binner: ColourBinner) -> ColourBinner:
 
 
 def get_binner(colour_space: str = "hsv", **kwargs) -> ColourBinner:
-    """One instance per distinct configuration: an rgb binner builds (and keeps) a 256^3
-    lookup table on first use, which takes about half a second."""
+    """One instance per distinct configuration: an hsv binner builds a 180x256x64 table and
+    checks the kernel's colour conversion when it is built, about 0.1 s."""
     return _shared(ColourBinner(colour_space, **kwargs))
 
 
@@ -369,6 +370,27 @@ def test_brightness_change_keeps_hsv_bin_more_often_than_rgb_bin() -> None:
 def test_binner_rejects_non_bgr_images(image) -> None:
     with pytest.raises(ValueError, match="uint8 BGR"):
         ColourBinner()(image)
+
+
+@pytest.mark.parametrize("colour_space", ["hsv", "rgb"])
+def test_binner_is_a_value_whose_tables_are_fixed_when_built(colour_space) -> None:
+    binner = ColourBinner(colour_space, hs_bins=(6, 3))
+    same = ColourBinner(colour_space, hs_bins=(6, 3))
+    assert binner == same and hash(binner) == hash(same) and {binner: 1}[same] == 1
+    assert binner != ColourBinner(colour_space, hs_bins=(6, 2), rgb_bins=4)
+    fields = {f.name for f in dataclasses.fields(ColourBinner)}
+    assert set(vars(binner)) == fields
+    bgr = np.random.default_rng(0).integers(0, 256, (12, 16, 3), dtype=np.uint8)
+    tables = binner.tables
+    binner(bgr)
+    # Using it wrote nothing into it: no cache, the same tables.
+    assert set(vars(binner)) == fields and binner.tables is tables
+    assert tables.mode == (0 if colour_space == "rgb" else 1)
+    assert not any(t.flags.writeable for t in tables[1:])
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        binner.colour_space = "rgb"
+    other = dataclasses.replace(binner, colour_space="hsv" if colour_space == "rgb" else "rgb")
+    assert other.tables.mode != tables.mode
 
 
 # ----------------------------------------------------------------------------- the model
