@@ -33,6 +33,7 @@ from jcmm_viz.threads import configure_threads
 
 __all__ = [
     "BinTables",
+    "BinCache",
     "ColourBinner",
     "FrameBins",
     "AppearanceModel",
@@ -166,64 +167,84 @@ class ColourBinner:
             raise ValueError("expected an (H, W, 3) uint8 BGR image")
         return _opencv_bins(bgr, self.tables)
 
-    def frame(self, bgr: np.ndarray) -> FrameBins:
+    def frame(self, bgr: np.ndarray, cache: BinCache | None = None) -> FrameBins:
         """The bins of ``bgr`` computed on demand (by the numba kernel, pixel by pixel, the
         first time a rectangle reaches it): a tracker frame only needs the pixels its
-        rectangles cover, not the whole image."""
-        return FrameBins(self, bgr)
+        rectangles cover, not the whole image. They go into a buffer of ``cache`` (pass
+        the same one frame after frame to reuse it; by default a new buffer)."""
+        return FrameBins(self, bgr, cache)
+
+
+class BinCache:
+    """Mutable, unlike everything else here: the ``(H, W)`` int64 buffers that
+    :class:`FrameBins` fill, one per image size, reused from frame to frame, and the counter
+    of the generations that stamp their entries. Whoever bins frame after frame owns one
+    (each :class:`AppearanceModel` does); nothing is shared between two owners.
+
+    Each :meth:`take` hands out a generation no earlier one gave, so a frame knows its own
+    entries by their stamp and nothing is cleared per frame (a clear per frame cost page
+    faults). ``next`` on the counter is atomic, so threads may share a cache.
+    """
+
+    __slots__ = ("_buffers", "_generations")
+
+    def __init__(self) -> None:
+        self._buffers: dict[tuple[int, int], np.ndarray] = {}
+        self._generations = itertools.count(1)  # 0 marks a buffer that is a bin image
+
+    def take(self, shape: tuple[int, int]) -> tuple[np.ndarray, int]:
+        """The buffer for images of ``shape`` and a new generation."""
+        generation = next(self._generations)
+        buffer = self._buffers.get(shape)
+        if buffer is None:  # all entries generation 0: none known to any frame
+            buffer = self._buffers[shape] = np.zeros(shape, np.int64)
+        return buffer, generation
 
 
 class FrameBins:
     """The bin image of one BGR frame, filled on demand.
 
     The numba kernel bins a pixel (with the binner's exact rule) the first time a rectangle
-    reaches it and keeps it for the frame's later rectangles. The kept bins live in an
-    ``(H, W)`` int64 buffer the binner reuses from frame to frame, each entry stamped
-    ``generation << 32 | bin``: an entry from another frame's generation is simply not
+    reaches it and keeps it for the frame's later rectangles. The kept bins live in ``buffer``,
+    the ``(H, W)`` int64 buffer of a :class:`BinCache` (reused from frame to frame), each entry
+    stamped ``generation << 32 | bin``: an entry from another frame's generation is simply not
     known, so nothing is cleared per frame, and an older FrameBins still reads only its own
     entries (re-binning a pixel a newer frame took over). :meth:`full` gives the whole bin
     image (the numpy backend uses it). Either way a pixel's bin is the one ``binner(bgr)``
-    gives it.
+    gives it. ``cache``: the BinCache to take the buffer from; by default a new one (a new
+    buffer).
     """
 
-    __slots__ = ("binner", "bgr", "cache", "generation", "_full")
+    __slots__ = ("binner", "bgr", "buffer", "generation", "_full")
 
-    def __init__(self, binner: ColourBinner, bgr: np.ndarray):
+    def __init__(self, binner: ColourBinner, bgr: np.ndarray, cache: BinCache | None = None):
         if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
             raise ValueError("expected an (H, W, 3) uint8 BGR image")
         self.binner = binner
         self.bgr = np.ascontiguousarray(bgr)
         self._full = None
-        self.generation = next(_GENERATIONS)
-        shape = bgr.shape[:2]
-        buffers = binner.__dict__.setdefault("_buffers", {})
-        cache = buffers.get(shape)
-        if cache is None:
-            cache = buffers[shape] = np.zeros(shape, np.int64)  # generation 0: never used
-        self.cache = cache
+        cache = BinCache() if cache is None else cache
+        self.buffer, self.generation = cache.take(bgr.shape[:2])
         if binner.tables.mode == 2:  # pragma: no cover - no exact replica: bin now
-            cache[...] = (self.generation << 32) | self.full()
+            self.buffer[...] = (self.generation << 32) | self.full()
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.cache.shape
+        return self.buffer.shape
 
     def known(self) -> np.ndarray:
         """``(H, W)`` bool: the pixels this frame has binned so far."""
-        return (self.cache >> 32) == self.generation
+        return (self.buffer >> 32) == self.generation
 
     def known_bins(self) -> np.ndarray:
         """``(H, W)`` int32 bins of the pixels binned so far, -1 elsewhere."""
-        return np.where(self.known(), self.cache & 0xFFFFFFFF, -1).astype(np.int32)
+        return np.where(self.known(), self.buffer & 0xFFFFFFFF, -1).astype(np.int32)
 
     def full(self) -> np.ndarray:
         """``(H, W)`` int32 bins of the whole frame, ``binner(bgr)``."""
         if self._full is None:
             self._full = self.binner(self.bgr)
         return self._full
-
-
-_GENERATIONS = itertools.count(1)
 
 
 def _lazy_bins_of_every_pixel(bgr: np.ndarray, tables: BinTables) -> np.ndarray:
@@ -582,7 +603,7 @@ def rect_histograms(
     out = np.zeros((a.shape[0], n_bins))
     if isinstance(bins, FrameBins):
         mode, rgb_lut, hsv_lut, sdiv, hdiv = bins.binner.tables
-        cache, bgr, generation = bins.cache, bins.bgr, bins.generation
+        cache, bgr, generation = bins.buffer, bins.bgr, bins.generation
     else:
         cache = bins.astype(np.int64)
         mode, rgb_lut, hsv_lut, sdiv, hdiv = _PLAIN_TABLES
@@ -629,6 +650,9 @@ class AppearanceModel:
     (a rectangle stopping short of the joint matches a normalised histogram as well as the
     whole one; the cap sees the difference). The cap starts ``cap_gaps[j]`` px past the joint:
     a limb's silhouette runs on past its joint by about its half-width, measured at frame 0.
+
+    Frozen; the one mutable thing it holds is ``bin_cache``, its own :class:`BinCache` for
+    :meth:`frame_bins`.
     """
 
     binner: ColourBinner
@@ -643,6 +667,9 @@ class AppearanceModel:
     log_odds: dict[int, np.ndarray] | None = None  # joint -> (B,) limb vs image, when used
     score: str = "bhattacharyya"
     end_offsets: dict[int, float] | None = None  # joint -> px the limb colour runs past it
+    #: Mutable: the buffers :meth:`frame_bins` fills, this model's alone (a new one for each
+    #: model, ``dataclasses.replace`` included); no part of the model's value.
+    bin_cache: BinCache = field(default_factory=BinCache, init=False, repr=False)
 
     @classmethod
     def from_frame(
@@ -740,7 +767,7 @@ class AppearanceModel:
         backend = self.backend
         if backend == "auto":
             backend = "numba" if HAVE_NUMBA else "numpy"
-        return self.binner.frame(bgr) if backend == "numba" else self.binner(bgr)
+        return self.binner.frame(bgr, self.bin_cache) if backend == "numba" else self.binner(bgr)
 
     def log_likelihood(
         self,

@@ -28,6 +28,7 @@ from jcmm_viz.config import TrackerConfig
 from jcmm_viz.likelihood import (
     HAVE_NUMBA,
     AppearanceModel,
+    BinCache,
     ColourBinner,
     FrameBins,
     rect_histograms,
@@ -225,7 +226,7 @@ def test_lazy_bins_and_row_spans_equal_the_numpy_bounding_box_scan(colour_space)
 
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
-def test_frames_sharing_the_binners_buffer_keep_their_own_bins() -> None:
+def test_frames_sharing_a_bin_cache_keep_their_own_bins() -> None:
     rng = np.random.default_rng(4)
     binner = ColourBinner("hsv")
     (first, a, b), (second, _, _) = _random_scene(rng, 200), _random_scene(rng, 10)
@@ -233,8 +234,9 @@ def test_frames_sharing_the_binners_buffer_keep_their_own_bins() -> None:
         rect_histograms(binner(x), binner.n_bins, a, b, 10.0, backend="numpy")
         for x in (first, second)
     ]
-    old, new = binner.frame(first), binner.frame(second)
-    assert old.cache is new.cache and new.generation > old.generation
+    cache = BinCache()
+    old, new = binner.frame(first, cache), binner.frame(second, cache)
+    assert old.buffer is new.buffer and new.generation > old.generation
     for _ in range(2):  # interleaved: each re-bins what the other took over
         np.testing.assert_array_equal(rect_histograms(new, binner.n_bins, a, b, 10.0), want[1])
         np.testing.assert_array_equal(rect_histograms(old, binner.n_bins, a, b, 10.0), want[0])
@@ -253,7 +255,7 @@ def test_parallel_kernel_equals_the_serial_one() -> None:
         frame = binner.frame(bgr)
         out = np.zeros((len(a), binner.n_bins))
         outs.append(
-            kernel(frame.cache, frame.generation, frame.bgr, *tables, a, d, n, length, 5.0, out)
+            kernel(frame.buffer, frame.generation, frame.bgr, *tables, a, d, n, length, 5.0, out)
         )
     np.testing.assert_array_equal(outs[0], outs[1])
     assert (outs[0].sum(1) > 0).sum() > 250

@@ -19,6 +19,7 @@ from jcmm_viz.likelihood import (
     HAVE_NUMBA,
     MIN_RECT_LENGTH,
     AppearanceModel,
+    BinCache,
     ColourBinner,
     bhattacharyya,
     rect_corners,
@@ -381,7 +382,10 @@ def test_binner_is_a_value_whose_tables_are_fixed_when_built(colour_space) -> No
     fields = {f.name for f in dataclasses.fields(ColourBinner)}
     assert set(vars(binner)) == fields
     bgr = np.random.default_rng(0).integers(0, 256, (12, 16, 3), dtype=np.uint8)
+    a, b = np.array([[1.0, 2.0]]), np.array([[14.0, 9.0]])
     tables = binner.tables
+    for backend in ["numpy"] + ["numba"] * HAVE_NUMBA:
+        rect_histograms(binner.frame(bgr), binner.n_bins, a, b, 5.0, backend=backend)
     binner(bgr)
     # Using it wrote nothing into it: no cache, the same tables.
     assert set(vars(binner)) == fields and binner.tables is tables
@@ -531,6 +535,30 @@ def test_references_are_normalised_and_offimage_reference_is_rejected(scene) -> 
             end_cap_length=8.0,
             end_cap_weight=20.0,
         )
+
+
+def test_models_and_frames_share_no_bin_cache(scene) -> None:
+    first = scene_model(scene, "hsv", end_cap=False)
+    second = scene_model(scene, "hsv", end_cap=False)
+    replaced = dataclasses.replace(first, backend="numba")
+    caches = [first.bin_cache, second.bin_cache, replaced.bin_cache]
+    assert len({id(c) for c in caches}) == 3
+    assert "bin_cache" not in repr(first)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        first.bin_cache = BinCache()
+    # Each cache counts its own generations and keeps its own buffers; one model's frames
+    # reuse its buffer.
+    frames = [c.take(scene.shape[:2]) for c in caches]
+    assert [g for _, g in frames] == [1, 1, 1]
+    assert len({id(buffer) for buffer, _ in frames}) == 3
+    buffer, generation = first.bin_cache.take(scene.shape[:2])
+    assert buffer is frames[0][0] and generation == 2
+    if HAVE_NUMBA:
+        one = replaced.frame_bins(scene)
+        assert one.buffer is replaced.frame_bins(scene).buffer
+        assert one.buffer is not second.frame_bins(scene).buffer
+    # A binner's frames without a cache get a buffer of their own.
+    assert first.binner.frame(scene).buffer is not first.binner.frame(scene).buffer
 
 
 # ----------------------------------------------------------------------------- thread settings
