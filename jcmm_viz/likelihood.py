@@ -65,8 +65,8 @@ class BinTables(NamedTuple):
     #: 0: rgb. 1: hsv, the kernel bins pixels itself (OpenCV's 8-bit BGR -> HSV, replicated
     #: exactly). 2: hsv, but the replica disagrees with this OpenCV: a frame is binned whole.
     mode: int
-    rgb: np.ndarray  # (3, 256) int32 per-channel tables whose sum is a (B, G, R) pixel's bin
-    hsv: np.ndarray  # (180, 256, 64) int32 (hue, saturation, value >> 2) -> bin; (1, 1, 1) for rgb
+    rgb_lut: np.ndarray  # (3, 256) int32 per-channel tables; their sum is a (B, G, R)'s bin
+    hsv_lut: np.ndarray  # (180, 256, 64) int32 (hue, saturation, value >> 2) -> bin; rgb: 1x1x1
     sdiv: np.ndarray  # (256,) int64: OpenCV's saturation division table
     hdiv: np.ndarray  # (256,) int64: OpenCV's hue division table
 
@@ -114,10 +114,10 @@ def _hsv_lut(hs_bins, v_bins, min_saturation, min_value) -> np.ndarray:
 def _opencv_bins(bgr: np.ndarray, tables: BinTables) -> np.ndarray:
     """``(H, W)`` int32 bins of a whole ``(H, W, 3)`` uint8 BGR image, by numpy and OpenCV."""
     if tables.mode == 0:
-        rgb = tables.rgb
-        return rgb[0][bgr[..., 0]] + rgb[1][bgr[..., 1]] + rgb[2][bgr[..., 2]]
+        lut = tables.rgb_lut
+        return lut[0][bgr[..., 0]] + lut[1][bgr[..., 1]] + lut[2][bgr[..., 2]]
     hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
-    return tables.hsv[hsv[..., 0], hsv[..., 1], hsv[..., 2] >> 2]
+    return tables.hsv_lut[hsv[..., 0], hsv[..., 1], hsv[..., 2] >> 2]
 
 
 @dataclass(frozen=True)
@@ -252,15 +252,15 @@ def _lazy_bins_of_every_pixel(bgr: np.ndarray, tables: BinTables) -> np.ndarray:
     one rectangle covering the whole image, so that each pixel is binned once (tests,
     replica check)."""
     height, width = bgr.shape[:2]
-    cache = np.zeros((height, width), np.int64)
+    buffer = np.zeros((height, width), np.int64)
     a = np.array([[-1.0, (height - 1) / 2]])
-    d, n, length = _frame(a, np.array([[width + 1.0, (height - 1) / 2]]))
-    top = tables.hsv.max() if tables.mode else tables.rgb.sum(0).max()
-    out = np.zeros((1, int(top) + 1))
+    b = np.array([[width + 1.0, (height - 1) / 2]])
+    top = tables.hsv_lut.max() if tables.mode else tables.rgb_lut.sum(0).max()
+    bgr = np.ascontiguousarray(bgr)
     _rect_histograms_numba(
-        cache, 1, np.ascontiguousarray(bgr), *tables, a, d, n, length, height / 2 + 1.0, out
+        _kernel_args(buffer, 1, bgr, tables, a, b, height / 2 + 1.0, int(top) + 1)
     )
-    return cache & 0xFFFFFFFF
+    return buffer & 0xFFFFFFFF
 
 
 def _hsv_replica_ok(tables: BinTables) -> bool:
@@ -375,6 +375,35 @@ def _kernel(px, py, a, d, n, length, h):
 #: test then decides, so any slack keeps the result; this covers the rounding of the test.
 _SPAN_SLACK = 1e-6
 
+
+#: Everything the numba kernels read and write, as their one argument: numba passes a named
+#: tuple as a struct and reads its fields by name. Flat, with the binner's tables spliced in,
+#: because a parallel kernel cannot take a tuple nested in its argument. Built only by
+#: :func:`_kernel_args`.
+_KernelArgs = NamedTuple(
+    "_KernelArgs",
+    [
+        ("buffer", np.ndarray),  # (H, W) int64: the bin image (generation 0) or stamped entries
+        ("generation", int),
+        ("bgr", np.ndarray),  # (H, W, 3) uint8, read where a pixel is binned on demand
+        *BinTables.__annotations__.items(),  # mode, rgb_lut, hsv_lut, sdiv, hdiv
+        ("a", np.ndarray),  # (M, 2) start of each rectangle
+        ("d", np.ndarray),  # (M, 2) its unit direction
+        ("n", np.ndarray),  # (M, 2) its unit normal
+        ("length", np.ndarray),  # (M,)
+        ("h", float),  # half the rectangles' height
+        ("out", np.ndarray),  # (M, n_bins) float64 zeros: the histograms
+    ],
+)
+
+
+def _kernel_args(buffer, generation, bgr, tables, a, b, h, n_bins) -> _KernelArgs:
+    """The kernels' argument for the rectangles ``a -> b`` (``(M, 2)`` float64, C order)."""
+    d, n, length = _frame(a, b)
+    out = np.zeros((a.shape[0], n_bins))
+    return _KernelArgs(buffer, generation, bgr, *tables, a, d, n, length, h, out)
+
+
 if HAVE_NUMBA:
 
     @numba.njit(cache=True, nogil=True, inline="always")
@@ -382,40 +411,24 @@ if HAVE_NUMBA:
         return np.int64(min(max(value, 0.0), top))
 
     @numba.njit(cache=True, nogil=True)
-    def _one_rectangle(
-        i,
-        cache,
-        generation,
-        bgr,
-        mode,
-        rgb_lut,
-        hsv_lut,
-        sdiv,
-        hdiv,
-        a,
-        d,
-        n,
-        length,
-        h,
-        out,
-        weights,
-    ):  # pragma: no cover
-        """Rectangle ``i`` into ``out[i]``: the rows of its bounding box (that of
+    def _one_rectangle(i, args, weights):  # pragma: no cover
+        """Rectangle ``i`` into ``args.out[i]``: the rows of its bounding box (that of
         :func:`_row_spans`); per row, only the columns between the bounds where ``0 <= s <= L``
         and ``|q| <= h`` can hold (widened by a pixel), each still decided by the per-pixel
         test: the same pixels, visited in the same order (row by row, left to right), as a
         scan of the whole box, so the same sums. ``weights``: scratch, the image's width.
 
-        ``generation`` 0: ``cache`` is the bin image. Else ``cache`` holds ``generation << 32
+        ``generation`` 0: ``buffer`` is the bin image. Else ``buffer`` holds ``generation << 32
         | bin`` for the pixels binned this frame; any other entry is binned from ``bgr`` on
         first touch and stamped (two threads binning one pixel write the same entry)."""
-        height, width = cache.shape
+        buffer, generation, bgr, h, out = args.buffer, args.generation, args.bgr, args.h, args.out
+        height, width = buffer.shape
         tol = _SPAN_SLACK
         stamp = generation << 32
-        ax, ay = a[i, 0], a[i, 1]
-        dx, dy = d[i, 0], d[i, 1]
-        nx, ny = n[i, 0], n[i, 1]
-        L = length[i]
+        ax, ay = args.a[i, 0], args.a[i, 1]
+        dx, dy = args.d[i, 0], args.d[i, 1]
+        nx, ny = args.n[i, 0], args.n[i, 1]
+        L = args.length[i]
         # The bounding box of the corners with a 1 px margin, as _row_spans computes it.
         bx, by = ax + dx * L, ay + dy * L
         cx = (ax + nx * h, bx + nx * h, bx - nx * h, ax - nx * h)
@@ -467,7 +480,7 @@ if HAVE_NUMBA:
                 if w < 0.0:
                     continue
                 px = c0 + j
-                entry = cache[py, px]
+                entry = buffer[py, px]
                 if generation == 0:
                     k = entry
                 elif (entry >> 32) == generation:
@@ -478,79 +491,42 @@ if HAVE_NUMBA:
                     cb = np.int64(bgr[py, px, 0])
                     cg = np.int64(bgr[py, px, 1])
                     cr = np.int64(bgr[py, px, 2])
-                    if mode == 0:
-                        k = np.int64(rgb_lut[0, cb] + rgb_lut[1, cg] + rgb_lut[2, cr])
+                    if args.mode == 0:
+                        lut = args.rgb_lut
+                        k = np.int64(lut[0, cb] + lut[1, cg] + lut[2, cr])
                     else:  # OpenCV's RGB2HSV_b (hue 0..179), integer for integer
                         v = max(cb, cg, cr)
                         diff = v - min(cb, cg, cr)
-                        sat = (diff * sdiv[v] + 2048) >> 12
+                        sat = (diff * args.sdiv[v] + 2048) >> 12
                         if v == cr:
                             hue = cg - cb
                         elif v == cg:
                             hue = cb - cr + 2 * diff
                         else:
                             hue = cr - cg + 4 * diff
-                        hue = (hue * hdiv[diff] + 2048) >> 12
+                        hue = (hue * args.hdiv[diff] + 2048) >> 12
                         if hue < 0:
                             hue += 180
-                        k = np.int64(hsv_lut[hue, sat, v >> 2])
-                    cache[py, px] = stamp | k
+                        k = np.int64(args.hsv_lut[hue, sat, v >> 2])
+                    buffer[py, px] = stamp | k
                 out[i, k] += w
 
     @numba.njit(cache=True, nogil=True)
-    def _rect_histograms_numba(
-        cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out
-    ):  # pragma: no cover
+    def _rect_histograms_numba(args):  # pragma: no cover
         """Every rectangle in turn (see :func:`_one_rectangle`)."""
-        weights = np.empty(cache.shape[1] + 3)
-        for i in range(a.shape[0]):
-            _one_rectangle(
-                i,
-                cache,
-                generation,
-                bgr,
-                mode,
-                rgb_lut,
-                hsv_lut,
-                sdiv,
-                hdiv,
-                a,
-                d,
-                n,
-                length,
-                h,
-                out,
-                weights,
-            )
-        return out
+        weights = np.empty(args.buffer.shape[1] + 3)
+        for i in range(args.a.shape[0]):
+            _one_rectangle(i, args, weights)
+        return args.out
 
     @numba.njit(cache=True, nogil=True, parallel=True)
-    def _rect_histograms_parallel(
-        cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out
-    ):  # pragma: no cover
+    def _rect_histograms_parallel(args):  # pragma: no cover
         """The rectangles shared among threads, each rectangle's sums by one thread in the
         same order as :func:`_rect_histograms_numba`: the same histograms, bit for bit."""
-        for i in numba.prange(a.shape[0]):
-            weights = np.empty(cache.shape[1] + 3)
-            _one_rectangle(
-                i,
-                cache,
-                generation,
-                bgr,
-                mode,
-                rgb_lut,
-                hsv_lut,
-                sdiv,
-                hdiv,
-                a,
-                d,
-                n,
-                length,
-                h,
-                out,
-                weights,
-            )
-        return out
+        for i in numba.prange(args.a.shape[0]):
+            weights = np.empty(args.buffer.shape[1] + 3)
+            _one_rectangle(i, args, weights)
+        return args.out
 
 
 #: Fewer rectangles than this are scored in the calling thread. A JCMMPF joint (N <= 1000)
@@ -599,16 +575,11 @@ def rect_histograms(
         return _rect_histograms_numpy(full, n_bins, a, b, h)
     if backend != "numba" or not HAVE_NUMBA:
         raise ValueError(f"backend {backend!r} is not available")
-    d, n, length = _frame(a, b)
-    out = np.zeros((a.shape[0], n_bins))
     if isinstance(bins, FrameBins):
-        mode, rgb_lut, hsv_lut, sdiv, hdiv = bins.binner.tables
-        cache, bgr, generation = bins.buffer, bins.bgr, bins.generation
-    else:
-        cache = bins.astype(np.int64)
-        mode, rgb_lut, hsv_lut, sdiv, hdiv = _PLAIN_TABLES
-        bgr, generation = _NO_BGR, 0
-    args = (cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out)
+        source = (bins.buffer, bins.generation, bins.bgr, bins.binner.tables)
+    else:  # a whole bin image: generation 0, nothing to bin
+        source = (bins.astype(np.int64), 0, _NO_BGR, _PLAIN_TABLES)
+    args = _kernel_args(*source, a, b, h, n_bins)
     # Many rectangles: shared among numba's threads (the same sums, bit for bit). One caller
     # at a time (numba's workqueue threading layer is not re-entrant); another caller
     # meanwhile runs the serial kernel.
@@ -616,10 +587,10 @@ def rect_histograms(
         configure_threads()  # before numba.get_num_threads() starts the threads
         if numba.get_num_threads() > 1 and _PARALLEL_LOCK.acquire(blocking=False):
             try:
-                return _rect_histograms_parallel(*args)
+                return _rect_histograms_parallel(args)
             finally:
                 _PARALLEL_LOCK.release()
-    return _rect_histograms_numba(*args)
+    return _rect_histograms_numba(args)
 
 
 def bhattacharyya(hist: np.ndarray, ref: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import inspect
 import json
 import re
 import statistics
@@ -173,7 +174,7 @@ def test_on_demand_bins_equal_opencv_on_every_colour() -> None:
     want = (hsv[..., 0] * 256 + hsv[..., 1]) * 64 + (hsv[..., 2] >> 2)
     code.flags.writeable = False  # like a binner's tables (the kernel's argument types)
     rgb = ColourBinner("rgb")
-    got = likelihood._lazy_bins_of_every_pixel(bgr, rgb.tables._replace(mode=1, hsv=code))
+    got = likelihood._lazy_bins_of_every_pixel(bgr, rgb.tables._replace(mode=1, hsv_lut=code))
     np.testing.assert_array_equal(got, want)
     got = likelihood._lazy_bins_of_every_pixel(bgr, rgb.tables)
     np.testing.assert_array_equal(got, rgb(bgr))
@@ -248,17 +249,40 @@ def test_parallel_kernel_equals_the_serial_one() -> None:
     rng = np.random.default_rng(5)
     binner = ColourBinner("hsv")
     bgr, a, b = _random_scene(rng, 500)
-    d, n, length = likelihood._frame(a, b)
-    tables = binner.tables
     outs = []
     for kernel in (likelihood._rect_histograms_numba, likelihood._rect_histograms_parallel):
         frame = binner.frame(bgr)
-        out = np.zeros((len(a), binner.n_bins))
-        outs.append(
-            kernel(frame.buffer, frame.generation, frame.bgr, *tables, a, d, n, length, 5.0, out)
-        )
+        source = (frame.buffer, frame.generation, frame.bgr, binner.tables)
+        outs.append(kernel(likelihood._kernel_args(*source, a, b, 5.0, binner.n_bins)))
     np.testing.assert_array_equal(outs[0], outs[1])
     assert (outs[0].sum(1) > 0).sum() > 250
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
+def test_the_kernels_take_one_argument_pack_built_in_one_place(monkeypatch) -> None:
+    kernels = [likelihood._rect_histograms_numba, likelihood._rect_histograms_parallel]
+    for kernel in kernels:
+        assert list(inspect.signature(kernel.py_func).parameters) == ["args"]
+    one = inspect.signature(likelihood._one_rectangle.py_func).parameters
+    assert list(one) == ["i", "args", "weights"]
+    fields = likelihood._KernelArgs._fields
+    assert fields[3:8] == likelihood.BinTables._fields  # the binner's tables, spliced in
+    assert inspect.getsource(likelihood).count("_KernelArgs(") == 1  # in _kernel_args
+    # Every numba call of rect_histograms, serial or shared, plain or on-demand bins, packs
+    # its arguments there.
+    binner = ColourBinner("hsv")  # its replica check packs its arguments there too
+    builder, packed = likelihood._kernel_args, []
+
+    def counted(*source):
+        packed.append(source[1])  # the generation
+        return builder(*source)
+
+    monkeypatch.setattr(likelihood, "_kernel_args", counted)
+    bgr, a, b = _random_scene(np.random.default_rng(6), likelihood.PARALLEL_MIN_RECTANGLES)
+    for bins in (binner(bgr), binner.frame(bgr)):
+        for m in (10, len(a)):
+            rect_histograms(bins, binner.n_bins, a[:m], b[:m], 10.0, backend="numba")
+    assert packed == [0, 0, 1, 1]
 
 
 def test_frame_bins_follow_the_backend() -> None:
