@@ -16,6 +16,15 @@ Two interchangeable implementations compute the coefficients for M rectangles at
 Numba kernel (the hot path, compiled once and cached on disk) and a plain numpy one that
 enumerates the same pixels row by row; tests check they agree with each other and with a naive
 per-pixel loop.
+
+What the module owns: the colour binning (:class:`ColourBinner`, a value whose look-up
+:class:`BinTables` are fixed when it is built); a frame's bins computed on demand
+(:class:`FrameBins`) in reusable buffers, the only mutable data here, held by a
+:class:`BinCache` that whoever bins frame after frame owns (each :class:`AppearanceModel` has
+its own); the rectangles' geometry and histograms; the appearance model. Importing it builds
+constant tables and nothing else: numba's thread settings are applied by
+:func:`jcmm_viz.threads.configure_threads`, which :func:`rect_histograms` calls before it
+first shares rectangles among threads.
 """
 
 from __future__ import annotations
