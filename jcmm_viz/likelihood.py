@@ -16,20 +16,33 @@ Two interchangeable implementations compute the coefficients for M rectangles at
 Numba kernel (the hot path, compiled once and cached on disk) and a plain numpy one that
 enumerates the same pixels row by row; tests check they agree with each other and with a naive
 per-pixel loop.
+
+What the module owns: the colour binning (:class:`ColourBinner`, a value whose look-up
+:class:`BinTables` are fixed when it is built); a frame's bins computed on demand
+(:class:`FrameBins`) in reusable buffers, the only mutable data here, held by a
+:class:`BinCache` that whoever bins frame after frame owns (each :class:`AppearanceModel` has
+its own); the rectangles' geometry and histograms; the appearance model. Importing it builds
+constant tables and nothing else: numba's thread settings are applied by
+:func:`jcmm_viz.threads.configure_threads`, which :func:`rect_histograms` calls before it
+first shares rectangles among threads.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
-import os
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 
+from jcmm_viz.threads import configure_threads
+
 __all__ = [
+    "BinTables",
+    "BinCache",
     "ColourBinner",
     "FrameBins",
     "AppearanceModel",
@@ -38,10 +51,6 @@ __all__ = [
     "bhattacharyya",
     "HAVE_NUMBA",
 ]
-
-# numba's OpenMP threads wait for work by sleeping, not spinning (the default spin keeps a
-# core busy between the tracker's kernel calls); a value the user set is kept.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 try:  # pragma: no cover - exercised when numba is installed (it is a core dependency)
     import numba
@@ -58,6 +67,68 @@ MIN_RECT_LENGTH = 1.0
 # ----------------------------------------------------------------------------- colour bins
 
 
+class BinTables(NamedTuple):
+    """A binner's look-up tables, built once with it, read-only, in the order the numba kernel
+    takes them. They alone decide a pixel's bin (:func:`_opencv_bins`)."""
+
+    #: 0: rgb. 1: hsv, the kernel bins pixels itself (OpenCV's 8-bit BGR -> HSV, replicated
+    #: exactly). 2: hsv, but the replica disagrees with this OpenCV: a frame is binned whole.
+    mode: int
+    rgb_lut: np.ndarray  # (3, 256) int32 per-channel tables; their sum is a (B, G, R)'s bin
+    hsv_lut: np.ndarray  # (180, 256, 64) int32 (hue, saturation, value >> 2) -> bin; rgb: 1x1x1
+    sdiv: np.ndarray  # (256,) int64: OpenCV's saturation division table
+    hdiv: np.ndarray  # (256,) int64: OpenCV's hue division table
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
+
+
+def _hsv_div_tables() -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's 8-bit HSV division tables (hsv_shift 12, hue range 180)."""
+    i = np.arange(1, 256, dtype=np.float64)
+    sdiv = np.zeros(256, np.int64)
+    hdiv = np.zeros(256, np.int64)
+    sdiv[1:] = np.rint((255 << 12) / i)  # cvRound: half to even, like np.rint
+    hdiv[1:] = np.rint((180 << 12) / (6.0 * i))
+    return _read_only(sdiv), _read_only(hdiv)
+
+
+_HSV_DIV = _hsv_div_tables()
+#: The hsv table of an rgb binner, never read.
+_NO_HSV = _read_only(np.zeros((1, 1, 1), np.int32))
+
+
+def _rgb_lut(bins: int) -> np.ndarray:
+    q = (np.arange(256) * bins) // 256
+    return _read_only(np.stack([q * bins**2, q * bins, q]).astype(np.int32))
+
+
+def _hsv_lut(hs_bins, v_bins, min_saturation, min_value) -> np.ndarray:
+    nh, ns = hs_bins
+    nv = max(v_bins, 1)
+    h = np.arange(180)[:, None, None]
+    s = np.arange(256)[None, :, None]
+    v = (np.arange(64) * 4 + 2)[None, None, :]
+    hbin = (h * nh) // 180
+    s_span = 256 - min_saturation
+    sbin = np.clip(((s - min_saturation) * ns) // s_span, 0, ns - 1)
+    coloured = hbin * ns + sbin
+    grey = nh * ns + np.minimum((v * nv) // 256, nv - 1)
+    is_grey = (s < min_saturation) | (v < min_value)
+    return _read_only(np.where(is_grey, grey, coloured).astype(np.int32))
+
+
+def _opencv_bins(bgr: np.ndarray, tables: BinTables) -> np.ndarray:
+    """``(H, W)`` int32 bins of a whole ``(H, W, 3)`` uint8 BGR image, by numpy and OpenCV."""
+    if tables.mode == 0:
+        lut = tables.rgb_lut
+        return lut[0][bgr[..., 0]] + lut[1][bgr[..., 1]] + lut[2][bgr[..., 2]]
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    return tables.hsv_lut[hsv[..., 0], hsv[..., 1], hsv[..., 2] >> 2]
+
+
 @dataclass(frozen=True)
 class ColourBinner:
     """Maps a BGR image to an image of histogram bin indices, once per frame.
@@ -66,6 +137,10 @@ class ColourBinner:
     bins for the coloured pixels plus ``v_bins`` brightness bins for the dark or grey ones
     (saturation below ``min_saturation`` or value below ``min_value``), after Perez et al.
     2002: hue and saturation stay put when the light gets brighter or dimmer.
+
+    A value: equal and hashed by its parameters. ``tables`` is derived from them when the
+    binner is built (an hsv binner also checks then that the kernel's colour conversion
+    matches this OpenCV's) and never changes; it takes no part in equality.
     """
 
     colour_space: str = "hsv"
@@ -74,6 +149,20 @@ class ColourBinner:
     v_bins: int = 4
     min_saturation: int = 40
     min_value: int = 40
+    tables: BinTables = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        rgb = _rgb_lut(self.rgb_bins)
+        if self.colour_space == "rgb":
+            tables = BinTables(0, rgb, _NO_HSV, *_HSV_DIV)
+        else:
+            hsv = _hsv_lut(self.hs_bins, self.v_bins, self.min_saturation, self.min_value)
+            tables = BinTables(1, rgb, hsv, *_HSV_DIV)
+            if not _hsv_replica_ok(tables):  # pragma: no cover - an OpenCV rounding otherwise
+                tables = tables._replace(mode=2)
+        # A derived field of a frozen dataclass is set this way (dataclasses' own __init__
+        # does the same), once, here.
+        object.__setattr__(self, "tables", tables)
 
     @property
     def n_bins(self) -> int:
@@ -85,104 +174,80 @@ class ColourBinner:
         """``(H, W, 3)`` uint8 BGR -> ``(H, W)`` int32 bin indices."""
         if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
             raise ValueError("expected an (H, W, 3) uint8 BGR image")
-        if self.colour_space == "rgb":
-            lut = self._rgb_lut()
-            return lut[0][bgr[..., 0]] + lut[1][bgr[..., 1]] + lut[2][bgr[..., 2]]
-        hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
-        return self._hsv_lut()[hsv[..., 0], hsv[..., 1], hsv[..., 2] >> 2]
+        return _opencv_bins(bgr, self.tables)
 
-    def frame(self, bgr: np.ndarray) -> FrameBins:
+    def frame(self, bgr: np.ndarray, cache: BinCache | None = None) -> FrameBins:
         """The bins of ``bgr`` computed on demand (by the numba kernel, pixel by pixel, the
         first time a rectangle reaches it): a tracker frame only needs the pixels its
-        rectangles cover, not the whole image."""
-        return FrameBins(self, bgr)
+        rectangles cover, not the whole image. They go into a buffer of ``cache`` (pass
+        the same one frame after frame to reuse it; by default a new buffer)."""
+        return FrameBins(self, bgr, cache)
 
-    def _kernel_tables(self):
-        """``(mode, rgb_lut, hsv_lut, sdiv, hdiv)`` for the numba kernel: mode 0 is rgb,
-        1 hsv (OpenCV's 8-bit BGR -> HSV, replicated exactly), 2 "no lazy binning" (the
-        replica disagrees with this OpenCV: bins come from :meth:`__call__`)."""
-        tables = self.__dict__.get("_kernel")
-        if tables is None:
-            empty = np.zeros((1, 1, 1), np.int32)
-            if self.colour_space == "rgb":
-                tables = (0, self._rgb_lut(), empty, *_HSV_DIV)
-            elif _hsv_replica_ok(self):
-                tables = (1, self._rgb_lut(), self._hsv_lut(), *_HSV_DIV)
-            else:  # pragma: no cover - an OpenCV whose HSV rounding differs
-                tables = (2, self._rgb_lut(), empty, *_HSV_DIV)
-            object.__setattr__(self, "_kernel", tables)
-        return tables
 
-    def _rgb_lut(self) -> np.ndarray:
-        """Per-channel tables ``(3, 256)`` whose sum is the bin of a (B, G, R) pixel."""
-        lut = self.__dict__.get("_rgb")
-        if lut is None:
-            q = (np.arange(256) * self.rgb_bins) // 256
-            lut = np.stack([q * self.rgb_bins**2, q * self.rgb_bins, q]).astype(np.int32)
-            object.__setattr__(self, "_rgb", lut)
-        return lut
+class BinCache:
+    """Mutable, unlike everything else here: the ``(H, W)`` int64 buffers that
+    :class:`FrameBins` fill, one per image size, reused from frame to frame, and the counter
+    of the generations that stamp their entries. Whoever bins frame after frame owns one
+    (each :class:`AppearanceModel` does); nothing is shared between two owners.
 
-    def _hsv_lut(self) -> np.ndarray:
-        lut = self.__dict__.get("_hsv")
-        if lut is None:
-            nh, ns = self.hs_bins
-            nv = max(self.v_bins, 1)
-            h = np.arange(180)[:, None, None]
-            s = np.arange(256)[None, :, None]
-            v = (np.arange(64) * 4 + 2)[None, None, :]
-            hbin = (h * nh) // 180
-            s_span = 256 - self.min_saturation
-            sbin = np.clip(((s - self.min_saturation) * ns) // s_span, 0, ns - 1)
-            coloured = hbin * ns + sbin
-            grey = nh * ns + np.minimum((v * nv) // 256, nv - 1)
-            is_grey = (s < self.min_saturation) | (v < self.min_value)
-            lut = np.where(is_grey, grey, coloured).astype(np.int32)
-            object.__setattr__(self, "_hsv", lut)
-        return lut
+    Each :meth:`take` hands out a generation no earlier one gave, so a frame knows its own
+    entries by their stamp and nothing is cleared per frame (a clear per frame cost page
+    faults). ``next`` on the counter is atomic, so threads may share a cache.
+    """
+
+    __slots__ = ("_buffers", "_generations")
+
+    def __init__(self) -> None:
+        self._buffers: dict[tuple[int, int], np.ndarray] = {}
+        self._generations = itertools.count(1)  # 0 marks a buffer that is a bin image
+
+    def take(self, shape: tuple[int, int]) -> tuple[np.ndarray, int]:
+        """The buffer for images of ``shape`` and a new generation."""
+        generation = next(self._generations)
+        buffer = self._buffers.get(shape)
+        if buffer is None:  # all entries generation 0: none known to any frame
+            buffer = self._buffers[shape] = np.zeros(shape, np.int64)
+        return buffer, generation
 
 
 class FrameBins:
     """The bin image of one BGR frame, filled on demand.
 
     The numba kernel bins a pixel (with the binner's exact rule) the first time a rectangle
-    reaches it and keeps it for the frame's later rectangles. The kept bins live in an
-    ``(H, W)`` int64 buffer the binner reuses from frame to frame, each entry stamped
-    ``generation << 32 | bin``: an entry from another frame's generation is simply not
+    reaches it and keeps it for the frame's later rectangles. The kept bins live in ``buffer``,
+    the ``(H, W)`` int64 buffer of a :class:`BinCache` (reused from frame to frame), each entry
+    stamped ``generation << 32 | bin``: an entry from another frame's generation is simply not
     known, so nothing is cleared per frame, and an older FrameBins still reads only its own
     entries (re-binning a pixel a newer frame took over). :meth:`full` gives the whole bin
     image (the numpy backend uses it). Either way a pixel's bin is the one ``binner(bgr)``
-    gives it.
+    gives it. ``cache``: the BinCache to take the buffer from; by default a new one (a new
+    buffer).
     """
 
-    __slots__ = ("binner", "bgr", "cache", "generation", "_full")
+    __slots__ = ("binner", "bgr", "buffer", "generation", "_full")
 
-    def __init__(self, binner: ColourBinner, bgr: np.ndarray):
+    def __init__(self, binner: ColourBinner, bgr: np.ndarray, cache: BinCache | None = None):
         if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
             raise ValueError("expected an (H, W, 3) uint8 BGR image")
         self.binner = binner
         self.bgr = np.ascontiguousarray(bgr)
         self._full = None
-        self.generation = next(_GENERATIONS)
-        shape = bgr.shape[:2]
-        buffers = binner.__dict__.setdefault("_buffers", {})
-        cache = buffers.get(shape)
-        if cache is None:
-            cache = buffers[shape] = np.zeros(shape, np.int64)  # generation 0: never used
-        self.cache = cache
-        if binner._kernel_tables()[0] == 2:  # pragma: no cover - no exact replica: bin now
-            cache[...] = (self.generation << 32) | self.full()
+        cache = BinCache() if cache is None else cache
+        self.buffer, self.generation = cache.take(bgr.shape[:2])
+        if binner.tables.mode == 2:  # pragma: no cover - no exact replica: bin now
+            self.buffer[...] = (self.generation << 32) | self.full()
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.cache.shape
+        return self.buffer.shape
 
     def known(self) -> np.ndarray:
         """``(H, W)`` bool: the pixels this frame has binned so far."""
-        return (self.cache >> 32) == self.generation
+        return (self.buffer >> 32) == self.generation
 
     def known_bins(self) -> np.ndarray:
         """``(H, W)`` int32 bins of the pixels binned so far, -1 elsewhere."""
-        return np.where(self.known(), self.cache & 0xFFFFFFFF, -1).astype(np.int32)
+        return np.where(self.known(), self.buffer & 0xFFFFFFFF, -1).astype(np.int32)
 
     def full(self) -> np.ndarray:
         """``(H, W)`` int32 bins of the whole frame, ``binner(bgr)``."""
@@ -191,41 +256,26 @@ class FrameBins:
         return self._full
 
 
-_GENERATIONS = itertools.count(1)
-
-
-def _hsv_div_tables() -> tuple[np.ndarray, np.ndarray]:
-    """OpenCV's 8-bit HSV division tables (hsv_shift 12, hue range 180)."""
-    i = np.arange(1, 256, dtype=np.float64)
-    sdiv = np.zeros(256, np.int64)
-    hdiv = np.zeros(256, np.int64)
-    sdiv[1:] = np.rint((255 << 12) / i)  # cvRound: half to even, like np.rint
-    hdiv[1:] = np.rint((180 << 12) / (6.0 * i))
-    return sdiv, hdiv
-
-
-_HSV_DIV = _hsv_div_tables()
-
-
-def _lazy_bins_of_every_pixel(bgr, mode, rgb_lut, hsv_lut) -> np.ndarray:
-    """The numba kernel's on-demand bins of every pixel of ``bgr`` (int64): one rectangle
-    covering the whole image, so that each pixel is binned once (tests, replica check)."""
+def _lazy_bins_of_every_pixel(bgr: np.ndarray, tables: BinTables) -> np.ndarray:
+    """The numba kernel's on-demand bins of every pixel of ``bgr`` (int64) with ``tables``:
+    one rectangle covering the whole image, so that each pixel is binned once (tests,
+    replica check)."""
     height, width = bgr.shape[:2]
-    cache = np.zeros((height, width), np.int64)
+    buffer = np.zeros((height, width), np.int64)
     a = np.array([[-1.0, (height - 1) / 2]])
-    d, n, length = _frame(a, np.array([[width + 1.0, (height - 1) / 2]]))
-    out = np.zeros((1, int(hsv_lut.max() if mode else rgb_lut.sum(0).max()) + 1))
+    b = np.array([[width + 1.0, (height - 1) / 2]])
+    top = tables.hsv_lut.max() if tables.mode else tables.rgb_lut.sum(0).max()
+    bgr = np.ascontiguousarray(bgr)
     _rect_histograms_numba(
-        cache, 1, np.ascontiguousarray(bgr), mode, rgb_lut, hsv_lut, *_HSV_DIV,
-        a, d, n, length, height / 2 + 1.0, out,
-    )  # fmt: skip
-    return cache & 0xFFFFFFFF
+        _kernel_args(buffer, 1, bgr, tables, a, b, height / 2 + 1.0, int(top) + 1)
+    )
+    return buffer & 0xFFFFFFFF
 
 
-def _hsv_replica_ok(binner: ColourBinner) -> bool:
-    """Whether the kernel's BGR -> bin equals ``binner``'s (cv2.cvtColor) on a sample of
-    colours: greys, the saturation and value thresholds, the hue sextants' edges and random
-    ones (a few microseconds, once per binner). The tests check all 2^24 colours."""
+def _hsv_replica_ok(tables: BinTables) -> bool:
+    """Whether the kernel's BGR -> bin with hsv ``tables`` equals cv2.cvtColor's on a sample
+    of colours: greys, the saturation and value thresholds, the hue sextants' edges and random
+    ones (a few milliseconds, once per binner). The tests check all 2^24 colours."""
     if not HAVE_NUMBA:
         return False
     rng = np.random.default_rng(0)
@@ -233,8 +283,8 @@ def _hsv_replica_ok(binner: ColourBinner) -> bool:
     grid = np.array(np.meshgrid(*[levels] * 3)).reshape(3, -1).T
     sample = np.concatenate([grid, rng.integers(0, 256, (3000, 3))]).astype(np.uint8)
     sample = sample.reshape(40, -1, 3)
-    got = _lazy_bins_of_every_pixel(sample, 1, binner._rgb_lut(), binner._hsv_lut())
-    return bool(np.array_equal(got, binner(sample)))
+    got = _lazy_bins_of_every_pixel(sample, tables)
+    return bool(np.array_equal(got, _opencv_bins(sample, tables)))
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -334,6 +384,35 @@ def _kernel(px, py, a, d, n, length, h):
 #: test then decides, so any slack keeps the result; this covers the rounding of the test.
 _SPAN_SLACK = 1e-6
 
+
+#: Everything the numba kernels read and write, as their one argument: numba passes a named
+#: tuple as a struct and reads its fields by name. Flat, with the binner's tables spliced in,
+#: because a parallel kernel cannot take a tuple nested in its argument. Built only by
+#: :func:`_kernel_args`.
+_KernelArgs = NamedTuple(
+    "_KernelArgs",
+    [
+        ("buffer", np.ndarray),  # (H, W) int64: the bin image (generation 0) or stamped entries
+        ("generation", int),
+        ("bgr", np.ndarray),  # (H, W, 3) uint8, read where a pixel is binned on demand
+        *BinTables.__annotations__.items(),  # mode, rgb_lut, hsv_lut, sdiv, hdiv
+        ("a", np.ndarray),  # (M, 2) start of each rectangle
+        ("d", np.ndarray),  # (M, 2) its unit direction
+        ("n", np.ndarray),  # (M, 2) its unit normal
+        ("length", np.ndarray),  # (M,)
+        ("h", float),  # half the rectangles' height
+        ("out", np.ndarray),  # (M, n_bins) float64 zeros: the histograms
+    ],
+)
+
+
+def _kernel_args(buffer, generation, bgr, tables, a, b, h, n_bins) -> _KernelArgs:
+    """The kernels' argument for the rectangles ``a -> b`` (``(M, 2)`` float64, C order)."""
+    d, n, length = _frame(a, b)
+    out = np.zeros((a.shape[0], n_bins))
+    return _KernelArgs(buffer, generation, bgr, *tables, a, d, n, length, h, out)
+
+
 if HAVE_NUMBA:
 
     @numba.njit(cache=True, nogil=True, inline="always")
@@ -341,40 +420,24 @@ if HAVE_NUMBA:
         return np.int64(min(max(value, 0.0), top))
 
     @numba.njit(cache=True, nogil=True)
-    def _one_rectangle(
-        i,
-        cache,
-        generation,
-        bgr,
-        mode,
-        rgb_lut,
-        hsv_lut,
-        sdiv,
-        hdiv,
-        a,
-        d,
-        n,
-        length,
-        h,
-        out,
-        weights,
-    ):  # pragma: no cover
-        """Rectangle ``i`` into ``out[i]``: the rows of its bounding box (that of
+    def _one_rectangle(i, args, weights):  # pragma: no cover
+        """Rectangle ``i`` into ``args.out[i]``: the rows of its bounding box (that of
         :func:`_row_spans`); per row, only the columns between the bounds where ``0 <= s <= L``
         and ``|q| <= h`` can hold (widened by a pixel), each still decided by the per-pixel
         test: the same pixels, visited in the same order (row by row, left to right), as a
         scan of the whole box, so the same sums. ``weights``: scratch, the image's width.
 
-        ``generation`` 0: ``cache`` is the bin image. Else ``cache`` holds ``generation << 32
+        ``generation`` 0: ``buffer`` is the bin image. Else ``buffer`` holds ``generation << 32
         | bin`` for the pixels binned this frame; any other entry is binned from ``bgr`` on
         first touch and stamped (two threads binning one pixel write the same entry)."""
-        height, width = cache.shape
+        buffer, generation, bgr, h, out = args.buffer, args.generation, args.bgr, args.h, args.out
+        height, width = buffer.shape
         tol = _SPAN_SLACK
         stamp = generation << 32
-        ax, ay = a[i, 0], a[i, 1]
-        dx, dy = d[i, 0], d[i, 1]
-        nx, ny = n[i, 0], n[i, 1]
-        L = length[i]
+        ax, ay = args.a[i, 0], args.a[i, 1]
+        dx, dy = args.d[i, 0], args.d[i, 1]
+        nx, ny = args.n[i, 0], args.n[i, 1]
+        L = args.length[i]
         # The bounding box of the corners with a 1 px margin, as _row_spans computes it.
         bx, by = ax + dx * L, ay + dy * L
         cx = (ax + nx * h, bx + nx * h, bx - nx * h, ax - nx * h)
@@ -426,7 +489,7 @@ if HAVE_NUMBA:
                 if w < 0.0:
                     continue
                 px = c0 + j
-                entry = cache[py, px]
+                entry = buffer[py, px]
                 if generation == 0:
                     k = entry
                 elif (entry >> 32) == generation:
@@ -437,79 +500,42 @@ if HAVE_NUMBA:
                     cb = np.int64(bgr[py, px, 0])
                     cg = np.int64(bgr[py, px, 1])
                     cr = np.int64(bgr[py, px, 2])
-                    if mode == 0:
-                        k = np.int64(rgb_lut[0, cb] + rgb_lut[1, cg] + rgb_lut[2, cr])
+                    if args.mode == 0:
+                        lut = args.rgb_lut
+                        k = np.int64(lut[0, cb] + lut[1, cg] + lut[2, cr])
                     else:  # OpenCV's RGB2HSV_b (hue 0..179), integer for integer
                         v = max(cb, cg, cr)
                         diff = v - min(cb, cg, cr)
-                        sat = (diff * sdiv[v] + 2048) >> 12
+                        sat = (diff * args.sdiv[v] + 2048) >> 12
                         if v == cr:
                             hue = cg - cb
                         elif v == cg:
                             hue = cb - cr + 2 * diff
                         else:
                             hue = cr - cg + 4 * diff
-                        hue = (hue * hdiv[diff] + 2048) >> 12
+                        hue = (hue * args.hdiv[diff] + 2048) >> 12
                         if hue < 0:
                             hue += 180
-                        k = np.int64(hsv_lut[hue, sat, v >> 2])
-                    cache[py, px] = stamp | k
+                        k = np.int64(args.hsv_lut[hue, sat, v >> 2])
+                    buffer[py, px] = stamp | k
                 out[i, k] += w
 
     @numba.njit(cache=True, nogil=True)
-    def _rect_histograms_numba(
-        cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out
-    ):  # pragma: no cover
+    def _rect_histograms_numba(args):  # pragma: no cover
         """Every rectangle in turn (see :func:`_one_rectangle`)."""
-        weights = np.empty(cache.shape[1] + 3)
-        for i in range(a.shape[0]):
-            _one_rectangle(
-                i,
-                cache,
-                generation,
-                bgr,
-                mode,
-                rgb_lut,
-                hsv_lut,
-                sdiv,
-                hdiv,
-                a,
-                d,
-                n,
-                length,
-                h,
-                out,
-                weights,
-            )
-        return out
+        weights = np.empty(args.buffer.shape[1] + 3)
+        for i in range(args.a.shape[0]):
+            _one_rectangle(i, args, weights)
+        return args.out
 
     @numba.njit(cache=True, nogil=True, parallel=True)
-    def _rect_histograms_parallel(
-        cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out
-    ):  # pragma: no cover
+    def _rect_histograms_parallel(args):  # pragma: no cover
         """The rectangles shared among threads, each rectangle's sums by one thread in the
         same order as :func:`_rect_histograms_numba`: the same histograms, bit for bit."""
-        for i in numba.prange(a.shape[0]):
-            weights = np.empty(cache.shape[1] + 3)
-            _one_rectangle(
-                i,
-                cache,
-                generation,
-                bgr,
-                mode,
-                rgb_lut,
-                hsv_lut,
-                sdiv,
-                hdiv,
-                a,
-                d,
-                n,
-                length,
-                h,
-                out,
-                weights,
-            )
-        return out
+        for i in numba.prange(args.a.shape[0]):
+            weights = np.empty(args.buffer.shape[1] + 3)
+            _one_rectangle(i, args, weights)
+        return args.out
 
 
 #: Fewer rectangles than this are scored in the calling thread. A JCMMPF joint (N <= 1000)
@@ -520,7 +546,8 @@ if HAVE_NUMBA:
 PARALLEL_MIN_RECTANGLES = 1024
 _PARALLEL_LOCK = threading.Lock()
 _NO_BGR = np.zeros((1, 1, 3), np.uint8)
-_PLAIN_TABLES = (0, np.zeros((3, 1), np.int32), np.zeros((1, 1, 1), np.int32), *_HSV_DIV)
+#: The tables of a bin image given whole (generation 0: the kernel bins nothing).
+_PLAIN_TABLES = BinTables(0, _read_only(np.zeros((3, 1), np.int32)), _NO_HSV, *_HSV_DIV)
 
 
 def rect_histograms(
@@ -557,26 +584,22 @@ def rect_histograms(
         return _rect_histograms_numpy(full, n_bins, a, b, h)
     if backend != "numba" or not HAVE_NUMBA:
         raise ValueError(f"backend {backend!r} is not available")
-    d, n, length = _frame(a, b)
-    out = np.zeros((a.shape[0], n_bins))
     if isinstance(bins, FrameBins):
-        mode, rgb_lut, hsv_lut, sdiv, hdiv = bins.binner._kernel_tables()
-        cache, bgr, generation = bins.cache, bins.bgr, bins.generation
-    else:
-        cache = bins.astype(np.int64)
-        mode, rgb_lut, hsv_lut, sdiv, hdiv = _PLAIN_TABLES
-        bgr, generation = _NO_BGR, 0
-    args = (cache, generation, bgr, mode, rgb_lut, hsv_lut, sdiv, hdiv, a, d, n, length, h, out)
+        source = (bins.buffer, bins.generation, bins.bgr, bins.binner.tables)
+    else:  # a whole bin image: generation 0, nothing to bin
+        source = (bins.astype(np.int64), 0, _NO_BGR, _PLAIN_TABLES)
+    args = _kernel_args(*source, a, b, h, n_bins)
     # Many rectangles: shared among numba's threads (the same sums, bit for bit). One caller
     # at a time (numba's workqueue threading layer is not re-entrant); another caller
     # meanwhile runs the serial kernel.
-    if a.shape[0] >= PARALLEL_MIN_RECTANGLES and numba.get_num_threads() > 1:
-        if _PARALLEL_LOCK.acquire(blocking=False):
+    if a.shape[0] >= PARALLEL_MIN_RECTANGLES:
+        configure_threads()  # before numba.get_num_threads() starts the threads
+        if numba.get_num_threads() > 1 and _PARALLEL_LOCK.acquire(blocking=False):
             try:
-                return _rect_histograms_parallel(*args)
+                return _rect_histograms_parallel(args)
             finally:
                 _PARALLEL_LOCK.release()
-    return _rect_histograms_numba(*args)
+    return _rect_histograms_numba(args)
 
 
 def bhattacharyya(hist: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -607,6 +630,9 @@ class AppearanceModel:
     (a rectangle stopping short of the joint matches a normalised histogram as well as the
     whole one; the cap sees the difference). The cap starts ``cap_gaps[j]`` px past the joint:
     a limb's silhouette runs on past its joint by about its half-width, measured at frame 0.
+
+    Frozen; the one mutable thing it holds is ``bin_cache``, its own :class:`BinCache` for
+    :meth:`frame_bins`.
     """
 
     binner: ColourBinner
@@ -621,6 +647,9 @@ class AppearanceModel:
     log_odds: dict[int, np.ndarray] | None = None  # joint -> (B,) limb vs image, when used
     score: str = "bhattacharyya"
     end_offsets: dict[int, float] | None = None  # joint -> px the limb colour runs past it
+    #: Mutable: the buffers :meth:`frame_bins` fills, this model's alone (a new one for each
+    #: model, ``dataclasses.replace`` included); no part of the model's value.
+    bin_cache: BinCache = field(default_factory=BinCache, init=False, repr=False)
 
     @classmethod
     def from_frame(
@@ -718,7 +747,7 @@ class AppearanceModel:
         backend = self.backend
         if backend == "auto":
             backend = "numba" if HAVE_NUMBA else "numpy"
-        return self.binner.frame(bgr) if backend == "numba" else self.binner(bgr)
+        return self.binner.frame(bgr, self.bin_cache) if backend == "numba" else self.binner(bgr)
 
     def log_likelihood(
         self,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import inspect
 import json
 import re
 import statistics
@@ -28,6 +29,7 @@ from jcmm_viz.config import TrackerConfig
 from jcmm_viz.likelihood import (
     HAVE_NUMBA,
     AppearanceModel,
+    BinCache,
     ColourBinner,
     FrameBins,
     rect_histograms,
@@ -170,12 +172,14 @@ def test_on_demand_bins_equal_opencv_on_every_colour() -> None:
     code = np.arange(180 * 256 * 64, dtype=np.int32).reshape(180, 256, 64)
     hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV).astype(np.int32)
     want = (hsv[..., 0] * 256 + hsv[..., 1]) * 64 + (hsv[..., 2] >> 2)
+    code.flags.writeable = False  # like a binner's tables (the kernel's argument types)
     rgb = ColourBinner("rgb")
-    got = likelihood._lazy_bins_of_every_pixel(bgr, 1, rgb._rgb_lut(), code)
+    got = likelihood._lazy_bins_of_every_pixel(bgr, rgb.tables._replace(mode=1, hsv_lut=code))
     np.testing.assert_array_equal(got, want)
-    got = likelihood._lazy_bins_of_every_pixel(bgr, 0, rgb._rgb_lut(), code[:1, :1, :1])
+    got = likelihood._lazy_bins_of_every_pixel(bgr, rgb.tables)
     np.testing.assert_array_equal(got, rgb(bgr))
-    assert likelihood._hsv_replica_ok(ColourBinner("hsv", hs_bins=(7, 3), min_value=10))
+    hsv_binner = ColourBinner("hsv", hs_bins=(7, 3), min_value=10)
+    assert hsv_binner.tables.mode == 1 and likelihood._hsv_replica_ok(hsv_binner.tables)
 
 
 def _random_scene(rng, m: int, width: int = 640, height: int = 480):
@@ -223,7 +227,7 @@ def test_lazy_bins_and_row_spans_equal_the_numpy_bounding_box_scan(colour_space)
 
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
-def test_frames_sharing_the_binners_buffer_keep_their_own_bins() -> None:
+def test_frames_sharing_a_bin_cache_keep_their_own_bins() -> None:
     rng = np.random.default_rng(4)
     binner = ColourBinner("hsv")
     (first, a, b), (second, _, _) = _random_scene(rng, 200), _random_scene(rng, 10)
@@ -231,8 +235,9 @@ def test_frames_sharing_the_binners_buffer_keep_their_own_bins() -> None:
         rect_histograms(binner(x), binner.n_bins, a, b, 10.0, backend="numpy")
         for x in (first, second)
     ]
-    old, new = binner.frame(first), binner.frame(second)
-    assert old.cache is new.cache and new.generation > old.generation
+    cache = BinCache()
+    old, new = binner.frame(first, cache), binner.frame(second, cache)
+    assert old.buffer is new.buffer and new.generation > old.generation
     for _ in range(2):  # interleaved: each re-bins what the other took over
         np.testing.assert_array_equal(rect_histograms(new, binner.n_bins, a, b, 10.0), want[1])
         np.testing.assert_array_equal(rect_histograms(old, binner.n_bins, a, b, 10.0), want[0])
@@ -244,17 +249,40 @@ def test_parallel_kernel_equals_the_serial_one() -> None:
     rng = np.random.default_rng(5)
     binner = ColourBinner("hsv")
     bgr, a, b = _random_scene(rng, 500)
-    d, n, length = likelihood._frame(a, b)
-    tables = binner._kernel_tables()
     outs = []
     for kernel in (likelihood._rect_histograms_numba, likelihood._rect_histograms_parallel):
         frame = binner.frame(bgr)
-        out = np.zeros((len(a), binner.n_bins))
-        outs.append(
-            kernel(frame.cache, frame.generation, frame.bgr, *tables, a, d, n, length, 5.0, out)
-        )
+        source = (frame.buffer, frame.generation, frame.bgr, binner.tables)
+        outs.append(kernel(likelihood._kernel_args(*source, a, b, 5.0, binner.n_bins)))
     np.testing.assert_array_equal(outs[0], outs[1])
     assert (outs[0].sum(1) > 0).sum() > 250
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
+def test_the_kernels_take_one_argument_pack_built_in_one_place(monkeypatch) -> None:
+    kernels = [likelihood._rect_histograms_numba, likelihood._rect_histograms_parallel]
+    for kernel in kernels:
+        assert list(inspect.signature(kernel.py_func).parameters) == ["args"]
+    one = inspect.signature(likelihood._one_rectangle.py_func).parameters
+    assert list(one) == ["i", "args", "weights"]
+    fields = likelihood._KernelArgs._fields
+    assert fields[3:8] == likelihood.BinTables._fields  # the binner's tables, spliced in
+    assert inspect.getsource(likelihood).count("_KernelArgs(") == 1  # in _kernel_args
+    # Every numba call of rect_histograms, serial or shared, plain or on-demand bins, packs
+    # its arguments there.
+    binner = ColourBinner("hsv")  # its replica check packs its arguments there too
+    builder, packed = likelihood._kernel_args, []
+
+    def counted(*source):
+        packed.append(source[1])  # the generation
+        return builder(*source)
+
+    monkeypatch.setattr(likelihood, "_kernel_args", counted)
+    bgr, a, b = _random_scene(np.random.default_rng(6), likelihood.PARALLEL_MIN_RECTANGLES)
+    for bins in (binner(bgr), binner.frame(bgr)):
+        for m in (10, len(a)):
+            rect_histograms(bins, binner.n_bins, a[:m], b[:m], 10.0, backend="numba")
+    assert packed == [0, 0, 1, 1]
 
 
 def test_frame_bins_follow_the_backend() -> None:

@@ -2,21 +2,30 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import json
+import os
+import subprocess
+import sys
 
 import cv2
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
+from jcmm_viz.cli.main import cli
 from jcmm_viz.likelihood import (
     HAVE_NUMBA,
     MIN_RECT_LENGTH,
     AppearanceModel,
+    BinCache,
     ColourBinner,
     bhattacharyya,
     rect_corners,
     rect_histograms,
 )
+from jcmm_viz.threads import configure_threads
 
 BACKENDS = [
     "numpy",
@@ -30,8 +39,8 @@ def _shared(binner: ColourBinner) -> ColourBinner:
 
 
 def get_binner(colour_space: str = "hsv", **kwargs) -> ColourBinner:
-    """One instance per distinct configuration: an rgb binner builds (and keeps) a 256^3
-    lookup table on first use, which takes about half a second."""
+    """One instance per distinct configuration: an hsv binner builds a 180x256x64 table and
+    checks the kernel's colour conversion when it is built, about 0.1 s."""
     return _shared(ColourBinner(colour_space, **kwargs))
 
 
@@ -364,6 +373,30 @@ def test_binner_rejects_non_bgr_images(image) -> None:
         ColourBinner()(image)
 
 
+@pytest.mark.parametrize("colour_space", ["hsv", "rgb"])
+def test_binner_is_a_value_whose_tables_are_fixed_when_built(colour_space) -> None:
+    binner = ColourBinner(colour_space, hs_bins=(6, 3))
+    same = ColourBinner(colour_space, hs_bins=(6, 3))
+    assert binner == same and hash(binner) == hash(same) and {binner: 1}[same] == 1
+    assert binner != ColourBinner(colour_space, hs_bins=(6, 2), rgb_bins=4)
+    fields = {f.name for f in dataclasses.fields(ColourBinner)}
+    assert set(vars(binner)) == fields
+    bgr = np.random.default_rng(0).integers(0, 256, (12, 16, 3), dtype=np.uint8)
+    a, b = np.array([[1.0, 2.0]]), np.array([[14.0, 9.0]])
+    tables = binner.tables
+    for backend in ["numpy"] + ["numba"] * HAVE_NUMBA:
+        rect_histograms(binner.frame(bgr), binner.n_bins, a, b, 5.0, backend=backend)
+    binner(bgr)
+    # Using it wrote nothing into it: no cache, the same tables.
+    assert set(vars(binner)) == fields and binner.tables is tables
+    assert tables.mode == (0 if colour_space == "rgb" else 1)
+    assert not any(t.flags.writeable for t in tables[1:])
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        binner.colour_space = "rgb"
+    other = dataclasses.replace(binner, colour_space="hsv" if colour_space == "rgb" else "rgb")
+    assert other.tables.mode != tables.mode
+
+
 # ----------------------------------------------------------------------------- the model
 
 SCENE_A = np.array([30.0, 30.0])
@@ -502,3 +535,72 @@ def test_references_are_normalised_and_offimage_reference_is_rejected(scene) -> 
             end_cap_length=8.0,
             end_cap_weight=20.0,
         )
+
+
+def test_models_and_frames_share_no_bin_cache(scene) -> None:
+    first = scene_model(scene, "hsv", end_cap=False)
+    second = scene_model(scene, "hsv", end_cap=False)
+    replaced = dataclasses.replace(first, backend="numba")
+    caches = [first.bin_cache, second.bin_cache, replaced.bin_cache]
+    assert len({id(c) for c in caches}) == 3
+    assert "bin_cache" not in repr(first)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        first.bin_cache = BinCache()
+    # Each cache counts its own generations and keeps its own buffers; one model's frames
+    # reuse its buffer.
+    frames = [c.take(scene.shape[:2]) for c in caches]
+    assert [g for _, g in frames] == [1, 1, 1]
+    assert len({id(buffer) for buffer, _ in frames}) == 3
+    buffer, generation = first.bin_cache.take(scene.shape[:2])
+    assert buffer is frames[0][0] and generation == 2
+    if HAVE_NUMBA:
+        one = replaced.frame_bins(scene)
+        assert one.buffer is replaced.frame_bins(scene).buffer
+        assert one.buffer is not second.frame_bins(scene).buffer
+    # A binner's frames without a cache get a buffer of their own.
+    assert first.binner.frame(scene).buffer is not first.binner.frame(scene).buffer
+
+
+# ----------------------------------------------------------------------------- thread settings
+
+#: Run in a fresh interpreter without OMP_WAIT_POLICY: importing the likelihood (and the CLI)
+#: changes no environment variable; the first parallel rect_histograms call sets the policy.
+#: The third-party modules come first: importing cv2 sets LD_LIBRARY_PATH.
+_IMPORT_AND_SHARE = """
+import json, os
+import cv2, numba, numpy as np
+before = dict(os.environ)
+import jcmm_viz.cli.main
+from jcmm_viz import likelihood
+imported = dict(os.environ)
+bins = np.zeros((20, 30), np.int32)
+a = np.zeros((likelihood.PARALLEL_MIN_RECTANGLES, 2))
+likelihood.rect_histograms(bins, 1, a, a + 10.0, 4.0, backend="numba")
+print(json.dumps([imported == before, os.environ.get("OMP_WAIT_POLICY")]))
+"""
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
+def test_importing_changes_no_environment_and_sharing_sets_the_wait_policy() -> None:
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    done = subprocess.run(
+        [sys.executable, "-c", _IMPORT_AND_SHARE], env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout.splitlines()[-1]) == [True, "PASSIVE"]
+
+
+def test_configure_threads_keeps_the_users_wait_policy(monkeypatch) -> None:
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    configure_threads()
+    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
+    configure_threads()
+    assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
+
+
+def test_the_cli_configures_threads_before_any_command(monkeypatch) -> None:
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    result = CliRunner().invoke(cli, ["synth", "--help"])  # the group callback still runs
+    assert result.exit_code == 0, result.output
+    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
