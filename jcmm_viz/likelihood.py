@@ -676,56 +676,17 @@ class AppearanceModel:
         if score not in ("bhattacharyya", "log_odds"):
             raise ValueError("score must be bhattacharyya or log_odds")
         bins = binner(bgr)
-        refs = {}
-        for j, p in enumerate(parents):
-            a, b = (pixels[p], pixels[j]) if p >= 0 else _patch(pixels[j], arm_height)
-            hist = rect_histograms(
-                bins, binner.n_bins, a[None], b[None], _height(p, arm_height), backend=backend
-            )[0]
-            if hist.sum() <= 0:
-                raise ValueError(f"joint {j}: its frame-0 rectangle lies outside the image")
-            refs[j] = _normalised(hist)
+        nb = binner.n_bins
+        refs = _references(bins, nb, pixels, parents, arm_height, backend)
         gaps = {
-            j: _half_width(bins, binner.n_bins, pixels[p], pixels[j], refs[j], backend)
+            j: _half_width(bins, nb, pixels[p], pixels[j], refs[j], backend)
             for j, p in enumerate(parents)
             if p >= 0
         }
-        odds = None
+        odds = offsets = None
         if score == "log_odds":
-            image_hist = np.bincount(bins.ravel(), minlength=binner.n_bins).astype(np.float64)
-            background = _smoothed(image_hist)
-            odds = {}
-            for j, p in enumerate(parents):
-                if p < 0:
-                    odds[j] = _log_odds(refs[j], background)
-                    continue
-                a, b = pixels[p], pixels[j]
-                inner = rect_histograms(
-                    bins,
-                    binner.n_bins,
-                    (a + 0.2 * (b - a))[None],
-                    (a + 0.8 * (b - a))[None],
-                    arm_height,
-                    backend=backend,
-                )[0]
-                if inner.sum() <= 0:
-                    inner = refs[j]
-                odds[j] = _log_odds(inner, background)
-        offsets = None
-        if score == "log_odds":
-            # Where the limb's colour ends along its axis, relative to the joint, at frame 0:
-            # a rounded sleeve runs on past the elbow, an oblique glove starts before the wrist.
-            offsets = {}
-            steps = np.arange(-END_OFFSET_RANGE, END_OFFSET_RANGE + 0.5, 1.0)
-            for j, p in enumerate(parents):
-                if p < 0:
-                    continue
-                d, _, _ = _frame(pixels[p][None], pixels[j][None])
-                ends = pixels[j] + steps[:, None] * d
-                hist = rect_histograms(
-                    bins, binner.n_bins, pixels[p][None], ends, arm_height, backend=backend
-                )
-                offsets[j] = float(steps[np.argmax(hist @ odds[j])])
+            odds = _log_odds_tables(bins, nb, pixels, parents, refs, arm_height, backend)
+            offsets = _end_offsets(bins, nb, pixels, parents, odds, arm_height, backend)
         return cls(
             binner,
             refs,
@@ -800,6 +761,54 @@ class AppearanceModel:
             ll = ll - self.end_cap_weight * bhattacharyya(cap, ref)
         empty = ~np.isfinite(ll)
         return np.where(visible & ~empty, ll, -np.inf)
+
+
+def _references(bins, n_bins, pixels, parents, arm_height, backend) -> dict[int, np.ndarray]:
+    """Joint -> the normalised frame-0 histogram of the bone ending at it (a patch for a root)."""
+    refs = {}
+    for j, p in enumerate(parents):
+        a, b = (pixels[p], pixels[j]) if p >= 0 else _patch(pixels[j], arm_height)
+        hist = rect_histograms(
+            bins, n_bins, a[None], b[None], _height(p, arm_height), backend=backend
+        )[0]
+        if hist.sum() <= 0:
+            raise ValueError(f"joint {j}: its frame-0 rectangle lies outside the image")
+        refs[j] = _normalised(hist)
+    return refs
+
+
+def _log_odds_tables(bins, n_bins, pixels, parents, refs, arm_height, backend):
+    """Joint -> per-bin log-odds of the bone's middle (20-80% of its length, clear of the
+    neighbouring limbs; the patch for a root) against the whole frame-0 image."""
+    image_hist = np.bincount(bins.ravel(), minlength=n_bins).astype(np.float64)
+    background = _smoothed(image_hist)
+    odds = {}
+    for j, p in enumerate(parents):
+        if p < 0:
+            odds[j] = _log_odds(refs[j], background)
+            continue
+        a, b = pixels[p], pixels[j]
+        inner = rect_histograms(
+            bins, n_bins, (a + 0.2 * (b - a))[None], (a + 0.8 * (b - a))[None], arm_height,
+            backend=backend,
+        )[0]  # fmt: skip
+        odds[j] = _log_odds(inner if inner.sum() > 0 else refs[j], background)
+    return odds
+
+
+def _end_offsets(bins, n_bins, pixels, parents, odds, arm_height, backend) -> dict[int, float]:
+    """Joint -> where the limb's colour ends along its axis, relative to the joint, at frame 0
+    (px): a rounded sleeve runs on past the elbow, an oblique glove starts before the wrist."""
+    offsets = {}
+    steps = np.arange(-END_OFFSET_RANGE, END_OFFSET_RANGE + 0.5, 1.0)
+    for j, p in enumerate(parents):
+        if p < 0:
+            continue
+        d, _, _ = _frame(pixels[p][None], pixels[j][None])
+        ends = pixels[j] + steps[:, None] * d
+        hist = rect_histograms(bins, n_bins, pixels[p][None], ends, arm_height, backend=backend)
+        offsets[j] = float(steps[np.argmax(hist @ odds[j])])
+    return offsets
 
 
 def _half_width(bins, n_bins, a, b, ref, backend, max_px: int = 40, strip: float = 2.0) -> float:
