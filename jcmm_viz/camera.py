@@ -17,18 +17,132 @@ Conventions (the same as OpenCV's):
   [0, fy, cy], [0, 0, 1]]``; ``(0, 0)`` is the centre of the top-left pixel.
 
 Every function takes arrays of shape ``(..., 3)`` and keeps the leading shape.
+
+Every rule about a camera's parameters lives here (shapes, finiteness, the form of ``K``, ``R``
+a rotation, at most five distortion coefficients, the image size), and so does the rule of
+what is in front of it (:data:`MIN_DEPTH_MM`). A ValueError's message starts with the offending
+parameter (``K[1][0] must be 0 ...``), so a reader whose file uses the same names can report it
+under its own prefix.
 """
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-__all__ = ["Camera", "MIN_DEPTH_MM"]
+__all__ = ["Camera", "MIN_DEPTH_MM", "ROTATION_TOLERANCE"]
 
 #: Points closer to the image plane than this (in mm) count as behind the camera.
 MIN_DEPTH_MM = 1.0
+
+#: ``R @ R.T`` of a calibration may differ from the identity by this much (rounded output):
+#: :meth:`Camera.from_calibration` snaps such an R to the nearest rotation.
+ROTATION_TOLERANCE = 1e-4
+# What the constructor itself takes for a rotation: one to working precision.
+_ROTATION_ATOL = 1e-6
+# Below this, snapping would only add rounding of its own.
+_SNAP_ABOVE = 1e-9
+
+_K_FORM = "[[fx, s, cx], [0, fy, cy], [0, 0, 1]]"
+_WHAT = {
+    "K": "a 3x3 array of numbers",
+    "R": "a 3x3 rotation matrix (world -> camera)",
+    "t": "an array of 3 numbers [tx, ty, tz] (mm)",
+    "dist": "at most 5 numbers [k1, k2, p1, p2, k3]",
+    "image_size": "[width, height], two positive integers (pixels)",
+}
+
+
+def _number(value: float) -> str:
+    """A float as it would be written: ``60`` rather than ``60.0``."""
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def _shown(value: Any) -> str:
+    if isinstance(value, (list, tuple)) and all(isinstance(v, numbers.Real) for v in value):
+        return "[" + ", ".join(_number(v) for v in value) + "]"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _parameter(name: str, value: Any, shape: tuple[int, ...] | None) -> np.ndarray:
+    """``value`` as a float64 copy of ``shape`` (None: flattened), every entry finite."""
+    try:
+        array = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {_WHAT[name]}, got {_shown(value)}") from None
+    if shape is None:
+        array = array.reshape(-1)
+    elif array.shape != shape:
+        raise ValueError(f"{name} must be {_WHAT[name]}, got shape {array.shape}")
+    bad = np.argwhere(~np.isfinite(array))
+    if bad.size:
+        where = "".join(f"[{i}]" for i in bad[0])
+        raise ValueError(f"{name}{where} must be a finite number, got {array[tuple(bad[0])]}")
+    return array
+
+
+def _check_intrinsics(K: np.ndarray) -> None:
+    for (r, c), role in (((0, 0), "fx"), ((1, 1), "fy")):
+        if K[r, c] <= 0:
+            raise ValueError(
+                f"K[{r}][{c}] ({role}, the focal length in pixels) must be > 0, "
+                f"got {_number(K[r, c])}"
+            )
+    for r, c in ((1, 0), (2, 0), (2, 1)):
+        if K[r, c] != 0:
+            raise ValueError(f"K[{r}][{c}] must be 0 (K is {_K_FORM}), got {_number(K[r, c])}")
+    if not np.isclose(K[2, 2], 1.0):
+        raise ValueError(f"K[2][2] must be 1, got {_number(K[2, 2])}")
+
+
+def _check_rotation(R: np.ndarray, tolerance: float) -> float:
+    """How far ``R @ R.T`` is from the identity; ValueError unless R is a rotation within
+    ``tolerance``."""
+    deviation = float(np.max(np.abs(R @ R.T - np.eye(3))))
+    if deviation > tolerance:
+        raise ValueError(
+            f"R is not a rotation matrix: R @ R.T differs from the identity by "
+            f"{deviation:.3g} (tolerance {tolerance:g}); its rows must be orthonormal unit vectors"
+        )
+    det = float(np.linalg.det(R))
+    if det < 0:
+        raise ValueError(
+            f"R is not a rotation matrix: det(R) = {det:.3g}, a reflection "
+            f"(a rotation has det +1; OpenCV camera axes are x right, y down, z forward)"
+        )
+    return deviation
+
+
+def _check_distortion(dist: np.ndarray) -> None:
+    if dist.size > 5:
+        hint = (
+            " (the rational, thin-prism and tilted models are not supported)"
+            if dist.size in (8, 12, 14)
+            else ""
+        )
+        raise ValueError(f"dist must be {_WHAT['dist']}, got {dist.size}{hint}")
+
+
+def _image_size(value: Any) -> tuple[int, int]:
+    try:
+        size = tuple(value)
+    except TypeError:
+        size = ()
+    if len(size) != 2 or not all(
+        isinstance(v, numbers.Real)
+        and not isinstance(v, bool)
+        and np.isfinite(v)
+        and float(v).is_integer()
+        and v > 0
+        for v in size
+    ):
+        raise ValueError(f"image_size must be {_WHAT['image_size']}, got {_shown(value)}")
+    return int(size[0]), int(size[1])
 
 
 def _as_points(points: np.ndarray) -> np.ndarray:
@@ -38,11 +152,16 @@ def _as_points(points: np.ndarray) -> np.ndarray:
     return points
 
 
+def _in_front(depth: np.ndarray) -> np.ndarray:
+    return depth >= MIN_DEPTH_MM
+
+
 @dataclass(frozen=True, eq=False)
 class Camera:
     """Intrinsics ``K`` (3, 3), distortion ``dist`` (5,), extrinsics ``R`` (3, 3), ``t`` (3,).
 
-    ``image_size`` is ``(width, height)`` in pixels.
+    ``image_size`` is ``(width, height)`` in pixels. Raises ValueError for parameters that
+    do not describe such a camera; :meth:`from_calibration` also takes a rounded ``R``.
     """
 
     K: np.ndarray
@@ -53,31 +172,40 @@ class Camera:
 
     def __post_init__(self) -> None:
         # Copies: the camera freezes its arrays and must not freeze or follow the caller's.
-        K = np.array(self.K, dtype=np.float64)
-        R = np.array(self.R, dtype=np.float64)
-        t = np.array(self.t, dtype=np.float64).reshape(-1)
-        dist = np.array(self.dist, dtype=np.float64).reshape(-1)
-        if K.shape != (3, 3) or R.shape != (3, 3) or t.shape != (3,):
-            raise ValueError("K and R must be 3x3 and t of length 3")
-        if dist.size > 5:
-            raise ValueError("dist has at most 5 coefficients [k1, k2, p1, p2, k3]")
+        # The checks run in the order a sidecar lists the parameters.
+        image_size = _image_size(self.image_size)
+        K = _parameter("K", self.K, (3, 3))
+        _check_intrinsics(K)
+        R = _parameter("R", self.R, (3, 3))
+        _check_rotation(R, _ROTATION_ATOL)
+        t = _parameter("t", self.t, None)
+        if t.shape != (3,):
+            raise ValueError(f"t must be {_WHAT['t']}, got {t.size} numbers")
+        dist = _parameter("dist", self.dist, None)
+        _check_distortion(dist)
         dist = np.concatenate([dist, np.zeros(5 - dist.size)])
-        for name, value in (("K", K), ("R", R), ("t", t), ("dist", dist)):
-            if not np.all(np.isfinite(value)):
-                raise ValueError(f"camera {name} contains a non-finite value")
-        if K[0, 0] <= 0 or K[1, 1] <= 0 or K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0:
-            raise ValueError("K must be upper triangular with positive focal lengths")
-        if not np.isclose(K[2, 2], 1.0):
-            raise ValueError("K[2][2] must be 1")
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-            raise ValueError("R must be a rotation matrix (orthonormal, det +1)")
-        width, height = (int(v) for v in self.image_size)
-        if width <= 0 or height <= 0:
-            raise ValueError("image_size must be two positive integers")
         for name, value in (("K", K), ("R", R), ("t", t), ("dist", dist)):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
-        object.__setattr__(self, "image_size", (width, height))
+        object.__setattr__(self, "image_size", image_size)
+
+    @classmethod
+    def from_calibration(
+        cls,
+        K: Any,
+        R: Any,
+        t: Any,
+        image_size: Any,
+        dist: Any = None,
+    ) -> Camera:
+        """A camera from calibration output as it is written down: an ``R`` whose ``R @ R.T``
+        is within :data:`ROTATION_TOLERANCE` of the identity (a few digits too few) is snapped
+        to the nearest rotation; anything worse is refused. ``dist`` None means none."""
+        R = _parameter("R", R, (3, 3))
+        if _check_rotation(R, ROTATION_TOLERANCE) > _SNAP_ABOVE:
+            u, _, vt = np.linalg.svd(R)
+            R = u @ vt
+        return cls(K=K, R=R, t=t, image_size=image_size, dist=np.zeros(5) if dist is None else dist)
 
     @property
     def width(self) -> int:
@@ -124,7 +252,7 @@ class Camera:
         """
         cam = self.world_to_camera(points)
         depth = cam[..., 2]
-        in_front = depth >= MIN_DEPTH_MM
+        in_front = _in_front(depth)
         safe_depth = np.where(in_front, depth, 1.0)
         xy = np.empty(cam.shape[:-1] + (2,))
         self._distort_into(cam[..., 0] / safe_depth, cam[..., 1] / safe_depth, xy)
@@ -136,6 +264,11 @@ class Camera:
         if not in_front.all():
             uv[~in_front] = np.nan
         return uv, in_front
+
+    def in_front(self, points: np.ndarray) -> np.ndarray:
+        """``(..., 3)`` world points -> ``(...)`` bool: at least :data:`MIN_DEPTH_MM` in front
+        of the camera (the points :meth:`project` projects)."""
+        return _in_front(self.world_to_camera(points)[..., 2])
 
     def in_image(self, uv: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """``(..., 2)`` pixels -> ``(...)`` bool: inside the image shrunk by ``margin`` px.

@@ -6,6 +6,11 @@ complete frame 0, which initialises the tracker). See docs/clip-format.md for th
 Every problem with the input is raised as :class:`~jcmm_viz.errors.ClipError`, whose message
 is one line ``"<file>: <what is wrong>"`` naming the sidecar or the video and, for sidecar
 problems, the JSON location (``camera.K``, ``ground_truth[0][2]``, ...).
+
+The reader owns the file: finding and decoding it, JSON types and the shapes the format
+defines, the ground truth, and the video. What makes a camera or a joint tree valid is
+:class:`~jcmm_viz.camera.Camera`'s and :class:`~jcmm_viz.skeleton.Skeleton`'s to say; the
+reader reports their ValueError at the JSON location.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import numpy as np
 
 from jcmm_viz.camera import MIN_DEPTH_MM, Camera
 from jcmm_viz.errors import ClipError
-from jcmm_viz.skeleton import Skeleton
+from jcmm_viz.skeleton import MIN_BONE_MM, Skeleton
 
 __all__ = [
     "SCHEMA",
@@ -48,15 +53,8 @@ __all__ = [
 #: The only sidecar schema this reader understands.
 SCHEMA = "jcmm-clip/1"
 
-#: A bone shorter than this (in mm) at frame 0 is degenerate: its direction is undefined.
-MIN_BONE_MM = 1.0
-
 #: Suffixes tried, in this order, for ``<stem>.<suffix>`` beside a sidecar without "video".
 VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".wmv")
-
-#: ``R @ R.T`` may differ from the identity by this much; such an R is snapped to the nearest
-#: rotation (rounded calibration output). Anything worse is refused.
-ROTATION_TOLERANCE = 1e-4
 
 _REQUIRED_KEYS = ("schema", "fps", "units", "camera", "joints", "parents", "ground_truth")
 _REQUIRED_CAMERA_KEYS = ("image_size", "K", "R", "t")
@@ -229,72 +227,30 @@ class _Validator:
             raise self.fail(f"fps must be > 0, got {_json_number(value)}")
         return fps
 
-    def image_size(self, value: Any) -> tuple[int, int]:
+    # The camera and the joint tree check their own rules; the reader turns the JSON into
+    # their parameters (numbers, the shapes the format defines) and their ValueError into
+    # a ClipError at the JSON location.
+
+    def image_size(self, value: Any) -> list[float]:
         location = "camera.image_size"
-        what = "[width, height], two positive integers (pixels)"
         if _list_shape(value) != (2,):
-            raise self.fail(f"{location} must be {what}, got {_describe(value)}")
-        size = []
-        for i, item in enumerate(value):
-            number = self.number(item, f"{location}[{i}]")
-            if number != int(number) or number <= 0:
-                raise self.fail(f"{location} must be {what}, got {_dump(value)}")
-            size.append(int(number))
-        return size[0], size[1]
-
-    def intrinsics(self, value: Any) -> np.ndarray:
-        K = self.array(value, (3, 3), "camera.K", "a 3x3 array of numbers")
-        for (r, c), name in (((0, 0), "fx"), ((1, 1), "fy")):
-            if K[r, c] <= 0:
-                raise self.fail(
-                    f"camera.K[{r}][{c}] ({name}, the focal length in pixels) must be > 0, "
-                    f"got {_json_number(value[r][c])}"
-                )
-        for r, c in ((1, 0), (2, 0), (2, 1)):
-            if K[r, c] != 0:
-                raise self.fail(
-                    f"camera.K[{r}][{c}] must be 0 (K is [[fx, s, cx], [0, fy, cy], "
-                    f"[0, 0, 1]]), got {_json_number(value[r][c])}"
-                )
-        if not np.isclose(K[2, 2], 1.0):
-            raise self.fail(f"camera.K[2][2] must be 1, got {_json_number(value[2][2])}")
-        return K
-
-    def rotation(self, value: Any) -> np.ndarray:
-        R = self.array(value, (3, 3), "camera.R", "a 3x3 rotation matrix (world -> camera)")
-        deviation = float(np.max(np.abs(R @ R.T - np.eye(3))))
-        det = float(np.linalg.det(R))
-        if deviation > ROTATION_TOLERANCE:
             raise self.fail(
-                f"camera.R is not a rotation matrix: R @ R.T differs from the identity by "
-                f"{deviation:.3g} (tolerance {ROTATION_TOLERANCE:g}); its rows must be "
-                f"orthonormal unit vectors"
+                f"{location} must be [width, height], two positive integers (pixels), "
+                f"got {_describe(value)}"
             )
-        if det < 0:
-            raise self.fail(
-                f"camera.R is not a rotation matrix: det(R) = {det:.3g}, a reflection "
-                f"(a rotation has det +1; OpenCV camera axes are x right, y down, z forward)"
-            )
-        if deviation > 1e-9:
-            u, _, vt = np.linalg.svd(R)
-            R = u @ vt
-        return R
-
-    def translation(self, value: Any) -> np.ndarray:
-        return self.array(value, (3,), "camera.t", "an array of 3 numbers [tx, ty, tz] (mm)")
+        return [self.number(item, f"{location}[{i}]") for i, item in enumerate(value)]
 
     def distortion(self, value: Any) -> np.ndarray:
         if value is None:
             return np.zeros(5)
-        what = "an array of 5 numbers [k1, k2, p1, p2, k3] (or 4, k3 = 0)"
         shape = _list_shape(value)
-        if shape not in ((4,), (5,)):
+        if shape is None or len(shape) != 1 or shape[0] < 4:
             got = f"shape {shape}" if shape else _describe(value)
-            if shape == (8,) or shape == (12,) or shape == (14,):
-                got += " (rational/thin-prism/tilted models are not supported)"
-            raise self.fail(f"camera.dist must be {what}, got {got}")
-        dist = self.array(value, shape, "camera.dist", what)
-        return np.concatenate([dist, np.zeros(5 - dist.size)])
+            raise self.fail(
+                f"camera.dist must be an array of 5 numbers [k1, k2, p1, p2, k3] (or 4, "
+                f"k3 = 0), got {got}"
+            )
+        return self.array(value, shape, "camera.dist", "an array of numbers")
 
     def camera(self, value: Any) -> Camera:
         if not isinstance(value, dict):
@@ -302,80 +258,29 @@ class _Validator:
         for key in _REQUIRED_CAMERA_KEYS:
             self.require(value, key, "camera")
         image_size = self.image_size(value["image_size"])
-        K = self.intrinsics(value["K"])
-        R = self.rotation(value["R"])
-        t = self.translation(value["t"])
+        K = self.array(value["K"], (3, 3), "camera.K", "a 3x3 array of numbers")
+        R = self.array(value["R"], (3, 3), "camera.R", "a 3x3 rotation matrix (world -> camera)")
+        t = self.array(value["t"], (3,), "camera.t", "an array of 3 numbers [tx, ty, tz] (mm)")
         dist = self.distortion(value.get("dist"))
         try:
-            return Camera(K=K, R=R, t=t, image_size=image_size, dist=dist)
+            return Camera.from_calibration(K=K, R=R, t=t, image_size=image_size, dist=dist)
         except ValueError as exc:
-            raise self.fail(f"camera: {exc}") from None
+            raise self.fail(f"camera.{exc}") from None
 
-    def joints(self, value: Any) -> list[str]:
-        if not isinstance(value, list) or not value:
+    def skeleton(self, joints: Any, parents: Any) -> Skeleton:
+        if not isinstance(joints, list):
             raise self.fail(
-                f"joints must be a non-empty array of joint names, got {_describe(value)}"
+                f"joints must be a non-empty array of joint names, got {_describe(joints)}"
             )
-        seen: dict[str, int] = {}
-        for i, name in enumerate(value):
-            if not isinstance(name, str) or not name.strip():
-                raise self.fail(
-                    f"joints[{i}] must be a non-empty string (a joint name), got {_describe(name)}"
-                )
-            if name in seen:
-                raise self.fail(
-                    f"joints[{i}] {name!r} repeats joints[{seen[name]}]; joint names must be unique"
-                )
-            seen[name] = i
-        return list(value)
-
-    def skeleton(self, joints: list[str], value: Any) -> Skeleton:
-        if not isinstance(value, list):
+        if not isinstance(parents, list):
             raise self.fail(
                 f"parents must be an array (one parent name or null per joint), "
-                f"got {_describe(value)}"
+                f"got {_describe(parents)}"
             )
-        if len(value) != len(joints):
-            raise self.fail(
-                f"parents has {len(value)} entries but joints has {len(joints)}; give one "
-                f"parent (or null for the root) per joint, in the same order"
-            )
-        index = {name: i for i, name in enumerate(joints)}
-        for i, parent in enumerate(value):
-            where = f"parents[{i}] ({joints[i]})"
-            if parent is None:
-                continue
-            if not isinstance(parent, str):
-                raise self.fail(f"{where} must be a joint name or null, got {_describe(parent)}")
-            if parent not in index:
-                close = difflib.get_close_matches(parent, joints, n=1, cutoff=0.75)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise self.fail(
-                    f"{where} names unknown parent {_short(json.dumps(parent))}, "
-                    f"not one of joints{hint}"
-                )
-            if parent == joints[i]:
-                raise self.fail(f"{where} is its own parent")
-        if all(parent is not None for parent in value):
-            raise self.fail(
-                "parents has no root: every joint has a parent, but the root's parent must be null"
-            )
-        for start in range(len(joints)):
-            chain = [start]
-            j = start
-            while value[j] is not None:
-                j = index[value[j]]
-                if j in chain:
-                    names = [joints[k] for k in chain[chain.index(j) :]] + [joints[j]]
-                    raise self.fail(
-                        f"parents form a cycle: {' -> '.join(names)} (every chain of parents "
-                        f"must end at a root, whose parent is null)"
-                    )
-                chain.append(j)
         try:
-            return Skeleton.from_names(joints, value)
+            return Skeleton.from_names(joints, parents)
         except ValueError as exc:
-            raise self.fail(f"joints/parents: {exc}") from None
+            raise self.fail(str(exc)) from None
 
     def ground_truth(self, value: Any, skeleton: Skeleton) -> np.ndarray:
         joints = skeleton.joints
@@ -420,24 +325,20 @@ class _Validator:
         return gt
 
     def frame_zero(self, gt0: np.ndarray, camera: Camera, skeleton: Skeleton) -> None:
-        depth = camera.world_to_camera(gt0)[:, 2]
-        for j, z in enumerate(depth):
-            if z <= MIN_DEPTH_MM:
-                side = "behind" if z <= 0 else "too close to"
-                raise self.fail(
-                    f"ground_truth[0][{j}] ({skeleton.joints[j]}) is {side} the camera: "
-                    f"depth {z:.6g} mm, but frame 0 joints must be more than "
-                    f"{MIN_DEPTH_MM:g} mm in front of it (check camera.R and camera.t, "
-                    f"world -> camera)"
-                )
-        lengths = skeleton.bone_lengths(gt0)
-        for parent, child in skeleton.bones:
-            if lengths[child] < MIN_BONE_MM:
-                raise self.fail(
-                    f"bone {skeleton.joints[parent]} -> {skeleton.joints[child]} is "
-                    f"{lengths[child]:.3g} mm long at frame 0 (ground_truth[0][{parent}] and "
-                    f"ground_truth[0][{child}]); a bone must be at least {MIN_BONE_MM:g} mm"
-                )
+        not_in_front = np.flatnonzero(~camera.in_front(gt0))
+        if not_in_front.size:
+            j = int(not_in_front[0])
+            z = camera.world_to_camera(gt0[j])[2]
+            side = "behind" if z <= 0 else "too close to"
+            raise self.fail(
+                f"ground_truth[0][{j}] ({skeleton.joints[j]}) is {side} the camera: "
+                f"depth {z:.6g} mm, but frame 0 joints must be at least {MIN_DEPTH_MM:g} mm "
+                f"in front of it (check camera.R and camera.t, world -> camera)"
+            )
+        try:
+            skeleton.check_bones(gt0)
+        except ValueError as exc:
+            raise self.fail(f"ground_truth[0]: {exc}") from None
 
 
 def parse_sidecar(data: Any, path: str | os.PathLike) -> Sidecar:
@@ -452,8 +353,7 @@ def parse_sidecar(data: Any, path: str | os.PathLike) -> Sidecar:
     units = check.units(data["units"])
     fps = check.fps(data["fps"])
     camera = check.camera(data["camera"])
-    joints = check.joints(data["joints"])
-    skeleton = check.skeleton(joints, data["parents"])
+    skeleton = check.skeleton(data["joints"], data["parents"])
     gt = check.ground_truth(data["ground_truth"], skeleton)
     check.frame_zero(gt[0], camera, skeleton)
     gt.setflags(write=False)

@@ -1,13 +1,46 @@
-"""The joint tree: names, parents, a top-down order, and bone lengths."""
+"""The joint tree: names, parents, a top-down order, bone lengths, and what makes a tree valid.
+
+Every rule about joints and parents lives here (names non-empty and unique, one parent per
+joint, parents that exist, no joint its own parent, a root, no cycle), and so does the rule
+about bones (:data:`MIN_BONE_MM`). A ValueError's message starts with the offending
+parameter (``joints[2] ...``, ``parents[1] (elbow) ...``), so a reader whose file uses the
+same names can report it as it stands.
+"""
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Skeleton"]
+__all__ = ["Skeleton", "MIN_BONE_MM"]
+
+#: A bone shorter than this (in mm) is degenerate: its direction is undefined.
+MIN_BONE_MM = 1.0
+
+
+def _check_names(joints: tuple) -> None:
+    if not joints:
+        raise ValueError("joints is empty: there must be at least one joint")
+    seen: dict[str, int] = {}
+    for i, name in enumerate(joints):
+        if not isinstance(name, str) or not name.strip():
+            raise ValueError(f"joints[{i}] must be a non-empty string (a joint name), got {name!r}")
+        if name in seen:
+            raise ValueError(
+                f"joints[{i}] {name!r} repeats joints[{seen[name]}]; joint names must be unique"
+            )
+        seen[name] = i
+
+
+def _check_count(joints: tuple, parents: Sequence) -> None:
+    if len(parents) != len(joints):
+        raise ValueError(
+            f"parents has {len(parents)} entries but joints has {len(joints)}; give one "
+            f"parent (or null/None for a root) per joint, in the same order"
+        )
 
 
 @dataclass(frozen=True)
@@ -16,6 +49,7 @@ class Skeleton:
 
     ``parents[i]`` is the index of joint i's parent, or -1 for a root. ``order`` lists every
     joint after its parent (top-down), which is the order the joint-chain filter visits them.
+    Raises ValueError for anything that is not such a tree.
     """
 
     joints: tuple[str, ...]
@@ -23,15 +57,22 @@ class Skeleton:
     order: tuple[int, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if len(self.joints) != len(self.parents):
-            raise ValueError("joints and parents differ in length")
-        if len(self.joints) == 0:
-            raise ValueError("there must be at least one joint")
-        if len(set(self.joints)) != len(self.joints):
-            raise ValueError("joint names must be unique")
+        _check_names(tuple(self.joints))
+        _check_count(tuple(self.joints), self.parents)
         for i, p in enumerate(self.parents):
-            if not (p == -1 or 0 <= p < len(self.joints)) or p == i:
-                raise ValueError(f"joint {self.joints[i]!r} has an invalid parent")
+            where = f"parents[{i}] ({self.joints[i]})"
+            if p == i:
+                raise ValueError(f"{where} is its own parent")
+            is_index = isinstance(p, (int, np.integer)) and not isinstance(p, bool)
+            if not (is_index and -1 <= p < len(self.joints)):
+                raise ValueError(
+                    f"{where} has an invalid parent {p!r}: a joint index, or -1 for a root"
+                )
+        if -1 not in self.parents:
+            raise ValueError(
+                "parents has no root: every joint has a parent, but at least one (a root) must "
+                "have none"
+            )
         object.__setattr__(self, "order", self._top_down())
 
     @classmethod
@@ -41,19 +82,24 @@ class Skeleton:
         Raises ValueError naming the offending joint for an unknown parent or a cycle.
         """
         joints = tuple(joints)
+        _check_names(joints)
+        _check_count(joints, parents)
         index = {name: i for i, name in enumerate(joints)}
-        if len(index) != len(joints):
-            raise ValueError("joint names must be unique")
-        if len(parents) != len(joints):
-            raise ValueError(f"{len(joints)} joints but {len(parents)} parents")
         ids = []
-        for name, parent in zip(joints, parents, strict=True):
+        for i, parent in enumerate(parents):
+            where = f"parents[{i}] ({joints[i]})"
             if parent is None:
                 ids.append(-1)
+            elif not isinstance(parent, str):
+                raise ValueError(
+                    f"{where} must be a joint name, or null/None for a root, got {parent!r}"
+                )
             elif parent not in index:
-                raise ValueError(f"joint {name!r} has unknown parent {parent!r}")
-            elif parent == name:
-                raise ValueError(f"joint {name!r} is its own parent")
+                close = difflib.get_close_matches(parent, joints, n=1, cutoff=0.75)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                raise ValueError(
+                    f"{where} names unknown parent {parent!r}, not one of joints{hint}"
+                )
             else:
                 ids.append(index[parent])
         return cls(joints, tuple(ids))
@@ -66,7 +112,10 @@ class Skeleton:
             while j != -1 and depth[j] == -1:
                 if j in path:
                     cycle = " -> ".join(self.joints[k] for k in path[path.index(j) :] + [j])
-                    raise ValueError(f"the parents form a cycle: {cycle}")
+                    raise ValueError(
+                        f"parents form a cycle: {cycle} (every chain of parents must end at a "
+                        f"root, a joint without a parent)"
+                    )
                 path.append(j)
                 j = self.parents[j]
             base = -1 if j == -1 else depth[j]
@@ -97,4 +146,18 @@ class Skeleton:
         lengths = np.full(len(self.joints), np.nan)
         for p, c in self.bones:
             lengths[c] = np.linalg.norm(positions[c] - positions[p])
+        return lengths
+
+    def check_bones(self, positions: np.ndarray) -> np.ndarray:
+        """:meth:`bone_lengths` of ``positions``, or ValueError naming the first bone (top
+        down) shorter than :data:`MIN_BONE_MM`. A bone with an unknown (NaN) end is not
+        checked."""
+        lengths = self.bone_lengths(positions)
+        for parent, child in self.bones:
+            if lengths[child] < MIN_BONE_MM:
+                raise ValueError(
+                    f"bone {self.joints[parent]} -> {self.joints[child]} is "
+                    f"{lengths[child]:.3g} mm long; a bone must be at least {MIN_BONE_MM:g} mm "
+                    f"(a shorter one has no direction)"
+                )
         return lengths

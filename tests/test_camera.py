@@ -208,20 +208,23 @@ def _kwargs(**changes):
     "changes, message",
     [
         ({"K": np.eye(2)}, "3x3"),
-        ({"K": np.diag([500.0, -480.0, 1.0])}, "positive focal"),
-        ({"K": np.diag([0.0, 480.0, 1.0])}, "positive focal"),
-        ({"K": np.array([[500.0, 0, 320], [1.0, 480, 240], [0, 0, 1]])}, "upper triangular"),
+        ({"K": np.diag([500.0, -480.0, 1.0])}, r"K\[1\]\[1\] \(fy, .*\) must be > 0, got -480$"),
+        ({"K": np.diag([0.0, 480.0, 1.0])}, r"K\[0\]\[0\] \(fx, .*\) must be > 0, got 0$"),
+        ({"K": np.array([[500.0, 0, 320], [1.0, 480, 240], [0, 0, 1]])}, r"K\[1\]\[0\] must be 0"),
         ({"K": np.array([[500.0, 0, 320], [0, 480, 240], [0, 0, 2]])}, r"K\[2\]\[2\]"),
-        ({"K": np.array([[np.nan, 0, 320], [0, 480, 240], [0, 0, 1]])}, "non-finite"),
+        (
+            {"K": np.array([[np.nan, 0, 320], [0, 480, 240], [0, 0, 1]])},
+            r"K\[0\]\[0\] must be a finite",
+        ),
         ({"R": np.zeros((3, 3))}, "rotation"),
         ({"R": np.diag([1.0, 1.0, -1.0])}, "rotation"),  # a reflection
         ({"R": 2.0 * np.eye(3)}, "rotation"),
         ({"R": np.eye(4)}, "3x3"),
-        ({"R": np.full((3, 3), np.inf)}, "non-finite"),
-        ({"t": np.zeros(4)}, "length 3"),
-        ({"t": [0.0, np.nan, 1.0]}, "non-finite"),
+        ({"R": np.full((3, 3), np.inf)}, r"R\[0\]\[0\] must be a finite number, got inf"),
+        ({"t": np.zeros(4)}, "3 numbers"),
+        ({"t": [0.0, np.nan, 1.0]}, r"t\[1\] must be a finite number, got nan"),
         ({"dist": np.zeros(6)}, "at most 5"),
-        ({"dist": [0.1, np.inf]}, "non-finite"),
+        ({"dist": [0.1, np.inf]}, r"dist\[1\] must be a finite"),
         ({"image_size": (0, 480)}, "positive"),
         ({"image_size": (640, -1)}, "positive"),
         ({"image_size": (640,)}, None),
@@ -232,6 +235,97 @@ def _kwargs(**changes):
 def test_constructor_rejects_bad_parameters(changes, message) -> None:
     with pytest.raises(ValueError, match=message):
         Camera(**_kwargs(**changes))
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"K": np.eye(2)}, r"^K must be a 3x3 array of numbers, got shape \(2, 2\)$"),
+        ({"K": [[1, 2], [3]]}, r"^K must be a 3x3 array of numbers, got \[\[1, 2\], \[3\]\]$"),
+        (
+            {"K": np.array([[500.0, 0, 320], [0, 480, 240], [0, 0.5, 1]])},
+            r"^K\[2\]\[1\] must be 0 \(K is \[\[fx, s, cx\], \[0, fy, cy\], \[0, 0, 1\]\]\), got 0.5$",
+        ),
+        (
+            {"K": np.array([[500.0, 0, 320], [0, 480, 240], [0, 0, 2]])},
+            r"^K\[2\]\[2\] must be 1, got 2$",
+        ),
+        (
+            {"R": 2.0 * np.eye(3)},
+            r"^R is not a rotation matrix: R @ R.T differs from the identity by 3 \(tolerance 1e-06\)",
+        ),
+        (
+            {"R": np.diag([1.0, 1.0, -1.0])},
+            r"^R is not a rotation matrix: det\(R\) = -1, a reflection",
+        ),
+        (
+            {"dist": np.zeros(8)},
+            r"^dist must be at most 5 numbers .*, got 8 \(the rational, thin-prism and tilted models are not supported\)$",
+        ),
+        ({"dist": np.zeros(6)}, r"^dist must be at most 5 numbers \[k1, k2, p1, p2, k3\], got 6$"),
+        (
+            {"image_size": (64.5, 48)},
+            r"^image_size must be \[width, height\], two positive integers \(pixels\), got \[64.5, 48\]$",
+        ),
+        ({"image_size": ("64", "48")}, r"^image_size must be"),
+        ({"image_size": (True, 48)}, r"^image_size must be"),
+        ({"image_size": "64x48"}, r"^image_size must be .*, got '64x48'$"),
+        ({"image_size": 640}, r"^image_size must be .*, got 640$"),
+    ],
+)
+def test_constructor_names_the_parameter_first(changes, message) -> None:
+    # A reader puts its own prefix before the message ("camera." in a sidecar).
+    with pytest.raises(ValueError, match=message):
+        Camera(**_kwargs(**changes))
+
+
+def test_from_calibration_snaps_a_rounded_rotation() -> None:
+    R = rotation(0.3, -0.5, 0.2)
+    rounded = np.round(R, 5)
+    assert np.abs(rounded @ rounded.T - np.eye(3)).max() > 1e-6  # the constructor refuses it
+    with pytest.raises(ValueError, match="tolerance 1e-06"):
+        Camera(**_kwargs(R=rounded))
+    cam = Camera.from_calibration(K_PLAIN, rounded, [0.0, 0.0, 1000.0], (640, 480))
+    np.testing.assert_allclose(cam.R @ cam.R.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(cam.R, R, atol=1e-5)
+    np.testing.assert_array_equal(cam.dist, np.zeros(5))
+    # An exact rotation is taken as it is, bit for bit.
+    exact = Camera.from_calibration(K_PLAIN, R, np.zeros(3), (640, 480), dist=DIST)
+    np.testing.assert_array_equal(exact.R, R)
+    np.testing.assert_array_equal(exact.dist, DIST)
+
+
+@pytest.mark.parametrize(
+    "R, message",
+    [
+        (
+            np.round(rotation(0.3, -0.5, 0.2), 2),
+            r"^R is not a rotation matrix: .* \(tolerance 0.0001\)",
+        ),
+        (-np.eye(3), r"^R is not a rotation matrix: det\(R\) = -1"),
+        (np.eye(4), r"^R must be a 3x3 rotation matrix"),
+        ([[1.0, 0, 0], [0, np.nan, 0], [0, 0, 1]], r"^R\[1\]\[1\] must be a finite number"),
+    ],
+)
+def test_from_calibration_refuses_what_is_not_a_rotation(R, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        Camera.from_calibration(K_PLAIN, R, np.zeros(3), (640, 480))
+
+
+def test_from_calibration_checks_the_rest_like_the_constructor() -> None:
+    with pytest.raises(ValueError, match=r"^K\[0\]\[0\] \(fx"):
+        Camera.from_calibration(np.diag([-1.0, 1.0, 1.0]), np.eye(3), np.zeros(3), (640, 480))
+    with pytest.raises(ValueError, match=r"^image_size must be"):
+        Camera.from_calibration(K_PLAIN, np.eye(3), np.zeros(3), (0, 480))
+
+
+def test_in_front_is_what_project_projects() -> None:
+    cam = rotated_camera()
+    depths = np.array([-5.0, 0.0, 0.5 * MIN_DEPTH_MM, MIN_DEPTH_MM, 2.0, 1e4])
+    world = cam.camera_to_world(np.stack([np.zeros(6), np.zeros(6), depths], axis=1))
+    assert cam.in_front(world).tolist() == [False, False, False, True, True, True]
+    np.testing.assert_array_equal(cam.in_front(world), cam.project(world)[1])
+    assert cam.in_front(world.reshape(2, 3, 3)).shape == (2, 3)
 
 
 def test_constructor_normalises_inputs() -> None:

@@ -15,6 +15,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from jcmm_viz.camera import Camera
 from jcmm_viz.clip import (
     SCHEMA,
     Clip,
@@ -27,6 +28,7 @@ from jcmm_viz.clip import (
     split_frame_range,
 )
 from jcmm_viz.errors import ClipError
+from jcmm_viz.skeleton import Skeleton
 
 # ---------------------------------------------------------------------------------------------
 # Valid clips
@@ -386,7 +388,7 @@ SIDECAR_CASES = [
     ("size-zero", _set("camera", "image_size", value=[0, 48]), "two positive integers"),
     ("size-string", _set("camera", "image_size", value="64x48"), "camera.image_size must be"),
     # joints and parents
-    ("joints-empty", _set("joints", value=[]), "joints must be a non-empty array"),
+    ("joints-empty", _set("joints", value=[]), "joints is empty"),
     ("joints-object", _set("joints", value={"a": 1}), "joints must be a non-empty array"),
     ("joint-number", _set("joints", 1, value=7), "joints[1] must be a non-empty string"),
     ("joint-blank", _set("joints", 2, value=""), "joints[2] must be a non-empty string"),
@@ -400,7 +402,8 @@ SIDECAR_CASES = [
     (
         "parent-unknown",
         _set("parents", 2, value="right_elbw"),
-        'parents[2] (right_wrist) names unknown parent "right_elbw"',
+        "parents[2] (right_wrist) names unknown parent 'right_elbw', not one of joints "
+        "(did you mean 'right_elbow'?)",
     ),
     ("parent-number", _set("parents", 1, value=0), "parents[1] (right_elbow) must be a joint name"),
     ("parent-self", _set("parents", 1, value="right_elbow"), "is its own parent"),
@@ -451,7 +454,7 @@ SIDECAR_CASES = [
     (
         "bone-degenerate",
         _gt0(2, [260.0, 0.0, 1100.0]),
-        "bone right_elbow -> right_wrist is 0 mm long at frame 0",
+        "ground_truth[0]: bone right_elbow -> right_wrist is 0 mm long",
     ),
     ("bone-short", _gt0(1, [200.0, 0.5, 1400.0]), "bone right_shoulder -> right_elbow is 0.5 mm"),
     ("video-key-number", _set("video", value=5), "video must be a file name"),
@@ -657,3 +660,21 @@ def test_parse_frame_range_roundtrip(args):
     assert parse_frame_range(f"{a}:", n) == (a, n)
     assert parse_frame_range(f"{a}:{n}", n) == (a, n)
     assert parse_frame_range(f":{a + 1}", n) == (0, a + 1)
+
+
+def test_camera_and_skeleton_rules_are_the_classes_own(make_clip):
+    """The reader reports the classes' own ValueError, prefixed with the JSON location."""
+    files = make_clip(mutate=_set("camera", "K", 1, 0, value=0.5))
+    cam = files.data["camera"]
+    with pytest.raises(ValueError) as direct:
+        Camera.from_calibration(cam["K"], cam["R"], cam["t"], cam["image_size"], cam["dist"])
+    with pytest.raises(ClipError) as info:
+        load_clip(files.video)
+    assert info.value.reason == f"camera.{direct.value}"
+
+    files = make_clip(mutate=_set("parents", 1, value="right_elbow"))
+    with pytest.raises(ValueError) as direct:
+        Skeleton.from_names(files.data["joints"], files.data["parents"])
+    with pytest.raises(ClipError) as info:
+        load_clip(files.video)
+    assert info.value.reason == str(direct.value)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jcmm_viz.skeleton import Skeleton
+from jcmm_viz.skeleton import MIN_BONE_MM, Skeleton
 
 
 def assert_top_down(skeleton: Skeleton) -> None:
@@ -89,44 +89,99 @@ def test_single_joint() -> None:
 
 
 def test_unknown_parent_names_both_joints() -> None:
-    with pytest.raises(ValueError, match=r"'elbow'.*unknown parent 'shouldr'"):
+    with pytest.raises(ValueError, match=r"^parents\[1\] \(elbow\) names unknown parent 'shouldr'"):
         Skeleton.from_names(["shoulder", "elbow"], [None, "shouldr"])
 
 
+def test_unknown_parent_suggests_a_close_name() -> None:
+    with pytest.raises(ValueError, match=r"not one of joints \(did you mean 'shoulder'\?\)$"):
+        Skeleton.from_names(["shoulder", "elbow"], [None, "shouldr"])
+    with pytest.raises(ValueError, match=r"not one of joints$"):
+        Skeleton.from_names(["shoulder", "elbow"], [None, "pelvis"])
+
+
 def test_self_parent_names_the_joint() -> None:
-    with pytest.raises(ValueError, match=r"'elbow' is its own parent"):
+    with pytest.raises(ValueError, match=r"^parents\[1\] \(elbow\) is its own parent$"):
         Skeleton.from_names(["shoulder", "elbow"], [None, "elbow"])
 
 
 def test_two_cycle_names_the_joints() -> None:
-    with pytest.raises(ValueError, match=r"cycle: a -> b -> a"):
-        Skeleton.from_names(["a", "b"], ["b", "a"])
+    with pytest.raises(ValueError, match=r"cycle: a -> b -> a \(every chain"):
+        Skeleton.from_names(["root", "a", "b"], [None, "b", "a"])
 
 
 def test_cycle_below_a_tail_names_only_the_cycle() -> None:
-    with pytest.raises(ValueError, match=r"cycle: (b -> c -> b|c -> b -> c)$"):
+    with pytest.raises(ValueError, match=r"cycle: (b -> c -> b|c -> b -> c) \("):
         Skeleton.from_names(["root", "a", "b", "c"], [None, "b", "c", "b"])
+
+
+def test_no_root_is_refused_before_looking_for_cycles() -> None:
+    with pytest.raises(ValueError, match=r"^parents has no root"):
+        Skeleton.from_names(["a", "b"], ["b", "a"])
+    with pytest.raises(ValueError, match=r"^parents has no root"):
+        Skeleton(("a", "b"), (1, 0))
 
 
 def test_length_mismatch() -> None:
     # The message gives the two counts (it does not list joint names).
-    with pytest.raises(ValueError, match=r"3 joints but 2 parents"):
+    with pytest.raises(ValueError, match=r"^parents has 2 entries but joints has 3;"):
         Skeleton.from_names(["a", "b", "c"], [None, "a"])
-    with pytest.raises(ValueError, match=r"1 joints but 2 parents"):
+    with pytest.raises(ValueError, match=r"^parents has 2 entries but joints has 1;"):
         Skeleton.from_names(["a"], [None, "a"])
-
-
-def test_duplicate_names_and_empty_are_rejected() -> None:
-    with pytest.raises(ValueError, match="unique"):
-        Skeleton.from_names(["a", "a"], [None, "a"])
-    with pytest.raises(ValueError, match="at least one"):
-        Skeleton.from_names([], [])
-
-
-def test_direct_constructor_rejects_bad_parent_indices() -> None:
-    with pytest.raises(ValueError, match=r"'b' has an invalid parent"):
-        Skeleton(("a", "b"), (-1, 5))
-    with pytest.raises(ValueError, match=r"'a' has an invalid parent"):
-        Skeleton(("a", "b"), (0, -1))
-    with pytest.raises(ValueError, match="differ in length"):
+    with pytest.raises(ValueError, match=r"^parents has 1 entries but joints has 2;"):
         Skeleton(("a", "b"), (-1,))
+
+
+@pytest.mark.parametrize(
+    ("joints", "message"),
+    [
+        ([], r"^joints is empty"),
+        (["a", "a"], r"^joints\[1\] 'a' repeats joints\[0\]; joint names must be unique$"),
+        (["a", ""], r"^joints\[1\] must be a non-empty string \(a joint name\), got ''$"),
+        (["a", "  "], r"^joints\[1\] must be a non-empty string"),
+        (["a", 7], r"^joints\[1\] must be a non-empty string \(a joint name\), got 7$"),
+        ([None], r"^joints\[0\] must be a non-empty string"),
+    ],
+)
+def test_bad_joint_names_are_refused_by_both_constructors(joints, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        Skeleton.from_names(joints, [None] * len(joints))
+    with pytest.raises(ValueError, match=message):
+        Skeleton(tuple(joints), (-1,) * len(joints))
+
+
+def test_parent_that_is_not_a_name_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"^parents\[1\] \(b\) must be a joint name, .* got 0$"):
+        Skeleton.from_names(["a", "b"], [None, 0])
+
+
+@pytest.mark.parametrize("parent", [5, -2, 1.0, "0", True])
+def test_direct_constructor_rejects_bad_parent_indices(parent) -> None:
+    with pytest.raises(ValueError, match=r"^parents\[0\] \(a\) has an invalid parent"):
+        Skeleton(("a", "b"), (parent, -1))
+
+
+def test_direct_constructor_rejects_a_self_parent() -> None:
+    with pytest.raises(ValueError, match=r"^parents\[1\] \(b\) is its own parent$"):
+        Skeleton(("a", "b"), (-1, 1))
+
+
+def test_check_bones_refuses_a_degenerate_bone() -> None:
+    sk = Skeleton.from_names(["shoulder", "elbow", "wrist"], [None, "shoulder", "elbow"])
+    good = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 300.0], [0.0, 250.0, 300.0]])
+    np.testing.assert_array_equal(sk.check_bones(good), sk.bone_lengths(good))
+    short = good.copy()
+    short[2] = short[1] + [0.0, 0.0, 0.5 * MIN_BONE_MM]
+    with pytest.raises(ValueError, match=r"^bone elbow -> wrist is 0.5 mm long; .* at least 1 mm"):
+        sk.check_bones(short)
+    at_limit = good.copy()
+    at_limit[2] = at_limit[1] + [MIN_BONE_MM, 0.0, 0.0]
+    sk.check_bones(at_limit)  # exactly MIN_BONE_MM is long enough
+    both = good.copy()
+    both[1] = both[0]
+    both[2] = both[0]
+    with pytest.raises(ValueError, match=r"^bone shoulder -> elbow is 0 mm"):  # top down
+        sk.check_bones(both)
+    unknown = good.copy()
+    unknown[2] = np.nan
+    sk.check_bones(unknown)  # an unknown end is not a degenerate bone
