@@ -21,9 +21,7 @@ import json
 import math
 import operator
 import os
-import queue
 import re
-import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +32,7 @@ import numpy as np
 
 from jcmm_viz.camera import MIN_DEPTH_MM, Camera
 from jcmm_viz.errors import ClipError
+from jcmm_viz.readahead import ReadAhead
 from jcmm_viz.skeleton import MIN_BONE_MM, Skeleton
 
 __all__ = [
@@ -548,7 +547,7 @@ class Clip:
         if read_ahead < 0:
             raise ValueError(f"read_ahead must be >= 0, got {read_ahead}")
         frames = self._frames(start, stop)
-        return _read_ahead(frames, read_ahead) if read_ahead else frames
+        return ReadAhead(frames, read_ahead) if read_ahead else frames
 
     def _frames(self, start: int, stop: int) -> Iterator[tuple[int, np.ndarray]]:
         if start == stop:
@@ -579,52 +578,6 @@ class Clip:
     def sha256(self) -> dict[str, str]:
         """SHA-256 hex digests of the video and the sidecar, read in 1 MiB blocks."""
         return {"video": _sha256(self.video_path), "sidecar": _sha256(self.sidecar_path)}
-
-
-_END = object()
-
-
-def _read_ahead(items: Iterator, depth: int) -> Iterator:
-    """Yield what ``items`` yields, produced by a daemon thread at most ``depth`` ahead.
-
-    An exception of the producer is re-raised here in its place in the sequence. When the
-    consumer stops early (close, an error, Ctrl-C), the producer stops after the item it is
-    on and closes ``items`` in its own thread (releasing the video).
-    """
-    slots: queue.Queue = queue.Queue(maxsize=depth)
-    stopping = threading.Event()
-
-    def produce() -> None:
-        try:
-            for item in items:
-                slots.put((item, None))
-                if stopping.is_set():
-                    break
-            else:
-                slots.put((_END, None))
-        except BaseException as exc:  # handed to the consumer, raised there
-            slots.put((None, exc))
-        finally:
-            items.close()
-
-    worker = threading.Thread(target=produce, name="jcmm-viz-read-ahead", daemon=True)
-    worker.start()
-    try:
-        while True:
-            item, exc = slots.get()
-            if exc is not None:
-                raise exc
-            if item is _END:
-                return
-            yield item
-    finally:
-        stopping.set()
-        while worker.is_alive():  # unblock a producer waiting on a full queue
-            try:
-                slots.get(timeout=0.05)
-            except queue.Empty:
-                pass
-        worker.join()
 
 
 def _sha256(path: Path) -> str:

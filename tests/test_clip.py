@@ -6,6 +6,8 @@ import dataclasses
 import hashlib
 import json
 import math
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -282,6 +284,27 @@ def test_read_ahead_stops_when_the_caller_stops(make_clip):
     assert len(_read_ahead_threads()) == 1
     frames.close()  # the producer may be blocked on the full queue: it must still finish
     assert not _read_ahead_threads()
+
+
+def test_read_ahead_left_open_at_exit_does_not_abort(make_clip):
+    # A decoding thread still running when the interpreter finalises used to abort it
+    # ("FATAL: exception not rethrown", exit status 134).
+    files = make_clip(frames=30)
+    script = (
+        "from jcmm_viz.clip import load_clip\n"
+        f"frames = load_clip({str(files.video)!r}).frames(read_ahead=4)\n"
+        "assert next(frames)[0] == 0\n"
+    )
+    for _ in range(3):
+        done = subprocess.run(
+            [sys.executable, "-c", script],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=Path(__file__).resolve().parents[1],
+        )
+        assert done.returncode == 0, done.stderr
+        assert "FATAL" not in done.stderr
 
 
 def test_frame_size_checked_on_every_frame(make_clip):
