@@ -31,8 +31,8 @@ from all three joints, so the shoulder stays put and the elbow and wrist keep th
 *relative to the shoulder* (translation removed; the torso's rotation stays in the arm's
 motion). With ``pin_shoulder=False`` the joints are the mocap's world positions.
 
-:func:`arm_for_camera` then places that arm in the synthetic scene of :mod:`jcmm_viz.synth`
-(the subject's right shoulder at :data:`jcmm_viz.synth.SHOULDER`, facing -y, right at -x),
+:func:`arm_for_camera` then places that arm in the synthetic scene of :mod:`jcmm_viz.scene`
+(the subject's right shoulder at :data:`jcmm_viz.scene.SHOULDER`, facing -y, right at -x),
 using the facing measured by :func:`subject_facing`, and checks that the elbow and wrist stay
 in front of the camera and inside its image. :func:`camera_arm` does all of it for one file.
 """
@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from jcmm_viz.errors import ClipError
+from jcmm_viz.scene import SHOULDER, synth_camera
 
 __all__ = [
     "ARM_JOINTS",
@@ -573,11 +574,9 @@ def arm_for_camera(
     Rotates about the vertical through the frame-0 shoulder so that ``facing`` (the mocap
     subject's horizontal forward direction, e.g. from :func:`subject_facing`) becomes -y (the
     subject's right then ends at -x), and translates so the frame-0 shoulder is
-    :data:`jcmm_viz.synth.SHOULDER`. With ``camera``, also :func:`check_in_view` (errors name
+    :data:`jcmm_viz.scene.SHOULDER`. With ``camera``, also :func:`check_in_view` (errors name
     ``source`` and give times at ``fps``).
     """
-    from jcmm_viz.synth import SHOULDER
-
     traj = np.asarray(traj, dtype=np.float64)
     if traj.ndim != 3 or traj.shape[1:] != (3, 3) or traj.shape[0] < 1:
         raise ValueError(f"trajectory must have shape (frames, 3, 3), got {traj.shape}")
@@ -632,10 +631,8 @@ def camera_arm(
     frames: int | None = None,
     pin_shoulder: bool = True,
 ) -> np.ndarray:
-    """:func:`load_arm` placed for :func:`jcmm_viz.synth.synth_camera` ``(seed)`` by
+    """:func:`load_arm` placed for :func:`jcmm_viz.scene.synth_camera` ``(seed)`` by
     :func:`arm_for_camera` (facing measured at ``start_s``) and checked to stay in view."""
-    from jcmm_viz.synth import synth_camera
-
     bvh = _as_bvh(path)
     arm = load_arm(bvh, fps=fps, start_s=start_s, frames=frames, pin_shoulder=pin_shoulder)
     facing = subject_facing(bvh, time_s=start_s)

@@ -6,13 +6,10 @@ an informational ``synth`` key that readers ignore). The video is written by Ope
 MJPEG writer (``cv2.CAP_OPENCV_MJPEG``), which honours ``cv2.VIDEOWRITER_PROP_QUALITY``
 (:data:`VIDEO_QUALITY`); the default FFmpeg backend ignores it.
 
-Scene (HumanEva-like scale; world Z up, mm). The subject stands at the origin facing the camera
-(facing -y); the subject's right is -x, and the right shoulder sits at about (-180, 0, 1400),
-fixed in space for the whole clip (the tracker holds the root at its frame-0 position). The
-camera stands about 3.5 m away, near (300, -3500, 1300), looking at about (-150, 0, 1150),
-with fx = fy ~ 1000 px, the principal point near the image centre and a little lens
-distortion (k1 ~ -0.05, k2 ~ 0.01, tiny p1, p2). :func:`synth_camera` jitters all of these a
-little with the seed.
+Scene (HumanEva-like scale; world Z up, mm): the subject at the origin facing the camera,
+its right shoulder at :data:`~jcmm_viz.scene.SHOULDER`, filmed by
+:func:`~jcmm_viz.scene.synth_camera` (re-exported here) from about 3.5 m; both are defined in
+:mod:`jcmm_viz.scene`, which the motion-capture reader shares without importing the renderer.
 
 Appearance, chosen so that every tracked joint is observable:
 
@@ -54,8 +51,8 @@ reduce the self-occlusions"; the wrist still moves 250-300 mm towards and away f
 camera).
 
 Everything is deterministic for a seed: each concern draws from its own
-``np.random.default_rng([seed, stream])`` sub-stream (frame ``i``'s noise from
-``[seed, stream, i]``), never from the global RNG.
+``np.random.default_rng([seed, stream])`` sub-stream (:func:`jcmm_viz.scene.substream`; frame
+``i``'s noise from ``[seed, stream, i]``), never from the global RNG.
 """
 
 from __future__ import annotations
@@ -73,6 +70,17 @@ import cv2
 import numpy as np
 
 from jcmm_viz.camera import Camera
+from jcmm_viz.scene import (
+    SHOULDER,
+    STREAM_BACKGROUND,
+    STREAM_BODY,
+    STREAM_DRIFT,
+    STREAM_MOTION,
+    STREAM_NOISE,
+    check_seed,
+    substream,
+    synth_camera,
+)
 
 __all__ = [
     "JOINTS",
@@ -91,15 +99,11 @@ SCHEMA = "jcmm-clip/1"
 SYNTH_VERSION = 1
 JOINTS = ("right_shoulder", "right_elbow", "right_wrist")
 PARENTS = (None, "right_shoulder", "right_elbow")
-IMAGE_SIZE = (640, 480)
 #: MJPG quality (cv2.VIDEOWRITER_PROP_QUALITY, 0-100) of OpenCV's built-in MJPEG writer. Its
 #: scale is not libjpeg's: 80 gives ~7 MB per 100 noisy frames; 22 gives ~2.8 MB at ~38 dB
 #: PSNR, about what libjpeg reaches at quality 70 (the FFmpeg backend ignores this property).
 VIDEO_QUALITY = 22
 
-#: The right shoulder of the canonical subject (world mm); the static body is built around it.
-SHOULDER = np.array([-180.0, 0.0, 1400.0])
-SHOULDER.setflags(write=False)
 #: Capsule radii (mm) of the right arm and the glove's reach beyond the wrist.
 UPPER_ARM_RADIUS = 45.0
 FOREARM_RADIUS = 38.0
@@ -115,14 +119,6 @@ COLOURS: dict[str, tuple[int, int, int]] = {
     "trousers": (62, 56, 52),
     "hair": (30, 36, 48),
 }
-
-# Sub-stream ids of np.random.default_rng([seed, stream]).
-_STREAM_BODY = 1
-_STREAM_MOTION = 2
-_STREAM_CAMERA = 3
-_STREAM_BACKGROUND = 4
-_STREAM_DRIFT = 5
-_STREAM_NOISE = 6
 
 # World directions of the subject (facing -y, right is -x).
 _DOWN = np.array([0.0, 0.0, -1.0])
@@ -162,43 +158,6 @@ _START_TRIES = 30
 _IMAGE_MARGIN = 40.0
 #: Static parts the moving forearm and hand must not run into.
 _SOLID_PARTS = ("torso_r", "torso_c", "torso_l", "hips", "neck", "head", "left_upper", "left_fore")
-
-
-def _check_seed(seed: int) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    return int(seed)
-
-
-def _rng(seed: int, *stream: int) -> np.random.Generator:
-    return np.random.default_rng([_check_seed(seed), *stream])
-
-
-# --------------------------------------------------------------------------------------------
-# Camera
-
-
-def synth_camera(seed: int = 0) -> Camera:
-    """The synthetic camera: 640x480, fx = fy ~ 1000, about 3.5 m in front of the subject."""
-    rng = _rng(seed, _STREAM_CAMERA)
-    eye = np.array([300.0, -3500.0, 1300.0]) + rng.uniform(-1, 1, 3) * [60.0, 100.0, 50.0]
-    target = np.array([-150.0, 0.0, 1150.0]) + rng.uniform(-1, 1, 3) * [25.0, 0.0, 25.0]
-    f = 1000.0 + rng.uniform(-25.0, 25.0)
-    fy = f * (1.0 + rng.uniform(-0.002, 0.002))
-    width, height = IMAGE_SIZE
-    cx = (width - 1) / 2 + rng.uniform(-4.0, 4.0)
-    cy = (height - 1) / 2 + rng.uniform(-4.0, 4.0)
-    K = np.array([[f, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
-    dist = np.array(
-        [
-            -0.05 + rng.uniform(-0.01, 0.01),
-            0.01 + rng.uniform(-0.004, 0.004),
-            rng.uniform(-5e-4, 5e-4),
-            rng.uniform(-5e-4, 5e-4),
-            0.0,
-        ]
-    )
-    return Camera.look_at(eye, target, [0.0, 0.0, 1.0], K, IMAGE_SIZE, dist)
 
 
 # --------------------------------------------------------------------------------------------
@@ -322,7 +281,7 @@ def _pose_ok(joints: np.ndarray, camera: Camera, frontal: bool = False) -> bool:
 
 
 def _bone_lengths(seed: int) -> tuple[float, float]:
-    rng = _rng(seed, _STREAM_BODY)
+    rng = substream(seed, STREAM_BODY)
     return 290.0 + float(rng.uniform(-12.0, 12.0)), 270.0 + float(rng.uniform(-12.0, 12.0))
 
 
@@ -409,7 +368,7 @@ def _trajectory_info(frames: int, seed: int, motion: str, fps: float) -> tuple[n
         raise ValueError(f"fps must be positive, got {fps!r}")
     preset = MOTIONS[motion]
     lengths = _bone_lengths(seed)
-    comps = _sinusoids(_rng(seed, _STREAM_MOTION), preset)
+    comps = _sinusoids(substream(seed, STREAM_MOTION), preset)
     camera = synth_camera(seed)
     t0 = np.arange(frames) / fps
     gain = 1.0
@@ -640,7 +599,7 @@ def _paint(polys: _Polys, camera: Camera, image: np.ndarray, depth: np.ndarray) 
 def _background(seed: int, size: tuple[int, int]) -> np.ndarray:
     """A textured, low-saturation background: colour blobs plus finer clutter."""
     width, height = size
-    rng = _rng(seed, _STREAM_BACKGROUND)
+    rng = substream(seed, STREAM_BACKGROUND)
 
     def muted(n: int) -> np.ndarray:
         hsv = np.stack(
@@ -700,7 +659,7 @@ def _check_trajectory(trajectory: np.ndarray) -> np.ndarray:
 
 def _drift(seed: int, frames: int) -> np.ndarray:
     """Per-frame brightness factors: a slow drift within +-15% over the clip."""
-    rng = _rng(seed, _STREAM_DRIFT)
+    rng = substream(seed, STREAM_DRIFT)
     cycles = rng.uniform(0.6, 1.2)
     phase = rng.uniform(0, 2 * np.pi)
     x = np.arange(frames) / max(frames - 1, 1)
@@ -717,7 +676,7 @@ def render_frames(
     -y. Deterministic for a seed (background, drift and noise all derive from it).
     """
     traj = _check_trajectory(trajectory)
-    seed = _check_seed(seed)
+    seed = check_seed(seed)
     noise = float(noise)
     if not (math.isfinite(noise) and noise >= 0):
         raise ValueError(f"noise must be a non-negative number, got {noise!r}")
@@ -744,7 +703,7 @@ def _render(traj: np.ndarray, camera: Camera, seed: int, noise: float) -> Iterat
         out = frame.astype(np.float32)
         out *= np.float32(drift[i])
         if noise > 0:
-            rng = _rng(seed, _STREAM_NOISE, i)
+            rng = substream(seed, STREAM_NOISE, i)
             index = np.frombuffer(rng.bytes(2 * out.size), dtype=np.uint16).reshape(out.shape)
             out += noise_table[index]
         out += np.float32(0.5)
@@ -817,7 +776,7 @@ def write_clip(
     """
     if not name or any(sep in name for sep in ("/", "\\")) or name.startswith("."):
         raise ValueError(f"name must be a plain file stem, got {name!r}")
-    seed = _check_seed(seed)
+    seed = check_seed(seed)
     noise = float(noise)
     if not (math.isfinite(noise) and noise >= 0):
         raise ValueError(f"noise must be a non-negative number, got {noise!r}")

@@ -12,19 +12,45 @@ import functools
 import json
 import math
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from jcmm_viz import bvh, synth
+from jcmm_viz import bvh, scene, synth
 from jcmm_viz.cli.synth import synth as synth_command
 from jcmm_viz.errors import ClipError
 
 FPS = 25.0
 UPPER_ARM_MM = 252.1  # README: 25.21 cm
 FOREARM_MM = 257.1  # README: 25.71 cm
+
+
+def test_the_reader_does_not_import_the_renderer() -> None:
+    # In a fresh interpreter: the test session has imported synth long since. Placing an
+    # arm in the scene must not need the renderer either.
+    code = (
+        "import jcmm_viz.bvh, sys; assert 'jcmm_viz.synth' not in sys.modules; "
+        "import numpy as np; jcmm_viz.bvh.arm_for_camera(np.ones((2, 3, 3)), [0.0, -1.0, 0.0]); "
+        "assert 'jcmm_viz.synth' not in sys.modules"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    assert done.returncode == 0, done.stderr
+
+
+def test_the_scene_is_the_renderers() -> None:
+    # bvh places arms in the scene synth renders: the same shoulder and camera.
+    assert synth.SHOULDER is scene.SHOULDER
+    assert synth.synth_camera is scene.synth_camera
 
 
 def _mocap_dir() -> Path | None:
