@@ -31,7 +31,15 @@ from typing import Any
 import numpy as np
 
 from jcmm_viz.errors import JcmmError
-from jcmm_viz.metrics import JointMetrics, MetricsCollector
+from jcmm_viz.metrics import (
+    AXES,
+    Figure,
+    JointMetrics,
+    MetricsCollector,
+    figure_rows,
+    format_value,
+    markdown_table,
+)
 
 __all__ = [
     "BenchError",
@@ -53,8 +61,6 @@ __all__ = [
     "PAPER_TABLE2",
     "PAPER_TABLE3",
 ]
-
-AXES = ("X", "Y", "Z")
 
 # --------------------------------------------------------------------------- the paper's figures
 
@@ -360,21 +366,13 @@ def focus_joint(joints: Sequence[str], parents: Sequence[int]) -> str:
 
 
 def _f(value: float | None, digits: int = 2) -> str:
-    if value is None or not math.isfinite(value):
-        return "–"
-    return f"{value:.{digits}f}"
+    return format_value(value, digits)
 
 
 def _cell(ours: float | None, paper: float | None, digits: int = 2, paper_digits: int = 2):
     if paper is None:
         return _f(ours, digits)
     return f"{_f(ours, digits)} ({_f(paper, paper_digits)})"
-
-
-def _table(header: list[str], rows: list[list[str]]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(row) + " |" for row in rows]
-    return lines
 
 
 @dataclass
@@ -593,19 +591,18 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
         out.append("")
         cols = [n for n in ns if n in _jcmm_ns(block)]
         header = ["", ""] + [f"{k * n} (N={n})" for n in cols]
-        metrics = {n: block_metrics(block, "jcmm", n) for n in cols}
-        rows = []
-        for a, axis in enumerate(AXES):
-            for s, stat in enumerate(("Mean", "Std")):
-                row = [axis if s == 0 else "", stat]
-                for n in cols:
-                    m = metrics[n]
-                    ours = None if m is None else (m.mean if s == 0 else m.std)[a]
-                    paper = PAPER_TABLE1.get(n, {}).get(axis, (None, None))[s] if k == 2 else None
-                    row.append(_cell(ours, paper, 2, 4))
-                rows.append(row)
-        rows += _extra_rows(metrics, cols)
-        out += _table(header, rows) + [""]
+
+        def table1_cell(figure: Figure, column: int, m: JointMetrics | None) -> str:
+            paper = None
+            if figure.axis is not None and k == 2:
+                stat = 0 if figure.key == "mean" else 1
+                paper = PAPER_TABLE1.get(cols[column], {}).get(AXES[figure.axis], (None, None))[
+                    stat
+                ]
+            return _versus_paper(figure, m, paper)
+
+        columns = [block_metrics(block, "jcmm", n) for n in cols]
+        out += markdown_table(header, figure_rows(columns, table1_cell)) + [""]
     # Table 2
     out.append("### Table 2: time per frame (ms), particle counts K*N and N^K")
     out.append("")
@@ -648,7 +645,7 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
         rows.append(row)
     decode = [block_times(block, a, n) for a in ("jcmm", "spf") for n in cols]
     decode = [t["decode"] for t in decode if t]
-    out += _table(header, rows) + [""]
+    out += markdown_table(header, rows) + [""]
     out.append(
         "Time: median over the repeats of the median per-frame time of the tracker's step "
         "with the wait for its frame, decoded meanwhile in a background thread (no "
@@ -682,33 +679,19 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
             header = ["", ""]
             for n in both:
                 header += [f"N={n} JCMMPF", f"N={n} SPF"]
-            metrics = {
-                (alg, n): block_metrics(block, alg, n, spf_frames_only=True)
-                for n in both
-                for alg in ("jcmm", "spf")
-            }
-            rows = []
-            for a, axis in enumerate(AXES):
-                for s, stat in enumerate(("Mean", "Std")):
-                    row = [axis if s == 0 else "", stat]
-                    for n in both:
-                        for alg in ("jcmm", "spf"):
-                            m = metrics[(alg, n)]
-                            ours = None if m is None else (m.mean if s == 0 else m.std)[a]
-                            paper = None
-                            if k == 2 and n in PAPER_TABLE3:
-                                paper = PAPER_TABLE3[n][alg][axis][s]
-                                paper = math.nan if paper is None else paper  # shown "(–)"
-                            row.append(_cell(ours, paper, 2, 4))
-                    rows.append(row)
-            for label, attr, digits, scale in _EXTRA:
-                row = ["", label]
-                for n in both:
-                    for alg in ("jcmm", "spf"):
-                        m = metrics[(alg, n)]
-                        row.append(_f(None if m is None else getattr(m, attr) * scale, digits))
-                rows.append(row)
-            out += _table(header, rows) + [""]
+            runs = [(n, alg) for n in both for alg in ("jcmm", "spf")]
+
+            def table3_cell(figure: Figure, column: int, m: JointMetrics | None) -> str:
+                n, alg = runs[column]
+                paper = None
+                if figure.axis is not None and k == 2 and n in PAPER_TABLE3:
+                    stat = 0 if figure.key == "mean" else 1
+                    paper = PAPER_TABLE3[n][alg][AXES[figure.axis]][stat]
+                    paper = math.nan if paper is None else paper  # shown "(–)"
+                return _versus_paper(figure, m, paper)
+
+            columns = [block_metrics(block, alg, n, spf_frames_only=True) for n, alg in runs]
+            out += markdown_table(header, figure_rows(columns, table3_cell)) + [""]
             out.append(
                 "The paper's Table 3 stops after the Z Mean row: its SPF Z Std is unknown (–); "
                 "its JCMMPF columns repeat Table 1."
@@ -717,25 +700,11 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
     return out
 
 
-_EXTRA = (
-    ("3D mean (mm)", "mean_3d", 1, 1.0),
-    ("3D max (mm)", "max_3d", 1, 1.0),
-    ("reprojection (px)", "mean_px", 2, 1.0),
-    ("lost (%)", "lost_fraction", 1, 100.0),
-)
-
-
-def _extra_rows(metrics: dict[int, JointMetrics | None], cols: list[int]) -> list[list[str]]:
-    rows = []
-    for label, attr, digits, scale in _EXTRA:
-        rows.append(
-            ["", label]
-            + [
-                _f(None if metrics[n] is None else getattr(metrics[n], attr) * scale, digits)
-                for n in cols
-            ]
-        )
-    return rows
+def _versus_paper(figure: Figure, m: JointMetrics | None, paper: float | None) -> str:
+    """A Table 1/3 cell: ours, with the paper's figure in parentheses where it has one."""
+    if figure.axis is None:
+        return figure.text(m)
+    return _cell(None if m is None else figure.value(m), paper, figure.digits, 4)
 
 
 def _jcmm_ns(block: ClipBlock) -> set[int]:

@@ -6,17 +6,37 @@ absolute error about that mean. Beside them: the mean and max 3D Euclidean error
 reprojection error in pixels, and the fraction of frames lost (3D error over a threshold).
 Frames without ground truth for a joint are skipped for that joint, and so is the start frame
 (its pose is given, not tracked).
+
+The figures are also *rendered* here, once: :data:`FIGURES` says which figures a table shows,
+in what order, under which label and with how many digits; :func:`format_joint_table` (plain
+text, ``jcmm-viz track``) and :func:`format_joint_table_markdown` (the recording's summary)
+print one Mean and one Std row per joint; :func:`figure_rows` gives the rows of a table with
+one column per run (``bench``'s Tables 1 and 3).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from jcmm_viz.events import FrameEvent
 
-__all__ = ["MetricsCollector", "JointMetrics", "LOST_THRESHOLD_MM"]
+__all__ = [
+    "MetricsCollector",
+    "JointMetrics",
+    "LOST_THRESHOLD_MM",
+    "AXES",
+    "Figure",
+    "FIGURES",
+    "format_value",
+    "format_joint_table",
+    "format_joint_table_markdown",
+    "figure_rows",
+    "markdown_table",
+]
 
 LOST_THRESHOLD_MM = 100.0
 
@@ -99,3 +119,138 @@ class MetricsCollector:
                 frames=int(known.sum()),
             )
         return out
+
+
+# --------------------------------------------------------------------------------------------
+# Rendering
+
+AXES = ("X", "Y", "Z")
+
+
+def format_value(value: float | None, digits: int, missing: str | None = "–") -> str:
+    """``value`` with ``digits`` decimals; ``missing`` for None or a non-finite value
+    (``missing=None``: Python's own ``nan``/``inf``)."""
+    if value is None:
+        return "–" if missing is None else missing
+    if missing is not None and not math.isfinite(value):
+        return missing
+    return f"{value:.{digits}f}"
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One figure of a joint's :class:`JointMetrics` as the tables show it."""
+
+    key: str  # "mean" or "std" (per axis), else the JointMetrics attribute
+    axis: int | None  # 0, 1, 2 for the per-axis Mean and Std
+    label: str  # its row in a table with one column per run
+    heading: str  # its column in a table with one row per joint
+    digits: int
+    scale: float = 1.0
+    suffix: str = ""  # after the value where the heading does not give the unit
+
+    def value(self, m: JointMetrics) -> float:
+        v = getattr(m, self.key)
+        return (v if self.axis is None else v[self.axis]) * self.scale
+
+    def text(self, m: JointMetrics | None, missing: str | None = "–") -> str:
+        return format_value(None if m is None else self.value(m), self.digits, missing)
+
+
+#: Every figure in the paper's Table 1 order: Mean and Std (Eqn 14/15) per axis, then the
+#: figures that tell a good track from a lost one.
+FIGURES: tuple[Figure, ...] = tuple(
+    Figure(key, a, label, axis, 2)
+    for a, axis in enumerate(AXES)
+    for key, label in (("mean", "Mean"), ("std", "Std"))
+) + (
+    Figure("mean_3d", None, "3D mean (mm)", "3D mean", 1),
+    Figure("max_3d", None, "3D max (mm)", "3D max", 1),
+    Figure("mean_px", None, "reprojection (px)", "px", 2),
+    Figure("lost_fraction", None, "lost (%)", "lost", 1, scale=100.0, suffix="%"),
+)
+
+_MEAN = tuple(f for f in FIGURES if f.key == "mean")
+_STD = tuple(f for f in FIGURES if f.key == "std")
+_WHOLE = tuple(f for f in FIGURES if f.axis is None)
+# Plain-text column widths (joint, statistic, the figures) and the gap before each column.
+_WIDTHS = (16, 5) + (9,) * len(_MEAN) + (8, 8, 7, 6)
+_GAPS = ("",) + (" ",) * (1 + len(_MEAN)) + ("   ",) + (" ",) * (len(_WHOLE) - 1)
+
+
+def _joint_rows(
+    summary: Mapping[str, JointMetrics], missing: str | None, frames: bool
+) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of the per-joint table: a Mean row with the whole-joint figures, then
+    a Std row, for each joint."""
+    header = ["joint", ""] + [f.heading for f in _MEAN + _WHOLE] + (["frames"] if frames else [])
+    rows = []
+    for joint, m in summary.items():
+        whole = [f.text(m, missing) + f.suffix for f in _WHOLE]
+        rows.append(
+            [joint, "Mean"]
+            + [f.text(m, missing) for f in _MEAN]
+            + whole
+            + ([str(m.frames)] if frames else [])
+        )
+        rows.append(
+            ["", "Std"] + [f.text(m, missing) for f in _STD] + [""] * (len(whole) + int(frames))
+        )
+    return header, rows
+
+
+def format_joint_table(summary: Mapping[str, JointMetrics]) -> str:
+    """The per-joint table as aligned plain text (``jcmm-viz track``): per joint a Mean row
+    (per axis, then 3D mean, 3D max, px, lost) and a Std row, in mm."""
+    # missing=None: a NaN prints as "nan", as this table always has.
+    header, rows = _joint_rows(summary, missing=None, frames=False)
+    lines = []
+    for row in [header] + rows:
+        cells = [
+            cell.ljust(width) if i == 0 else cell.rjust(width)
+            for i, (cell, width) in enumerate(zip(row, _WIDTHS, strict=True))
+        ]
+        lines.append("".join(gap + cell for gap, cell in zip(_GAPS, cells, strict=True)).rstrip())
+    return "\n".join(lines)
+
+
+def format_joint_table_markdown(summary: Mapping[str, JointMetrics]) -> str:
+    """:func:`format_joint_table`'s rows as a markdown table, with each joint's scored frames."""
+    header, rows = _joint_rows(summary, missing="–", frames=True)
+    if not rows:
+        rows = [["(no frame with ground truth after the start)"] + [""] * (len(header) - 1)]
+    return "\n".join(markdown_table(header, rows, numbers_from=2))
+
+
+def figure_rows(
+    columns: Sequence[JointMetrics | None],
+    cell: Callable[[Figure, int, JointMetrics | None], str] | None = None,
+) -> list[list[str]]:
+    """The rows of a table with one column per run (None: no figures), one per
+    :data:`FIGURES` entry: ``[axis, label, cell, ...]``, the axis on its Mean row only.
+
+    ``cell(figure, column, metrics)`` writes a cell; by default :meth:`Figure.text`.
+    """
+    if cell is None:
+
+        def cell(figure: Figure, column: int, m: JointMetrics | None) -> str:
+            return figure.text(m)
+
+    return [
+        [AXES[f.axis] if f.key == "mean" else "", f.label]
+        + [cell(f, i, m) for i, m in enumerate(columns)]
+        for f in FIGURES
+    ]
+
+
+def markdown_table(
+    header: Sequence[str], rows: Sequence[Sequence[str]], numbers_from: int | None = None
+) -> list[str]:
+    """The lines of a markdown table; columns from ``numbers_from`` on are right-aligned."""
+    align = [
+        "---:" if numbers_from is not None and i >= numbers_from else "---"
+        for i in range(len(header))
+    ]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(align) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return lines

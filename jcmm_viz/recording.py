@@ -37,6 +37,7 @@ from jcmm_viz import __version__
 from jcmm_viz.config import TrackerConfig
 from jcmm_viz.errors import JcmmError
 from jcmm_viz.events import FrameEvent
+from jcmm_viz.metrics import format_joint_table_markdown, format_value
 
 __all__ = [
     "APPLICATION_ID",
@@ -894,10 +895,6 @@ def _closed_strips(rects: np.ndarray) -> pa.Array:
 # The summary
 
 
-def _fmt(value: float, digits: int = 1) -> str:
-    return "–" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
-
-
 def summary_markdown(
     result,
     clip,
@@ -933,28 +930,19 @@ def summary_markdown(
             "",
         ]
     if result is not None:
-        summary = result.metrics.summary()
         lines += [
             "## Accuracy",
             "",
             "Mean absolute error per axis and its standard deviation (Eqn 14/15), mm; the start "
             "frame is excluded. px: mean reprojection error; lost: 3D error over 100 mm.",
             "",
-            "| joint | mean X | mean Y | mean Z | std X | std Y | std Z | 3D mean | 3D max | px | lost | frames |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+            format_joint_table_markdown(result.metrics.summary()),
         ]
-        for joint, m in summary.items():
-            lines.append(
-                f"| {joint} | {' | '.join(_fmt(v) for v in m.mean)} | {' | '.join(_fmt(v) for v in m.std)} "
-                f"| {_fmt(m.mean_3d)} | {_fmt(m.max_3d)} | {_fmt(m.mean_px, 2)} | {100 * m.lost_fraction:.1f}% | {m.frames} |"
-            )
-        if not summary:
-            lines.append("| (no frame with ground truth after the start) | | | | | | | | | | | |")
         ms = result.ms_per_frame
         lines += [
             "",
-            f"Time per frame: {_fmt(ms['tracking'], 2)} ms tracking (median), "
-            f"{_fmt(ms['total'], 2)} ms in all (recording included).",
+            f"Time per frame: {format_value(ms['tracking'], 2)} ms tracking (median), "
+            f"{format_value(ms['total'], 2)} ms in all (recording included).",
             "",
         ]
     lines += ["## Tracker configuration", "", "| option | value |", "|---|---|"]

@@ -13,6 +13,7 @@ from datafusion import col, lit
 
 from jcmm_viz.clip import load_clip
 from jcmm_viz.config import preset
+from jcmm_viz.metrics import format_joint_table_markdown
 from jcmm_viz.pipeline import run
 from jcmm_viz.recording import Recorder, Recording, RecordingError
 from jcmm_viz.synth import write_clip
@@ -198,6 +199,7 @@ def test_camera_context_properties_blueprint_summary(recorded, clip, config):
     assert "| right_wrist |" in text and rr.__version__ in text and digests["video"] in text
     wrist = result.metrics.summary()["right_wrist"]
     assert f"{wrist.mean_3d:.1f}" in text
+    assert format_joint_table_markdown(result.metrics.summary()) in text  # the track table's rows
 
 
 def test_no_video_has_no_image(clip, config, tmp_path):

@@ -20,31 +20,13 @@ from jcmm_viz.cli.options import (
     report_errors,
     tracker_options,
 )
+from jcmm_viz.cli.track import format_table
 from jcmm_viz.errors import JcmmError
 
 __all__ = ["record", "INTERRUPTED_EXIT"]
 
 #: Exit status after Ctrl-C (128 + SIGINT), as shells report it.
 INTERRUPTED_EXIT = 130
-
-
-def _table(result, clip) -> str:
-    try:
-        from jcmm_viz.cli.track import format_table
-    except ImportError:  # pragma: no cover - track.py is part of the package
-        return _simple_table(result)
-    return format_table(result, clip)
-
-
-def _simple_table(result) -> str:
-    lines = [f"{'joint':<16} {'mean X|Y|Z':>24} {'std X|Y|Z':>24} {'3D':>7} {'px':>6} {'lost':>6}"]
-    for joint, m in result.metrics.summary().items():
-        mean = "|".join(f"{v:.1f}" for v in m.mean)
-        std = "|".join(f"{v:.1f}" for v in m.std)
-        lines.append(
-            f"{joint:<16} {mean:>24} {std:>24} {m.mean_3d:7.1f} {m.mean_px:6.2f} {100 * m.lost_fraction:5.1f}%"
-        )
-    return "\n".join(lines)
 
 
 def _progress(total: int, label: str):
@@ -185,7 +167,7 @@ def record(
     for root, result in results:
         if root:
             click.echo(f"[{root}/]")
-        click.echo(_table(result, bundle))
+        click.echo(format_table(result, bundle))
     click.echo(f"wrote {path} ({_size(path)})")
     root, last = results[-1]
     stopped = last.interrupted

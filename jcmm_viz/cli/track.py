@@ -21,26 +21,20 @@ __all__ = ["track", "format_table", "progress_observer", "write_metrics"]
 
 
 def format_table(result, clip=None) -> str:
-    """The per-joint Mean/Std per axis (Eqn 14/15) and the 3D, pixel and lost figures."""
+    """The run's settings, then :func:`jcmm_viz.metrics.format_joint_table` and the time."""
+    from jcmm_viz.metrics import format_joint_table
+
     cfg = result.config
-    summary = result.metrics.summary()
     name = Path(clip.video_path).name if clip is not None else ""
-    lines = [
-        f"{name}  algorithm={cfg.algorithm} preset={cfg.preset} N={cfg.particles} seed={cfg.seed} "
-        f"frames={result.frames}",
-        f"{'joint':<16} {'':>5} {'X':>9} {'Y':>9} {'Z':>9}   {'3D mean':>8} {'3D max':>8} {'px':>7} {'lost':>6}",
-    ]
-    for joint, m in summary.items():
-        lines.append(
-            f"{joint:<16} {'Mean':>5} {m.mean[0]:9.2f} {m.mean[1]:9.2f} {m.mean[2]:9.2f}   "
-            f"{m.mean_3d:8.1f} {m.max_3d:8.1f} {m.mean_px:7.2f} {100 * m.lost_fraction:5.1f}%"
-        )
-        lines.append(f"{'':<16} {'Std':>5} {m.std[0]:9.2f} {m.std[1]:9.2f} {m.std[2]:9.2f}")
     ms = result.ms_per_frame
-    lines.append(
-        f"time per frame: {ms['tracking']:.2f} ms tracking (median), {ms['total']:.2f} ms total"
+    return "\n".join(
+        [
+            f"{name}  algorithm={cfg.algorithm} preset={cfg.preset} N={cfg.particles} "
+            f"seed={cfg.seed} frames={result.frames}",
+            format_joint_table(result.metrics.summary()),
+            f"time per frame: {ms['tracking']:.2f} ms tracking (median), {ms['total']:.2f} ms total",
+        ]
     )
-    return "\n".join(lines)
 
 
 def progress_observer(total: int, label: str = "tracking"):
