@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -128,3 +130,20 @@ def make_clip(tmp_path: Path) -> Callable[..., ClipFiles]:
         return files
 
     return make
+
+
+@pytest.fixture
+def fresh_python() -> Callable[..., subprocess.CompletedProcess]:
+    """``fresh_python(code)``: run ``code`` in a new interpreter started in the checkout (so
+    it imports this tree's package), capturing its text output."""
+
+    def run(code: str, timeout: float = 120) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-c", code],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            cwd=Path(__file__).resolve().parents[1],
+        )
+
+    return run

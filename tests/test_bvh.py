@@ -12,8 +12,6 @@ import functools
 import json
 import math
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +27,7 @@ UPPER_ARM_MM = 252.1  # README: 25.21 cm
 FOREARM_MM = 257.1  # README: 25.71 cm
 
 
-def test_the_reader_does_not_import_the_renderer() -> None:
+def test_the_reader_does_not_import_the_renderer(fresh_python) -> None:
     # In a fresh interpreter: the test session has imported synth long since. Placing an
     # arm in the scene must not need the renderer either.
     code = (
@@ -37,13 +35,7 @@ def test_the_reader_does_not_import_the_renderer() -> None:
         "import numpy as np; jcmm_viz.bvh.arm_for_camera(np.ones((2, 3, 3)), [0.0, -1.0, 0.0]); "
         "assert 'jcmm_viz.synth' not in sys.modules"
     )
-    done = subprocess.run(
-        [sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        cwd=Path(__file__).resolve().parents[1],
-    )
+    done = fresh_python(code)
     assert done.returncode == 0, done.stderr
 
 

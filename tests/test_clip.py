@@ -6,8 +6,6 @@ import dataclasses
 import hashlib
 import json
 import math
-import subprocess
-import sys
 import threading
 from pathlib import Path
 
@@ -286,7 +284,7 @@ def test_read_ahead_stops_when_the_caller_stops(make_clip):
     assert not _read_ahead_threads()
 
 
-def test_read_ahead_left_open_at_exit_does_not_abort(make_clip):
+def test_read_ahead_left_open_at_exit_does_not_abort(make_clip, fresh_python):
     # A decoding thread still running when the interpreter finalises used to abort it
     # ("FATAL: exception not rethrown", exit status 134).
     files = make_clip(frames=30)
@@ -296,13 +294,7 @@ def test_read_ahead_left_open_at_exit_does_not_abort(make_clip):
         "assert next(frames)[0] == 0\n"
     )
     for _ in range(3):
-        done = subprocess.run(
-            [sys.executable, "-c", script],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            cwd=Path(__file__).resolve().parents[1],
-        )
+        done = fresh_python(script)
         assert done.returncode == 0, done.stderr
         assert "FATAL" not in done.stderr
 

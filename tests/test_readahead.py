@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import gc
-import subprocess
-import sys
 import threading
 import time
 
@@ -168,7 +166,7 @@ def test_never_started_starts_no_thread_and_closes_the_source() -> None:
     assert not _threads()
 
 
-def test_interpreter_exit_joins_a_read_ahead_left_open() -> None:
+def test_interpreter_exit_joins_a_read_ahead_left_open(fresh_python) -> None:
     """A read-ahead still running at exit is stopped and joined before finalisation."""
     script = """
 import sys, time
@@ -186,8 +184,6 @@ reader = ReadAhead(items(), 2)  # a module global: alive until the interpreter e
 assert next(reader) == 0
 print("leaving", flush=True)
 """
-    done = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60
-    )
+    done = fresh_python(script)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["leaving", "source", "closed"], done.stdout
