@@ -42,6 +42,7 @@ class _Worker:
         self.items = items
         self.slots: queue.Queue = queue.Queue(maxsize=depth)
         self.stopping = threading.Event()
+        self.joined = False
         self.thread = threading.Thread(target=self._produce, name=THREAD_NAME, daemon=True)
         with _Worker.lock:
             _Worker.live.add(self)
@@ -64,6 +65,8 @@ class _Worker:
 
     def stop(self) -> None:
         """Stop the producer and join it (from its own thread, only ask it to stop)."""
+        if self.joined:  # e.g. by the atexit hook, before a late __del__
+            return
         self.stopping.set()
         if threading.current_thread() is self.thread:
             return
@@ -73,6 +76,7 @@ class _Worker:
             except queue.Empty:
                 pass
         self.thread.join()
+        self.joined = True
         with _Worker.lock:
             _Worker.live.discard(self)
 
