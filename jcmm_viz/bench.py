@@ -593,13 +593,8 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
         header = ["", ""] + [f"{k * n} (N={n})" for n in cols]
 
         def table1_cell(figure: Figure, column: int, m: JointMetrics | None) -> str:
-            paper = None
-            if figure.axis is not None and k == 2:
-                stat = 0 if figure.key == "mean" else 1
-                paper = PAPER_TABLE1.get(cols[column], {}).get(AXES[figure.axis], (None, None))[
-                    stat
-                ]
-            return _versus_paper(figure, m, paper)
+            axes = PAPER_TABLE1.get(cols[column], {}) if k == 2 else {}
+            return _versus_paper(figure, m, axes)
 
         columns = [block_metrics(block, "jcmm", n) for n in cols]
         out += markdown_table(header, figure_rows(columns, table1_cell)) + [""]
@@ -683,12 +678,8 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
 
             def table3_cell(figure: Figure, column: int, m: JointMetrics | None) -> str:
                 n, alg = runs[column]
-                paper = None
-                if figure.axis is not None and k == 2 and n in PAPER_TABLE3:
-                    stat = 0 if figure.key == "mean" else 1
-                    paper = PAPER_TABLE3[n][alg][AXES[figure.axis]][stat]
-                    paper = math.nan if paper is None else paper  # shown "(–)"
-                return _versus_paper(figure, m, paper)
+                axes = PAPER_TABLE3[n][alg] if k == 2 and n in PAPER_TABLE3 else {}
+                return _versus_paper(figure, m, axes)
 
             columns = [block_metrics(block, alg, n, spf_frames_only=True) for n, alg in runs]
             out += markdown_table(header, figure_rows(columns, table3_cell)) + [""]
@@ -700,11 +691,18 @@ def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:
     return out
 
 
-def _versus_paper(figure: Figure, m: JointMetrics | None, paper: float | None) -> str:
-    """A Table 1/3 cell: ours, with the paper's figure in parentheses where it has one."""
+def _versus_paper(
+    figure: Figure, m: JointMetrics | None, paper: dict[str, tuple[float, float | None]]
+) -> str:
+    """A Table 1/3 cell: ours, then the paper's figure in parentheses where ``paper`` (its
+    (Mean, Std) by axis) has the axis; a figure the paper does not give shows as "(–)"."""
     if figure.axis is None:
         return figure.text(m)
-    return _cell(None if m is None else figure.value(m), paper, figure.digits, 4)
+    theirs = None
+    if AXES[figure.axis] in paper:
+        theirs = paper[AXES[figure.axis]][0 if figure.key == "mean" else 1]
+        theirs = math.nan if theirs is None else theirs
+    return _cell(None if m is None else figure.value(m), theirs, figure.digits, 4)
 
 
 def _jcmm_ns(block: ClipBlock) -> set[int]:
