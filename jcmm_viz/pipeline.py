@@ -165,5 +165,6 @@ def run(
     except catch as exc:
         result.interrupted = exc
     finally:
+        stream.close()  # stops and joins the decoding thread now, not at garbage collection
         result.total_s = time.perf_counter() - t0
     return result
