@@ -168,6 +168,35 @@ class _FilterBase:
         self.estimate = new_estimate
         self.t += 1
 
+    def _joint_step(
+        self, j, predicted, particles, scores, weights, centre, radius, est, mu, ess,
+        resampled, fallback, bounded,
+    ) -> JointStep:  # fmt: skip
+        """The event of joint j at this frame; ``scores`` are what the likelihood gave (or, for
+        SPF, the marginal view of the combinations' scores)."""
+        sk = self.model.skeleton
+        return JointStep(
+            joint=j,
+            name=sk.joints[j],
+            parent=sk.parents[j],
+            particles_predicted=predicted,
+            particles=particles,
+            log_likelihoods=scores.log_likelihoods,
+            weights=weights,
+            visible=scores.visible,
+            projected=scores.projected,
+            rects=self.parts.likelihood.outline(j, scores),
+            sphere_centre=centre,
+            sphere_radius=radius,
+            estimate=est,
+            estimate_px=self.model.camera.project(est)[0],
+            speed=mu,
+            ess=ess,
+            resampled=bool(resampled),
+            fallback=fallback,
+            bounded=bounded,
+        )
+
     def _event(self, frame, time, steps, estimate, combinations=None) -> FrameEvent:
         k = len(self.model.skeleton.joints)
         return FrameEvent(
@@ -262,33 +291,6 @@ class JCMMPF(_FilterBase):
         extra = self.parts.lookahead(self.parts.likelihood, observation, points, children)
         return JointScores(
             scores.log_likelihoods + extra, scores.visible, scores.projected, scores.parent_px
-        )
-
-    def _joint_step(
-        self, j, predicted, particles, scores, weights, centre, radius, est, mu, ess,
-        resampled, fallback, bounded,
-    ) -> JointStep:  # fmt: skip
-        sk = self.model.skeleton
-        return JointStep(
-            joint=j,
-            name=sk.joints[j],
-            parent=sk.parents[j],
-            particles_predicted=predicted,
-            particles=particles,
-            log_likelihoods=scores.log_likelihoods,
-            weights=weights,
-            visible=scores.visible,
-            projected=scores.projected,
-            rects=self.parts.likelihood.outline(j, scores),
-            sphere_centre=centre,
-            sphere_radius=radius,
-            estimate=est,
-            estimate_px=self.model.camera.project(est)[0],
-            speed=mu,
-            ess=ess,
-            resampled=bool(resampled),
-            fallback=fallback,
-            bounded=bounded,
         )
 
 
@@ -419,28 +421,10 @@ class SPF(_FilterBase):
         uv = camera.project(shown)[0]
         parent_px = None if root else camera.project(centre)[0]
         display = JointScores(ll_max, visible, uv, parent_px)
-        sk = self.model.skeleton
-        return JointStep(
-            joint=j,
-            name=sk.joints[j],
-            parent=sk.parents[j],
-            particles_predicted=predicted,
-            particles=shown,
-            log_likelihoods=ll_max,
-            weights=marginal,
-            visible=visible,
-            projected=uv,
-            rects=self.parts.likelihood.outline(j, display),
-            sphere_centre=centre,
-            sphere_radius=radius,
-            estimate=estimate[j],
-            estimate_px=camera.project(estimate[j])[0],
-            speed=mu,
-            ess=ess,
-            resampled=True,
-            fallback=fallback,
-            bounded=bounded,
-        )
+        return self._joint_step(
+            j, predicted, shown, display, marginal, centre, radius, estimate[j], mu, ess,
+            True, fallback, bounded,
+        )  # fmt: skip
 
 
 _EMPTY3 = np.zeros((0, 3))
