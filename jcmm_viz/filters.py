@@ -12,6 +12,7 @@ Nothing here knows ground truth, observers, or how the events are shown or store
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +24,7 @@ from jcmm_viz.events import CombinationStep, FrameEvent, JointStep
 from jcmm_viz.likelihood import AppearanceModel, ColourBinner
 from jcmm_viz.motion import effective_sample_size, systematic_resample
 from jcmm_viz.parts import Parts, check_combinations, compose, tracked_joints
-from jcmm_viz.scoring import JointScores, RectangleLikelihood
+from jcmm_viz.scoring import JointScores, MultiViewLikelihood, RectangleLikelihood
 from jcmm_viz.skeleton import Skeleton
 
 __all__ = ["ArmModel", "JCMMPF", "SPF", "make_filter"]
@@ -43,52 +44,84 @@ class ArmModel:
     start_pose: np.ndarray  # (K, 3)
     appearance: AppearanceModel
 
+    #: The other views of a multi-view clip: ``(camera, appearance)`` each, learnt from that
+    #: view's own frame-0 image; empty for one view.
+    other_views: tuple[tuple[Camera, AppearanceModel], ...] = ()
+
     @classmethod
     def build(
         cls,
-        camera: Camera,
+        camera: Camera | Sequence[Camera],
         skeleton: Skeleton,
-        reference_image: np.ndarray,
+        reference_image: np.ndarray | Sequence[np.ndarray],
         reference_pose: np.ndarray,
         config: TrackerConfig,
         start_pose: np.ndarray | None = None,
     ) -> ArmModel:
         """Bone lengths and appearance from ``reference_image`` with its complete ground
         truth ``reference_pose`` (frame 0); the track starts from ``start_pose`` (default
-        the reference pose)."""
+        the reference pose). For several views, ``camera`` and ``reference_image`` are
+        sequences in view order and each view learns its own appearance from its own image."""
+        cameras = (camera,) if isinstance(camera, Camera) else tuple(camera)
+        images = (
+            (reference_image,)
+            if isinstance(reference_image, np.ndarray)
+            else tuple(reference_image)
+        )
+        if len(images) != len(cameras) or not cameras:
+            raise ValueError(f"{len(cameras)} cameras but {len(images)} reference images")
         reference_pose = np.asarray(reference_pose, dtype=np.float64)
-        pixels, in_front = camera.project(reference_pose)
-        if not in_front.all():
-            raise TrackingError("a frame-0 joint is behind the camera")
-        if not camera.in_image(pixels).all():
-            names = [
-                n for n, ok in zip(skeleton.joints, camera.in_image(pixels), strict=True) if not ok
-            ]
-            raise TrackingError(
-                f"frame 0 shows {', '.join(names)} outside the image: no appearance to learn"
-            )
-        binner = ColourBinner(
-            config.colour_space, config.rgb_bins, tuple(config.hs_bins), config.v_bins
-        )
-        appearance = AppearanceModel.from_frame(
-            reference_image,
-            pixels,
-            skeleton.parents,
-            binner=binner,
-            arm_height=config.arm_height,
-            likelihood_lambda=config.likelihood_lambda,
-            end_cap=config.end_cap,
-            end_cap_length=config.end_cap_length,
-            end_cap_weight=config.end_cap_weight,
-            score=config.score,
-        )
+        appearances = [
+            _learn_appearance(cam, skeleton, image, reference_pose, config, view, len(cameras))
+            for view, (cam, image) in enumerate(zip(cameras, images, strict=True))
+        ]
         lengths = skeleton.bone_lengths(reference_pose)
         start = reference_pose if start_pose is None else np.asarray(start_pose, dtype=np.float64)
-        return cls(camera, skeleton, lengths, start.copy(), appearance)
+        others = tuple(zip(cameras[1:], appearances[1:], strict=True))
+        return cls(cameras[0], skeleton, lengths, start.copy(), appearances[0], others)
 
-    def likelihood(self) -> RectangleLikelihood:
-        """The section 3.2 likelihood on this model's camera and appearance."""
-        return RectangleLikelihood(self.camera, self.appearance)
+    @property
+    def cameras(self) -> tuple[Camera, ...]:
+        """Every view's camera, in view order."""
+        return (self.camera,) + tuple(camera for camera, _ in self.other_views)
+
+    def likelihood(self) -> RectangleLikelihood | MultiViewLikelihood:
+        """Section 3.2 on this model's camera and appearance; summed over the views of a
+        multi-view model."""
+        first = RectangleLikelihood(self.camera, self.appearance)
+        if not self.other_views:
+            return first
+        others = [RectangleLikelihood(cam, appearance) for cam, appearance in self.other_views]
+        return MultiViewLikelihood((first, *others))
+
+
+def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: int):
+    """One view's frame-0 appearance; every joint must be in front and in the image."""
+    where = f"view {view + 1}: " if views > 1 else ""
+    pixels, in_front = camera.project(pose)
+    if not in_front.all():
+        raise TrackingError(f"{where}a frame-0 joint is behind the camera")
+    inside = camera.in_image(pixels)
+    if not inside.all():
+        names = [n for n, ok in zip(skeleton.joints, inside, strict=True) if not ok]
+        raise TrackingError(
+            f"{where}frame 0 shows {', '.join(names)} outside the image: no appearance to learn"
+        )
+    binner = ColourBinner(
+        config.colour_space, config.rgb_bins, tuple(config.hs_bins), config.v_bins
+    )
+    return AppearanceModel.from_frame(
+        image,
+        pixels,
+        skeleton.parents,
+        binner=binner,
+        arm_height=config.arm_height,
+        likelihood_lambda=config.likelihood_lambda,
+        end_cap=config.end_cap,
+        end_cap_length=config.end_cap_length,
+        end_cap_weight=config.end_cap_weight,
+        score=config.score,
+    )
 
 
 class _FilterBase:
@@ -105,7 +138,7 @@ class _FilterBase:
     ):
         self.model = model
         self.config = config
-        self.parts = parts or compose(config, model.camera, model.likelihood())
+        self.parts = parts or compose(config, model.cameras, model.likelihood())
         self.rng = np.random.default_rng(config.seed if rng is None else rng)
         self.tracked = tracked_joints(model.skeleton, config.track_root)
         self.speed = {j: self.parts.predict.new_speed_model() for j in self.tracked}

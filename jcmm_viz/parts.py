@@ -14,7 +14,7 @@ they are handed, in a fixed order, so a run is bit-identical for a seed.
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -239,7 +239,7 @@ class OnSphere:
 class RootStepBound:
     """Keeps a tracked root's estimate in the scene: a root has no sphere to hold it, and the
     paper's unbounded Eqn 12 fit ran it off to 1e50 mm. An estimate that moved more than
-    ``max_step`` mm from the previous one, or left what ``camera`` sees (less than
+    ``max_step`` mm from the previous one, or left what every camera sees (less than
     MIN_DEPTH_MM in front of it, or its pixel outside the image), or is not finite, is not
     plausible: the previous estimate is kept (so the speed model records no motion and stops
     feeding on its own extrapolation) and the cloud is moved with it (:meth:`recentre`).
@@ -247,14 +247,19 @@ class RootStepBound:
 
     max_step: float
     camera: Camera
+    other_cameras: tuple[Camera, ...] = ()
 
     def __call__(self, estimate: np.ndarray, previous: np.ndarray) -> tuple[np.ndarray, bool]:
         step = estimate - previous
         plausible = bool(np.isfinite(step).all()) and float(np.sqrt(step @ step)) <= self.max_step
         if plausible:
-            uv, in_front = self.camera.project(estimate)
-            plausible = bool(in_front) and bool(self.camera.in_image(uv))
+            plausible = any(self._sees(cam, estimate) for cam in (self.camera, *self.other_cameras))
         return (estimate, False) if plausible else (previous.copy(), True)
+
+    @staticmethod
+    def _sees(camera: Camera, point: np.ndarray) -> bool:
+        uv, in_front = camera.project(point)
+        return bool(in_front) and bool(camera.in_image(uv))
 
     @staticmethod
     def recentre(particles: np.ndarray, unbounded: np.ndarray, held: np.ndarray) -> np.ndarray:
@@ -308,8 +313,15 @@ class Parts:
         return {name: repr(getattr(self, name)) for name in self.__dataclass_fields__}
 
 
-def compose(config: TrackerConfig, camera: Camera, likelihood: Likelihood) -> Parts:
-    """The parts ``config`` names: the only place that reads the behaviour knobs."""
+def compose(
+    config: TrackerConfig, camera: Camera | Sequence[Camera], likelihood: Likelihood
+) -> Parts:
+    """The parts ``config`` names: the only place that reads the behaviour knobs.
+
+    ``camera``: the clip's camera, or every view's in view order. With several views depth is
+    seen, so there is no depth branch to keep: the robust estimator is the mean put back on
+    the sphere (mirroring particles along one view's rays would move them in the others)."""
+    cameras = (camera,) if isinstance(camera, Camera) else tuple(camera)
     std = float(np.sqrt(config.sigma))
     if config.speed_model == "lsq":
         new_speed_model = functools.partial(LeastSquaresSpeed, config.speed_window)
@@ -319,7 +331,9 @@ def compose(config: TrackerConfig, camera: Camera, likelihood: Likelihood) -> Pa
         )
 
     estimate: WeightedMean | DepthBranchMean | OnSphere = (
-        DepthBranchMean(camera.centre_world) if config.depth_branch else WeightedMean()
+        DepthBranchMean(cameras[0].centre_world)
+        if config.depth_branch and len(cameras) == 1
+        else WeightedMean()
     )
     if config.estimate_on_sphere:
         estimate = OnSphere(estimate)
@@ -336,7 +350,7 @@ def compose(config: TrackerConfig, camera: Camera, likelihood: Likelihood) -> Pa
             else None
         ),
         estimate=estimate,
-        bound_root=RootStepBound(config.root_step_bound, camera),
+        bound_root=RootStepBound(config.root_step_bound, cameras[0], cameras[1:]),
         resample=ESSResampling(config.resample_threshold),
     )
 

@@ -53,14 +53,18 @@ def track(
 ) -> Iterator[tuple[FrameEvent, np.ndarray]]:
     """Track ``clip`` (a :class:`jcmm_viz.clip.Clip`) over frames ``[start, stop)``.
 
-    Yields ``(event, image)`` per frame, the image being the decoded BGR frame and the event
-    carrying the clip's ground truth of that frame. The appearance and bone lengths come from
+    Yields ``(event, image)`` per frame, the image being the decoded BGR frame (for a
+    multi-view clip, a tuple of one frame per view, in view order) and the event carrying the
+    clip's ground truth of that frame (its pixels in the first view). The appearance and bone lengths come from
     frame 0; the track starts from the ground truth at ``start``. The video is decoded
     ``read_ahead`` frames ahead in a background thread (0: in line); the results are the same
     either way.
     """
     stop = clip.frame_count if stop is None else stop
-    frames = clip.frames(start, stop, read_ahead=read_ahead)
+    views = getattr(clip, "views", ())
+    multi = len(views) > 1
+    decode = clip.view_frames if multi else clip.frames
+    frames = decode(start, stop, read_ahead=read_ahead)
     try:
         reference = clip.ground_truth_at(0)
         if start == 0:
@@ -70,14 +74,15 @@ def track(
             ref_image = first[1]
             pending = [first]
         else:
-            ref_image = next(clip.frames(0, 1))[1]
+            ref_image = next(decode(0, 1))[1]
             pending = []
         start_pose = clip.ground_truth_at(start)
         if start_pose is None or not np.isfinite(start_pose).all():
             raise TrackingError(
                 f"frame {start} has no complete ground truth to start the track from"
             )
-        model = ArmModel.build(clip.camera, clip.skeleton, ref_image, reference, config, start_pose)
+        cameras = tuple(view.camera for view in views) if multi else clip.camera
+        model = ArmModel.build(cameras, clip.skeleton, ref_image, reference, config, start_pose)
         tracker = make_filter(model, config)
         for index, image in itertools.chain(pending, frames):
             event = tracker.step(index, image, time=index / clip.fps)

@@ -19,7 +19,7 @@ import numpy as np
 from jcmm_viz.camera import Camera
 from jcmm_viz.likelihood import AppearanceModel, rect_corners
 
-__all__ = ["JointScores", "Likelihood", "RectangleLikelihood"]
+__all__ = ["JointScores", "Likelihood", "RectangleLikelihood", "MultiViewLikelihood"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,3 +92,45 @@ class RectangleLikelihood:
             h = self.arm_height
             return rect_corners(uv - (h, 0), uv + (h, 0), 2 * h)
         return rect_corners(np.broadcast_to(scores.parent_px, uv.shape), uv, self.arm_height)
+
+
+class MultiViewLikelihood:
+    """The sum over calibrated views of their likelihoods (the views are independent given the
+    pose): ``log P(z | x) = sum over the views that see x of log P_v(z_v | x)``.
+
+    A view that cannot see a particle (behind its camera, or the rectangle outside its image)
+    **abstains** for it instead of vetoing it; a particle no view sees scores ``-inf``. The
+    observation is one image per view, in view order. What is drawn of a particle
+    (``projected``, ``outline``) is the first view's.
+
+    With the log-odds score a view that abstains gives up its (mostly positive) evidence, so
+    particles gain nothing by leaving a view; with the paper's Bhattacharyya score every term
+    is ``<= 0``, so leaving a view *raises* a particle's score: use log-odds with several views.
+    """
+
+    def __init__(self, views: tuple[RectangleLikelihood, ...]):
+        if len(views) < 2:
+            raise ValueError("a multi-view likelihood needs at least two views")
+        self.views = tuple(views)
+
+    def observe(self, images) -> tuple:
+        if len(images) != len(self.views):
+            raise ValueError(f"{len(images)} images for {len(self.views)} views")
+        return tuple(view.observe(image) for view, image in zip(self.views, images, strict=True))
+
+    def score(self, observation, joint, points, parent) -> JointScores:
+        first = None
+        total = np.zeros(len(points))
+        seen = np.zeros(len(points), bool)
+        for view, obs in zip(self.views, observation, strict=True):
+            scores = view.score(obs, joint, points, parent)
+            if first is None:
+                first = scores
+            ll = scores.log_likelihoods
+            counted = scores.visible & np.isfinite(ll)
+            total += np.where(counted, ll, 0.0)
+            seen |= counted
+        return JointScores(np.where(seen, total, -np.inf), seen, first.projected, first.parent_px)
+
+    def outline(self, joint: int, scores: JointScores) -> np.ndarray:
+        return self.views[0].outline(joint, scores)
