@@ -15,6 +15,7 @@ connected). Several recorders can share one recording under different roots (``j
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import secrets
@@ -38,6 +39,13 @@ from jcmm_viz.config import TrackerConfig
 from jcmm_viz.errors import JcmmError
 from jcmm_viz.events import FrameEvent
 from jcmm_viz.metrics import format_joint_table_markdown, format_value
+from jcmm_viz.rrd import (
+    APPLICATION_ID,
+    ESTIMATE_ARCHETYPE,
+    ESTIMATE_F64,
+    result_property,
+    tracker_property,
+)
 
 __all__ = [
     "APPLICATION_ID",
@@ -50,7 +58,6 @@ __all__ = [
     "RERUN_VERSION",
 ]
 
-APPLICATION_ID = "jcmm_viz"
 #: Where ``--spawn`` streams to: the viewer's default gRPC port on this machine.
 DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 RERUN_VERSION = rr.__version__
@@ -394,7 +401,9 @@ class Recorder:
         root: a prefix for this tracker's entities (``"jcmm"``, ``"spf"``); ``""`` for one.
         shared: log the things trackers share (camera, video, ground truth, the clip's and
             the software's properties); one recorder of a recording does it.
-        command: the command line (default ``sys.argv``).
+        command: the command line as typed (default ``jcmm-viz`` and ``sys.argv[1:]``).
+        redact: leave the command line and the working directory out of the recording, and
+            store the clip's file names instead of its paths.
         jpeg_quality: JPEG quality of the video frames.
         batch, max_delay: send the kept frames when there are ``batch`` of them or the
             oldest is ``max_delay`` seconds old (what a live viewer lags behind by; by default
@@ -414,6 +423,7 @@ class Recorder:
         root: str = "",
         shared: bool = True,
         command: Sequence[str] | str | None = None,
+        redact: bool = False,
         jpeg_quality: int = JPEG_QUALITY,
         batch: int = 64,
         max_delay: float | None = None,
@@ -427,8 +437,11 @@ class Recorder:
         self.shared = shared
         self.jpeg_params = [int(cv2.IMWRITE_JPEG_QUALITY), int(jpeg_quality)]
         if command is None:
-            command = sys.argv
-        self.command = command if isinstance(command, str) else shlex.join(command)
+            command = ["jcmm-viz", *sys.argv[1:]]
+        self.redact = bool(redact)
+        self.command = (
+            "" if redact else command if isinstance(command, str) else shlex.join(command)
+        )
         self.batch = max(1, int(batch))
         self.frames = 0
         self.first_frame: int | None = None
@@ -541,11 +554,16 @@ class Recorder:
                     static=True,
                 )
             digests = self.digests
+            video, sidecar = Path(clip.video_path), Path(clip.sidecar_path)
             rec.send_property(
                 "clip",
                 rr.AnyValues(
-                    video=Path(clip.video_path).name,
-                    sidecar=Path(clip.sidecar_path).name,
+                    video=video.name,
+                    sidecar=sidecar.name,
+                    # Where replay looks first (then beside the recording); names only with
+                    # redact.
+                    video_path=video.name if self.redact else str(video),
+                    sidecar_path=sidecar.name if self.redact else str(sidecar),
                     frame_count=int(clip.frame_count),
                     fps=float(clip.fps),
                     video_sha256=digests["video"],
@@ -554,12 +572,18 @@ class Recorder:
                     image_size=list(cam.image_size),
                 ),
             )
+            synth = _synth_block(clip.sidecar_path)
+            if synth is not None:
+                rec.send_property("synth", _synth_values(synth))
             rec.send_property("software", rr.AnyValues(**versions()))
-            rec.send_property("command", rr.AnyValues(command_line=self.command, cwd=os.getcwd()))
+            if self.redact:
+                rec.send_property("command", rr.AnyValues(redacted=True))
+            else:
+                rec.send_property(
+                    "command", rr.AnyValues(command_line=self.command, cwd=os.getcwd())
+                )
         name = _root_name(self.root)
-        rec.send_property(
-            f"tracker_{name}" if name else "tracker", rr.AnyValues(**self.config.as_dict())
-        )
+        rec.send_property(tracker_property(name), rr.AnyValues(**self.config.as_dict()))
         cls = [ROOT_CLASSES.get(name, CLASS_ESTIMATE)]
         rec.log(
             self._paths["estimate"],
@@ -722,6 +746,7 @@ class Recorder:
             every,
             rr.Points2D.columns(positions=est_px).partition([k] * len(kept)),
         )
+        self._send_lossless(est, every, len(kept))
         for j in self._tracked or ():
             self._send_joint(j, kept, every)
         if self._tracked:
@@ -751,6 +776,17 @@ class Recorder:
                         rr.Scalars.columns(scalars=errors[known[:, j], j]),
                     )
         self._kept = []
+
+    def _send_lossless(self, est: np.ndarray, every: list[rr.TimeColumn], frames: int) -> None:
+        """The estimates as float64, bit for bit (``Estimate:xyz_f64``, what replay checks):
+        the Points3D positions are float32."""
+        values = pa.array(np.ascontiguousarray(est, dtype=np.float64).reshape(-1))
+        lossless = rr.DynamicArchetype.columns(
+            ESTIMATE_ARCHETYPE, components={ESTIMATE_F64: values}
+        )
+        self.rec.send_columns(
+            self._paths["estimate"], every, lossless.partition([est.size // frames] * frames)
+        )
 
     def _send_joint(self, j: int, kept: list[_Frame], every: list[rr.TimeColumn]) -> None:
         send = self.rec.send_columns
@@ -829,7 +865,7 @@ class Recorder:
             self.clip,
             self.config,
             root=_root_name(self.root),
-            command=self.command,
+            command=self.command or ("(left out: --redact)" if self.redact else ""),
             frames=(self.first_frame, self.last_frame, self.frames),
             error=error,
             digests=self.digests,
@@ -839,7 +875,25 @@ class Recorder:
             rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN),
             static=True,
         )
+        self._send_result(result, error)
         self.finished = True
+
+    def _send_result(self, result, error: BaseException | None) -> None:
+        """The run's frames and metrics as a property (``result``), for ``jcmm-viz inspect``."""
+        stopped = error if error is not None else getattr(result, "interrupted", None)
+        values: dict[str, Any] = {
+            "frames": int(self.frames),
+            "first_frame": -1 if self.first_frame is None else int(self.first_frame),
+            "last_frame": -1 if self.last_frame is None else int(self.last_frame),
+            "interrupted": "" if stopped is None else _stopped(stopped),
+        }
+        if result is not None:
+            metrics = {k: v.as_dict() for k, v in result.metrics.summary().items()}
+            values["metrics"] = json.dumps(metrics)
+            ms = result.ms_per_frame
+            values["ms_tracking"] = float(ms["tracking"])
+            values["ms_total"] = float(ms["total"])
+        self.rec.send_property(result_property(_root_name(self.root)), rr.AnyValues(**values))
 
     def close(self) -> Path | None:
         """Send what is kept; close the recording if this recorder owns it; return its path."""
@@ -862,6 +916,29 @@ class Recorder:
                 self.finish(None, error=exc)
         finally:
             self.close()
+
+
+def _stopped(exc: BaseException) -> str:
+    return "Ctrl-C" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
+
+
+def _synth_block(sidecar: Path) -> dict | None:
+    """The sidecar's ``synth`` provenance block (a rendered clip's), or None."""
+    try:
+        block = json.loads(Path(sidecar).read_text(encoding="utf-8-sig")).get("synth")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return block if isinstance(block, dict) else None
+
+
+def _synth_values(block: dict) -> rr.AnyValues:
+    """The block whole as JSON (``json``), and its scalar entries one by one for the viewer."""
+    flat = {
+        k: v
+        for k, v in block.items()
+        if isinstance(v, (str, int, float, bool)) and k != "json" and k.isidentifier()
+    }
+    return rr.AnyValues(json=json.dumps(block, sort_keys=True), **flat)
 
 
 class _Frame:

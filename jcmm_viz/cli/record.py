@@ -85,9 +85,15 @@ Examples:
     is_flag=True,
     help="Track with JCMMPF and SPF into one recording (roots jcmm/ and spf/), shown side by side.",
 )
+@click.option(
+    "--redact",
+    is_flag=True,
+    help="Leave the command line and the working directory out of the recording (the clip "
+    "is then stored by file name only).",
+)
 @report_errors
 def record(
-    clip: Path, sidecar, frame_range, output, no_video, spawn, connect, compare, **options
+    clip: Path, sidecar, frame_range, output, no_video, spawn, connect, compare, redact, **options
 ) -> None:
     """Track CLIP and write a Rerun recording of everything the tracker did (CLIP.rrd).
 
@@ -129,7 +135,8 @@ def record(
                 video=not no_video,
                 root=root,
                 shared=i == 0,
-                command=sys.argv,
+                command=["jcmm-viz", *sys.argv[1:]],  # as typed, not python -m ...
+                redact=redact,
             ) as recorder:
                 label = f"recording {root or cfg.algorithm}"
                 progress = _progress(stop - start, label)
