@@ -1,0 +1,339 @@
+"""``jcmm-viz inspect REC.rrd``: what a recording was made from, without tracking anything.
+
+Prints the command line, the clip (file names, paths, SHA-256 digests, the ``synth``
+provenance of a rendered clip), the software versions, and per run the tracker
+configuration (seed included), the frames, the metrics and the lost frames. ``--json`` prints
+the same as one JSON object. Reads the recording with :mod:`jcmm_viz.rrd`: the tracker is
+not imported. See docs/bug-reports.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shlex
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+__all__ = ["inspect", "open_or_fail", "CannotRead", "describe"]
+
+#: Version fields shown on the first software line (the platform gets its own).
+_SOFTWARE = ("jcmm_viz", "rerun_sdk", "numpy", "opencv", "numba", "python")
+
+
+class CannotRead(click.ClickException):
+    """A recording that cannot be read or used: one line, exit status 2."""
+
+    exit_code = 2
+
+
+def open_or_fail(path: Path):
+    from jcmm_viz.rrd import RecordingReadError, open_recording
+
+    try:
+        return open_recording(path)
+    except RecordingReadError as exc:
+        raise CannotRead(str(exc)) from None
+
+
+def _clean(value: Any) -> Any:
+    """JSON-safe: NaN and infinities as null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def _bvh(synth: dict | None) -> dict | None:
+    """The BVH file a ``synth --bvh`` clip came from, if its sidecar names it."""
+    if not synth:
+        return None
+    bvh = synth.get("bvh")
+    if isinstance(bvh, dict):
+        return bvh
+    if isinstance(bvh, str):
+        return {"file": bvh}
+    return None
+
+
+def _regenerate(synth: dict | None, video: str | None) -> str | None:
+    """The ``jcmm-viz synth`` command line that renders the clip again, if it is known."""
+    if not synth or not {"seed", "noise", "frames"} <= synth.keys():
+        return None
+    name = Path(video).stem if video else "clip"
+    args = ["jcmm-viz", "synth", "OUT_DIR", "--frames", str(synth["frames"])]
+    args += ["--seed", str(synth["seed"]), "--noise", f"{synth['noise']:g}"]
+    motion = synth.get("motion")
+    if motion == "external":
+        bvh = _bvh(synth)
+        if bvh is None or not bvh.get("file"):
+            return None
+        args += ["--bvh", str(bvh["file"])]
+        if bvh.get("start_s"):
+            args += ["--bvh-start", f"{bvh['start_s']:g}"]
+    elif motion:
+        args += ["--motion", str(motion)]
+    args += ["--name", name]
+    return shlex.join(args)
+
+
+def _lost_by_error(recorded, root: str, joints: list[str]) -> dict[str, list[int]]:
+    """Per joint, the frames whose recorded 3D error is over the metrics' lost threshold."""
+    from jcmm_viz.metrics import LOST_THRESHOLD_MM
+
+    out = {}
+    for joint in joints:
+        frames, errors = recorded.errors_3d(root, joint)
+        if frames:
+            out[joint] = [f for f, e in zip(frames, errors, strict=True) if e > LOST_THRESHOLD_MM]
+    return out
+
+
+def _of_run(name: str, root: str, runs) -> bool:
+    """Whether the property ``name`` belongs to the run ``root`` (``x_jcmm`` to ``jcmm/``)."""
+    if root:
+        return name.endswith(f"_{root}")
+    return not any(r.root and name.endswith(f"_{r.root}") for r in runs)
+
+
+def describe(recorded) -> dict[str, Any]:
+    """Everything ``inspect`` prints, as one JSON-ready dict."""
+    clip = recorded.prop("clip") or {}
+    command = recorded.prop("command")
+    synth = recorded.synth
+    start = recorded.start_time_ns
+    runs = []
+    for run in recorded.runs:
+        result = run.result or {}
+        lost = recorded.lost(run.root)
+        lost_props = {
+            name: values
+            for name, values in recorded.properties.items()
+            if "lost" in name and _of_run(name, run.root, recorded.runs)
+        }
+        frames = run.frames
+        runs.append(
+            {
+                "root": run.root,
+                "tracker": run.tracker,
+                "frames": {
+                    "first": frames[0] if frames else None,
+                    "last": frames[-1] if frames else None,
+                    "count": len(frames),
+                    "of": clip.get("frame_count"),
+                },
+                "interrupted": result.get("interrupted"),
+                "metrics": result.get("metrics"),
+                "ms_per_frame": (
+                    {"tracking": result.get("ms_tracking"), "total": result.get("ms_total")}
+                    if "ms_tracking" in result
+                    else None
+                ),
+                "lost": (lost or None) if not lost_props else {**(lost or {}), **lost_props},
+                "lost_by_ground_truth": _lost_by_error(
+                    recorded, run.root, list(clip.get("joints") or [])
+                ),
+                "lossless_estimates": run.lossless,
+            }
+        )
+    return _clean(
+        {
+            "recording": {
+                "path": str(recorded.path),
+                "size_bytes": recorded.size,
+                "recording_id": recorded.recording_id,
+                "name": recorded.name,
+                "start_time": (
+                    time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(start / 1e9)) if start else None
+                ),
+            },
+            "command": command,
+            "clip": clip or None,
+            "synth": synth,
+            "bvh": _bvh(synth),
+            "regenerate": _regenerate(synth, clip.get("video")),
+            "software": recorded.prop("software"),
+            "runs": runs,
+        }
+    )
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "on" if v else "off"
+    if isinstance(v, list):
+        return "x".join(map(str, v))
+    return repr(v) if isinstance(v, float) else str(v)  # repr: the exact value
+
+
+def _metrics_table(metrics: dict) -> str:
+    from jcmm_viz.metrics import JointMetrics, format_joint_table
+
+    def metric(d: dict) -> JointMetrics:
+        nan = float("nan")
+        return JointMetrics(
+            mean=tuple(nan if v is None else v for v in d["mean"]),
+            std=tuple(nan if v is None else v for v in d["std"]),
+            **{k: nan if d[k] is None else d[k] for k in ("mean_3d", "max_3d", "mean_px")},
+            lost_fraction=d["lost_fraction"],
+            frames=d["frames"],
+        )
+
+    return format_joint_table({joint: metric(d) for joint, d in metrics.items()})
+
+
+def _frame_list(frames: list[int]) -> str:
+    from jcmm_viz.rrd import frame_ranges
+
+    if not frames:
+        return "none"
+    return f"{frame_ranges(frames)} ({len(frames)} frame{'s' if len(frames) > 1 else ''})"
+
+
+def format_text(info: dict[str, Any], summaries: dict[str, str | None]) -> str:
+    rec, clip, synth = info["recording"], info["clip"] or {}, info["synth"]
+    size = f"{rec['size_bytes'] / 2**20:.1f} MiB"
+    lines = [f"{rec['path']}: a jcmm-viz recording ({size}), recording id {rec['recording_id']}"]
+    if rec["start_time"]:
+        lines.append(f"  started {rec['start_time']}, named {rec['name']!r}")
+    lines += ["", "command"]
+    command = info["command"]
+    if not command:
+        lines.append("  not recorded")
+    elif command.get("redacted"):
+        lines.append("  left out (recorded with --redact): no command line, no working directory")
+    else:
+        lines.append(f"  {command.get('command_line', '?')}")
+        lines.append(f"  in {command.get('cwd', '?')}")
+    lines += ["", "clip"]
+    for kind in ("video", "sidecar"):
+        path = clip.get(f"{kind}_path")
+        where = f"  (path {path})" if path and path != clip.get(kind) else ""
+        lines.append(f"  {kind:<8} {clip.get(kind, '?')}{where}")
+        lines.append(f"  {'':<8} sha256 {clip.get(f'{kind}_sha256', '?')}")
+    if clip:
+        size = "x".join(map(str, clip.get("image_size", [])))
+        joints = ", ".join(clip.get("joints", []))
+        lines.append(f"  {clip.get('frame_count')} frames at {clip.get('fps'):g} fps, {size}")
+        lines.append(f"  joints {joints}")
+    if synth is None:
+        lines.append("  synth    not recorded (not a rendered clip, or recorded without it)")
+    else:
+        shown = ", ".join(
+            f"{k} {_value(synth[k])}"
+            for k in ("seed", "noise", "motion", "frames", "version")
+            if k in synth
+        )
+        lines.append(f"  synth    {shown}")
+        bvh = info["bvh"]
+        if synth.get("motion") == "external":
+            if bvh is None:
+                lines.append("  bvh      not recorded (the sidecar does not name the BVH file)")
+            else:
+                lines.append(
+                    "  bvh      "
+                    + ", ".join(f"{k} {_value(v)}" for k, v in bvh.items() if v is not None)
+                )
+        if info["regenerate"]:
+            lines.append(f"  regenerate: {info['regenerate']}")
+    software = info["software"] or {}
+    lines += ["", "software"]
+    if software:
+        lines.append("  " + ", ".join(f"{k} {software[k]}" for k in _SOFTWARE if k in software))
+        if "platform" in software:
+            lines.append(f"  platform {software['platform']}")
+    else:
+        lines.append("  not recorded")
+    for run in info["runs"]:
+        title = f"run {run['root']}/" if run["root"] else "run"
+        tracker = run["tracker"]
+        lines += ["", f"{title}: tracker configuration"]
+        width = max(map(len, tracker), default=0)
+        lines += [f"  {k:<{width}}  {_value(v)}" for k, v in tracker.items()]
+        frames = run["frames"]
+        lines += ["", f"{title}: frames"]
+        if frames["count"]:
+            of = f" of the clip's {frames['of']}" if frames["of"] is not None else ""
+            lines.append(f"  {frames['first']}-{frames['last']}: {frames['count']} recorded{of}")
+        else:
+            lines.append("  none recorded")
+        if run["interrupted"]:
+            lines.append(f"  interrupted: {run['interrupted']}")
+        lines += ["", f"{title}: metrics"]
+        if run["metrics"] is not None:
+            lines += ["  " + line for line in _metrics_table(run["metrics"]).splitlines()]
+            ms = run["ms_per_frame"]
+            if ms and ms["tracking"] is not None:
+                lines.append(
+                    f"  time per frame: {ms['tracking']:.2f} ms tracking (median), "
+                    f"{ms['total']:.2f} ms total"
+                )
+        else:
+            text = summaries.get(run["root"])
+            section = _accuracy_section(text)
+            if section:
+                lines.append("  not recorded as data; the summary's accuracy section:")
+                lines += ["  " + line for line in section]
+            else:
+                lines.append("  not recorded")
+        lines += ["", f"{title}: lost frames"]
+        lost = run["lost"]
+        if lost is None:
+            lines.append("  not recorded (no lost-frame entity or property in the recording)")
+        else:
+            for name, frames_lost in lost.items():
+                shown = _frame_list(frames_lost) if isinstance(frames_lost, list) else frames_lost
+                lines.append(f"  {name}: {shown}")
+        by_error = run["lost_by_ground_truth"]
+        if by_error:
+            lines.append("  by ground truth (3D error over 100 mm):")
+            lines += [f"    {joint}: {_frame_list(f)}" for joint, f in by_error.items()]
+        lines.append("")
+        lines.append(
+            f"{title}: estimates stored losslessly (float64): `jcmm-viz replay` can check a "
+            "re-run bit for bit"
+            if run["lossless_estimates"]
+            else f"{title}: estimates stored as float32 only: `jcmm-viz replay` cannot check "
+            "this recording"
+        )
+    return "\n".join(lines)
+
+
+def _accuracy_section(text: str | None) -> list[str]:
+    if not text or "## Accuracy" not in text:
+        return []
+    section = text.split("## Accuracy", 1)[1].split("\n## ", 1)[0]
+    return [line for line in section.strip().splitlines() if line.startswith("|")]
+
+
+@click.command(
+    epilog="""\b
+Examples:
+  jcmm-viz inspect recordings/sample.rrd
+  jcmm-viz inspect run.rrd --json | python -m json.tool
+"""
+)
+@click.argument("recording", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print it all as one JSON object.")
+def inspect(recording: Path, as_json: bool) -> None:
+    """Print what RECORDING (a .rrd of `jcmm-viz CLIP`) was made from.
+
+    The tracker configuration (seed included), the clip's files and SHA-256 digests (and how
+    to render a synthetic clip again), the versions, the command line, the frames, the
+    metrics and the lost frames. Tracks nothing. Exit status 2 when the file cannot be read.
+    """
+    recorded = open_or_fail(recording)
+    info = describe(recorded)
+    if as_json:
+        click.echo(json.dumps(info, indent=2, allow_nan=False))
+        return
+    summaries = {
+        run.root: recorded.summary_text(run.root) for run in recorded.runs if run.result is None
+    }
+    click.echo(format_text(info, summaries))
