@@ -38,12 +38,13 @@ def cli() -> None:
 
 
 def _register() -> None:
-    from jcmm_viz.cli import inspect, record, synth, track
+    from jcmm_viz.cli import inspect, record, replay, synth, track
 
     cli.add_command(record.record)
     cli.add_command(track.track)
     cli.add_command(synth.synth)
     cli.add_command(inspect.inspect)
+    cli.add_command(replay.replay)
     try:
         from jcmm_viz.cli import bench
     except ImportError:  # bench lands with issue 4

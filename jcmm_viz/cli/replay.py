@@ -1,0 +1,309 @@
+"""``jcmm-viz replay REC.rrd [CLIP]``: track the clip again as the recording did, and compare.
+
+The recording's own tracker configuration (seed included) and frames are used; the clip
+(default: the path stored in the recording, then the same path and the file name under the
+recording's folder) must have the recorded SHA-256 digests, or it is refused naming the file
+that differs. Every frame's estimate is compared bit for bit with the recording's lossless
+float64 copy (``<root>world/estimate:Estimate:xyz_f64``). Prints ``identical`` (exit 0), or the
+first frame and joint that differ (exit 1); a recording or clip that cannot be replayed is one
+line with exit status 2. A ``--compare`` recording replays both roots. See
+docs/bug-reports.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import click
+import numpy as np
+
+from jcmm_viz.cli.inspect import CannotRead, open_or_fail
+
+__all__ = ["replay", "config_from_recording", "Difference", "find_clip", "compare_run"]
+
+#: Versions that can change the tracker's numbers (a replay under others may differ).
+_NUMERIC = ("jcmm_viz", "numpy", "numba", "opencv", "python")
+
+
+def config_from_recording(stored: dict):
+    """The :class:`~jcmm_viz.config.TrackerConfig` a recording stored (``tracker``
+    property), exactly; :class:`CannotRead` when this jcmm-viz cannot rebuild it."""
+    from jcmm_viz.config import TrackerConfig
+
+    fields = [f.name for f in dataclasses.fields(TrackerConfig)]
+    unknown = sorted(set(stored) - set(fields))
+    missing = [f for f in fields if f not in stored]
+    if unknown or missing:
+        what = []
+        if unknown:
+            what.append(f"options this jcmm-viz does not have: {', '.join(unknown)}")
+        if missing:
+            what.append(f"no value for: {', '.join(missing)}")
+        raise CannotRead(f"the recording's tracker configuration has {'; '.join(what)}")
+    defaults = TrackerConfig()
+    values = {}
+    for name in fields:
+        value, default = stored[name], getattr(defaults, name)
+        if isinstance(default, tuple):
+            value = tuple(value)
+        elif isinstance(default, bool):
+            value = bool(value)
+        elif isinstance(default, int):
+            value = int(value)
+        elif isinstance(default, float):
+            value = float(value)
+        values[name] = value
+    try:
+        return TrackerConfig(**values)
+    except (ValueError, TypeError) as exc:
+        raise CannotRead(f"the recording's tracker configuration is refused: {exc}") from None
+
+
+def _candidates(stored: str | None, name: str | None, rec_dir: Path, cwd: str | None):
+    out: list[Path] = []
+    if stored:
+        path = Path(stored)
+        out.append(path)  # as stored: absolute, or relative to here
+        if not path.is_absolute():
+            if cwd:
+                out.append(Path(cwd) / path)  # where it was recorded
+            out.append(rec_dir / path)
+    if name:
+        out.append(rec_dir / name)
+    seen, unique = set(), []
+    for path in out:
+        if str(path) not in seen:
+            seen.add(str(path))
+            unique.append(path)
+    return unique
+
+
+def find_clip(recorded, clip: Path | None, sidecar: Path | None) -> tuple[Path, Path]:
+    """The video and sidecar to replay: as given, else where the recording says."""
+    stored = recorded.prop("clip") or {}
+    cwd = (recorded.prop("command") or {}).get("cwd")
+    rec_dir = recorded.path.parent
+    if clip is not None:
+        if clip.suffix.lower() == ".json" and sidecar is None:
+            raise CannotRead(f"{clip}: give the video (its sidecar is found beside it)")
+        video = clip
+        if not video.is_file():
+            raise CannotRead(f"{video}: video not found")
+    else:
+        tried = _candidates(stored.get("video_path"), stored.get("video"), rec_dir, cwd)
+        found = [p for p in tried if p.is_file()]
+        if not found:
+            where = ", ".join(map(str, tried)) or "(the recording names no video)"
+            raise CannotRead(
+                f"cannot find the clip's video (tried {where}); give CLIP: the video and its "
+                "sidecar must travel with the recording"
+            )
+        video = found[0]
+    if sidecar is not None:
+        if not sidecar.is_file():
+            raise CannotRead(f"{sidecar}: sidecar not found")
+        return video, sidecar
+    tried = [video.with_suffix(".json")]
+    if stored.get("sidecar"):
+        tried.append(video.parent / stored["sidecar"])
+    if clip is None:
+        tried += _candidates(stored.get("sidecar_path"), stored.get("sidecar"), rec_dir, cwd)
+    found = [p for p in tried if p.is_file()]
+    if not found:
+        raise CannotRead(
+            f"cannot find the clip's sidecar (tried {', '.join(map(str, tried))}); give --sidecar"
+        )
+    return video, found[0]
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as stream:
+            while block := stream.read(1 << 20):
+                digest.update(block)
+    except OSError as exc:
+        raise CannotRead(f"{path}: cannot read: {exc.strerror or exc}") from None
+    return digest.hexdigest()
+
+
+def check_digests(recorded, video: Path, sidecar: Path) -> None:
+    """Refuse a clip whose files are not the recorded ones, naming which differs."""
+    stored = recorded.prop("clip") or {}
+    wrong = []
+    for kind, path in (("video", video), ("sidecar", sidecar)):
+        want = stored.get(f"{kind}_sha256")
+        if want is None:
+            raise CannotRead(f"{recorded.path}: records no SHA-256 of the clip's {kind}")
+        got = _sha256(path)
+        if got != want:
+            wrong.append(f"the {kind} {path} (SHA-256 {got[:12]}…, recorded {want[:12]}…)")
+    if wrong:
+        raise CannotRead(
+            f"not the recorded clip: {' and '.join(wrong)} differs; refusing to replay"
+        )
+
+
+@dataclass(frozen=True)
+class Difference:
+    """Where a replay first departs from the recording."""
+
+    frame: int
+    joint: str | None
+    recorded: np.ndarray | None
+    replayed: np.ndarray | None
+    note: str = ""
+
+    def describe(self) -> str:
+        if self.joint is None:
+            return f"frame {self.frame}: {self.note}"
+
+        def xyz(v: np.ndarray) -> str:
+            return "(" + ", ".join(repr(float(c)) for c in v) + ")"
+
+        gap = float(np.linalg.norm(self.replayed - self.recorded))
+        return (
+            f"frame {self.frame}, joint {self.joint}: recorded {xyz(self.recorded)}, "
+            f"replayed {xyz(self.replayed)} mm ({gap:.3g} mm apart)"
+        )
+
+
+def compare_run(clip, config, frames: np.ndarray, expected: np.ndarray) -> Difference | None:
+    """Track ``clip`` over the recorded frames and compare each estimate bit for bit."""
+    from jcmm_viz.cli.track import progress_observer
+    from jcmm_viz.errors import JcmmError
+    from jcmm_viz.pipeline import track
+
+    if not len(frames):
+        return None
+    row = {int(f): i for i, f in enumerate(frames)}
+    joints = clip.skeleton.joints
+    start, stop = int(frames[0]), int(frames[-1]) + 1
+    progress = progress_observer(stop - start, "replaying")
+    seen: set[int] = set()
+    stream = track(clip, config, start=start, stop=stop)
+    try:
+        for event, image in stream:
+            if progress is not None:
+                progress(event, image)
+            i = row.get(event.frame)
+            if i is None:
+                continue
+            seen.add(event.frame)
+            want = expected[i]
+            got = np.ascontiguousarray(event.estimate, dtype=np.float64)
+            if got.shape != want.shape:
+                return Difference(
+                    event.frame,
+                    None,
+                    None,
+                    None,
+                    f"{got.shape[0]} joints, recorded {want.shape[0]}",
+                )
+            same = (got.view(np.uint64) == want.view(np.uint64)).all(axis=1)
+            if not same.all():
+                j = int(np.argmin(same))
+                return Difference(event.frame, joints[j], want[j], got[j])
+    except JcmmError as exc:
+        after = max(seen) if seen else start - 1
+        return Difference(after + 1, None, None, None, f"the replay failed: {exc}")
+    finally:
+        stream.close()
+        if progress is not None:
+            progress.close()
+    missing = sorted(set(row) - seen)
+    if missing:
+        return Difference(
+            missing[0], None, None, None, "recorded, but the replay has no such frame"
+        )
+    return None
+
+
+def _version_warnings(recorded) -> list[str]:
+    from jcmm_viz.recording import versions
+
+    stored = recorded.prop("software") or {}
+    now = versions()
+    return [
+        f"recorded with {name} {stored[name]}, replaying with {now[name]}: a difference may "
+        "come from that"
+        for name in _NUMERIC
+        if name in stored and stored[name] != now.get(name)
+    ]
+
+
+@click.command(
+    epilog="""\b
+Examples:
+  jcmm-viz replay bug.rrd                 # the clip where the recording says, or beside it
+  jcmm-viz replay bug.rrd clip.avi        # this clip (its digests must match)
+  jcmm-viz replay bug.rrd clip.avi --sidecar calib.json
+"""
+)
+@click.argument("recording", type=click.Path(path_type=Path))
+@click.argument("clip", required=False, type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--sidecar",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="The clip's JSON sidecar (default: CLIP with .json, or the recorded name beside it).",
+)
+def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
+    """Track CLIP again with RECORDING's configuration and seed; check every frame.
+
+    CLIP defaults to the clip path stored in the recording (then that path, and the file
+    name, under the recording's folder). A clip whose SHA-256 differs from the recorded one
+    is refused, naming the video or the sidecar. Prints `identical` and exits 0 when every
+    estimate of every recorded frame is bit for bit the recorded one; otherwise prints the
+    first frame and joint that differ and exits 1. Exit status 2: the recording or the clip
+    cannot be replayed.
+    """
+    from jcmm_viz.cli.options import check_spf, load_clip_or_fail
+    from jcmm_viz.rrd import RecordingReadError
+
+    recorded = open_or_fail(recording)
+    for run in recorded.runs:
+        if not run.lossless:
+            raise CannotRead(
+                f"{recording}: {run.label} has no lossless estimates (recorded before jcmm-viz "
+                "stored them as float64), so a replay cannot be checked bit for bit"
+            )
+    configs = [(run, config_from_recording(run.tracker)) for run in recorded.runs]
+    video, sidecar_path = find_clip(recorded, clip, sidecar)
+    check_digests(recorded, video, sidecar_path)
+    try:
+        bundle = load_clip_or_fail(video, sidecar_path)
+    except click.ClickException as exc:
+        raise CannotRead(exc.message) from None
+    for run, config in configs:
+        try:
+            check_spf(config, bundle.skeleton)
+        except click.BadParameter as exc:
+            raise CannotRead(f"{run.label}: {exc.message}") from None
+    for warning in _version_warnings(recorded):
+        click.echo(f"warning: {warning}", err=True)
+    click.echo(f"replaying {video} ({len(configs)} run(s)) from {recording}", err=True)
+    differ = False
+    for run, config in configs:
+        try:
+            frames, expected = recorded.estimates(run.root)
+        except RecordingReadError as exc:
+            raise CannotRead(str(exc)) from None
+        prefix = f"{run.root}/: " if run.root else ""
+        difference = compare_run(bundle, config, frames, expected)
+        if difference is None:
+            click.echo(f"{prefix}identical")
+            click.echo(
+                f"  {prefix}frames {frames[0]}-{frames[-1]}: every joint's estimate bit for bit",
+                err=True,
+            )
+        else:
+            differ = True
+            click.echo(f"{prefix}differs at {difference.describe()}")
+    if differ:
+        sys.exit(1)
+    if len(configs) > 1:
+        click.echo("identical")
