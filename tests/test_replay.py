@@ -1,0 +1,347 @@
+"""``jcmm-viz inspect`` and ``jcmm-viz replay``: a recording says what it was made from, and a
+maintainer can track its clip again and check every frame bit for bit."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+from click.testing import CliRunner
+
+from jcmm_viz.cli.main import cli
+from jcmm_viz.clip import load_clip
+from jcmm_viz.config import preset
+from jcmm_viz.pipeline import run
+from jcmm_viz.recording import Recorder
+from jcmm_viz.rrd import estimate_column, open_recording
+from jcmm_viz.synth import write_clip
+
+FRAMES = 8
+N = 12
+SEED = 7
+
+
+def invoke(*args: str):
+    result = CliRunner().invoke(cli, [str(a) for a in args])
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.output
+    return result
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("rendered")
+    write_clip(out, frames=FRAMES, seed=0, motion="frontal")
+    return out
+
+
+@pytest.fixture
+def bundle(rendered, tmp_path) -> Path:
+    """A private copy of the rendered clip: ``tmp_path/clip.avi`` and ``clip.json``."""
+    for name in ("clip.avi", "clip.json"):
+        shutil.copyfile(rendered / name, tmp_path / name)
+    return tmp_path / "clip.avi"
+
+
+def record(video: Path, *extra: str, argv: list[str] | None = None, monkeypatch=None) -> Path:
+    target = video.with_suffix(".rrd")
+    if monkeypatch is not None and argv is not None:
+        monkeypatch.setattr(sys, "argv", argv)
+    result = invoke(video, "-n", N, "--seed", SEED, "-o", target, *extra)
+    assert result.exit_code == 0, result.output
+    return target
+
+
+@pytest.fixture
+def recorded(bundle, monkeypatch) -> Path:
+    argv = ["/usr/bin/python3 -m jcmm_viz.cli.main", str(bundle), "-n", str(N)]
+    return record(bundle, argv=argv, monkeypatch=monkeypatch)
+
+
+# ---------------------------------------------------------------------------------------------
+# What the recording stores
+
+
+def test_recording_stores_the_estimates_losslessly(bundle, tmp_path):
+    clip = load_clip(bundle)
+    config = preset("robust", particles=N, seed=SEED)
+    path = tmp_path / "lossless.rrd"
+    events = {}
+    with Recorder(path, clip, config) as recorder:
+        result = run(
+            clip,
+            config,
+            observers=[recorder, lambda e, img: events.__setitem__(e.frame, e.estimate)],
+        )
+        recorder.finish(result)
+    frames, estimates = open_recording(path).estimates("")
+    assert frames.tolist() == list(range(FRAMES))
+    assert estimates.dtype == np.float64 and estimates.shape == (FRAMES, 3, 3)
+    for f in range(FRAMES):
+        assert estimates[f].tobytes() == np.ascontiguousarray(events[f]).tobytes()
+    # the Points3D positions beside them are float32: not bit-exact
+    assert estimate_column("") == "/world/estimate:Estimate:xyz_f64"
+
+
+def test_command_line_as_typed_and_synth_block(recorded, bundle):
+    props = open_recording(recorded).properties
+    assert props["command"]["command_line"] == f"jcmm-viz {bundle} -n {N}"
+    assert props["command"]["cwd"] == os.getcwd()
+    assert props["clip"]["video_path"] == str(bundle)
+    synth = json.loads(bundle.with_suffix(".json").read_text())["synth"]
+    assert json.loads(props["synth"]["json"]) == synth
+    assert props["synth"]["seed"] == 0 and props["synth"]["motion"] == "frontal"
+
+
+def test_redact_leaves_out_cwd_and_command(bundle, monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["jcmm-viz", str(bundle), "--redact"])
+    monkeypatch.chdir(bundle.parent)
+    path = record(Path(bundle.name), "--redact")
+    recorded = open_recording(path)
+    assert recorded.properties["command"] == {"redacted": True}
+    assert recorded.properties["clip"]["video_path"] == "clip.avi"
+    summary = recorded.summary_text("")
+    assert "left out: --redact" in summary and str(bundle.parent) not in summary
+    stored = json.dumps(recorded.properties, default=str)
+    assert str(bundle.parent) not in stored and "jcmm-viz clip.avi" not in stored
+    info = json.loads(invoke("inspect", path, "--json").output)
+    assert info["command"] == {"redacted": True}
+    assert "left out" in invoke("inspect", path).output
+
+
+# ---------------------------------------------------------------------------------------------
+# inspect
+
+
+def test_inspect_text(recorded, bundle):
+    result = invoke("inspect", recorded)
+    assert result.exit_code == 0, result.output
+    out = result.output
+    digests = load_clip(bundle).sha256()
+    assert digests["video"] in out and digests["sidecar"] in out
+    assert f"jcmm-viz {bundle} -n {N}" in out
+    lines = out.splitlines()
+    assert any(line.split() == ["seed", str(SEED)] for line in lines)
+    assert any(line.split() == ["particles", str(N)] for line in lines)
+    assert any(line.split() == ["sigma", "1600.0"] for line in lines)
+    assert any(line.split() == ["hs_bins", "12x4"] for line in lines)
+    assert f"0-{FRAMES - 1}: {FRAMES} recorded of the clip's {FRAMES}" in out
+    assert "right_wrist       Mean" in out  # the metrics table, as jcmm-viz track prints it
+    assert "lost frames\n  not recorded" in out
+    assert "jcmm_viz 0.1.0" in out and f"rerun_sdk {rr.__version__}" in out
+    assert (
+        f"regenerate: jcmm-viz synth OUT_DIR --frames {FRAMES} --seed 0 --noise 2 "
+        "--motion frontal --name clip"
+    ) in out
+
+
+def test_inspect_json(recorded, bundle):
+    result = invoke("inspect", recorded, "--json")
+    assert result.exit_code == 0, result.output
+    info = json.loads(result.output)
+    expected = preset("robust", particles=N, seed=SEED).as_dict()
+    (only,) = info["runs"]
+    assert only["tracker"] == expected
+    assert only["root"] == ""
+    assert only["frames"] == {"first": 0, "last": FRAMES - 1, "count": FRAMES, "of": FRAMES}
+    assert only["interrupted"] is None
+    assert set(only["metrics"]) == {"right_shoulder", "right_elbow", "right_wrist"}
+    assert only["metrics"]["right_wrist"]["frames"] == FRAMES - 1
+    assert only["lost"] is None
+    assert only["lossless_estimates"] is True
+    digests = load_clip(bundle).sha256()
+    assert info["clip"]["video_sha256"] == digests["video"]
+    assert info["clip"]["sidecar_sha256"] == digests["sidecar"]
+    assert info["clip"]["video"] == "clip.avi" and info["clip"]["sidecar"] == "clip.json"
+    assert info["command"]["command_line"] == f"jcmm-viz {bundle} -n {N}"
+    assert info["software"]["rerun_sdk"] == rr.__version__
+    assert info["synth"]["seed"] == 0 and info["synth"]["frames"] == FRAMES
+    assert info["bvh"] is None
+
+
+def test_inspect_reads_a_lost_entity(bundle, tmp_path):
+    """Whatever a lost-frame detector logs under a ``lost`` path is listed per series."""
+    clip = load_clip(bundle)
+    config = preset("robust", particles=N, seed=SEED)
+    path = tmp_path / "lost.rrd"
+    with Recorder(path, clip, config) as recorder:
+        recorder.finish(run(clip, config, observers=[recorder]))
+        rec = recorder.rec
+        rec.log("metrics/lost", rr.SeriesPoints(names=["right_wrist lost"]), static=True)
+        rec.send_columns(
+            "metrics/lost",
+            [rr.TimeColumn("frame", sequence=range(FRAMES))],
+            rr.Scalars.columns(scalars=[0, 0, 1, 1, 0, 1, 0, 0]),
+        )
+    info = json.loads(invoke("inspect", path, "--json").output)
+    assert info["runs"][0]["lost"] == {"right_wrist lost": [2, 3, 5]}
+    assert "right_wrist lost: 2-3, 5 (3 frames)" in invoke("inspect", path).output
+
+
+def test_inspect_reads_no_tracker(recorded, fresh_python):
+    code = (
+        "import sys\n"
+        "from click.testing import CliRunner\n"
+        "from jcmm_viz.cli.main import cli\n"
+        f"r = CliRunner().invoke(cli, ['inspect', {str(recorded)!r}, '--json'])\n"
+        "assert r.exit_code == 0, r.output\n"
+        "loaded = [m for m in ('jcmm_viz.filters', 'jcmm_viz.pipeline', 'jcmm_viz.likelihood',"
+        " 'numba', 'cv2') if m in sys.modules]\n"
+        "print(loaded)\n"
+    )
+    proc = fresh_python(code)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("command", ["inspect", "replay"])
+@pytest.mark.parametrize("kind", ["missing", "garbage", "empty", "truncated", "directory", "other"])
+def test_unreadable_recording_is_one_line(command, kind, recorded, tmp_path):
+    path = tmp_path / f"{kind}.rrd"
+    if kind == "garbage":
+        path.write_bytes(b"not a recording\n" * 100)
+    elif kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "truncated":
+        path.write_bytes(recorded.read_bytes()[:20000])
+    elif kind == "directory":
+        path.mkdir()
+    elif kind == "other":
+        rec = rr.RecordingStream("someone_else")
+        rec.save(str(path))
+        rec.log("x", rr.Points3D([[0, 0, 0]]), static=True)
+        rec.flush()
+        rec.disconnect()
+    result = invoke(command, path)
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    (line,) = [line for line in result.output.splitlines() if line.strip()]
+    assert line.startswith("Error: ") and str(path) in line
+
+
+# ---------------------------------------------------------------------------------------------
+# replay
+
+
+def test_replay_identical(recorded):
+    result = invoke("replay", recorded)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["identical"]
+
+
+def test_replay_finds_the_clip_beside_the_recording(recorded, tmp_path):
+    """The clip travels with the recording to another folder: the stored path is gone."""
+    moved = tmp_path / "attached"
+    moved.mkdir()
+    for name in ("clip.avi", "clip.json", "clip.rrd"):
+        shutil.move(tmp_path / name, moved / name)
+    result = invoke("replay", moved / "clip.rrd")
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["identical"]
+
+
+def test_replay_with_the_clip_given(recorded, tmp_path):
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    for name in ("clip.avi", "clip.json"):
+        shutil.copyfile(tmp_path / name, other / name)
+    result = invoke("replay", recorded, other / "clip.avi")
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["identical"]
+
+
+def test_replay_refuses_a_modified_sidecar(recorded, bundle):
+    sidecar = bundle.with_suffix(".json")
+    sidecar.write_text(sidecar.read_text() + "\n")
+    result = invoke("replay", recorded)
+    assert result.exit_code == 2, result.output
+    (line,) = result.output.splitlines()
+    assert "sidecar" in line and str(sidecar) in line and "video" not in line.split("differs")[0]
+
+
+def test_replay_refuses_a_different_video(recorded, bundle, tmp_path):
+    other = write_clip(tmp_path / "other", frames=FRAMES, seed=1, motion="frontal")[0]
+    shutil.copyfile(other, bundle)
+    result = invoke("replay", recorded)
+    assert result.exit_code == 2, result.output
+    (line,) = result.output.splitlines()
+    assert f"the video {bundle}" in line and "sidecar" not in line
+
+
+def test_replay_missing_clip_is_one_line(recorded, bundle):
+    bundle.unlink()
+    result = invoke("replay", recorded)
+    assert result.exit_code == 2, result.output
+    (line,) = result.output.splitlines()
+    assert "cannot find the clip's video" in line and "travel with the recording" in line
+
+
+def test_replay_names_the_first_difference(recorded, monkeypatch):
+    """A replay under another seed departs at frame 1 (frame 0 is the given start pose)."""
+    from jcmm_viz.cli import replay
+
+    original = replay.config_from_recording
+    monkeypatch.setattr(
+        replay, "config_from_recording", lambda stored: original(stored).replace(seed=SEED + 1)
+    )
+    result = invoke("replay", recorded)
+    assert result.exit_code == 1, result.output
+    (line,) = result.stdout.splitlines()
+    assert line.startswith("differs at frame 1, joint right_elbow: recorded (")
+    assert "replayed (" in line
+
+
+def test_replay_of_a_different_seed_recording(bundle, monkeypatch, tmp_path):
+    """Two recordings of different seeds: each replays identical, and the estimates differ
+    (what replay would report if one were checked against the other)."""
+    a = record(bundle)
+    b_video = tmp_path / "b" / "clip.avi"
+    b_video.parent.mkdir()
+    for name in ("clip.avi", "clip.json"):
+        shutil.copyfile(tmp_path / name, b_video.parent / name)
+    result = invoke(b_video, "-n", N, "--seed", SEED + 1, "-o", b_video.with_suffix(".rrd"))
+    assert result.exit_code == 0, result.output
+    for path in (a, b_video.with_suffix(".rrd")):
+        assert invoke("replay", path).stdout.splitlines() == ["identical"]
+    ea = open_recording(a).estimates("")[1]
+    eb = open_recording(b_video.with_suffix(".rrd")).estimates("")[1]
+    assert ea[0].tobytes() == eb[0].tobytes() and ea[1].tobytes() != eb[1].tobytes()
+
+
+def test_replay_compare_recording(bundle):
+    path = record(bundle, "--compare")
+    result = invoke("replay", path)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["jcmm/: identical", "spf/: identical", "identical"]
+    info = json.loads(invoke("inspect", path, "--json").output)
+    assert [r["root"] for r in info["runs"]] == ["jcmm", "spf"]
+    assert [r["tracker"]["algorithm"] for r in info["runs"]] == ["jcmm", "spf"]
+
+
+def test_replay_of_a_frame_range(bundle):
+    path = record(bundle, "--frames", "2:6")
+    info = json.loads(invoke("inspect", path, "--json").output)
+    assert info["runs"][0]["frames"] == {"first": 2, "last": 5, "count": 4, "of": FRAMES}
+    result = invoke("replay", path)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["identical"]
+
+
+def test_replay_refuses_a_recording_without_lossless_estimates(bundle, tmp_path):
+    """A recording made before the float64 column: one clear line, nothing tracked."""
+    clip = load_clip(bundle)
+    config = preset("robust", particles=N, seed=SEED)
+    path = tmp_path / "old.rrd"
+    recorder = Recorder(path, clip, config)
+    recorder._send_lossless = lambda *a: None  # as the recorder did before
+    with recorder:
+        recorder.finish(run(clip, config, observers=[recorder]))
+    result = invoke("replay", path)
+    assert result.exit_code == 2, result.output
+    (line,) = result.output.splitlines()
+    assert "no lossless estimates" in line
