@@ -1,4 +1,4 @@
-"""Rerun recordings of a tracking run: the only module of jcmm-viz that imports ``rerun``.
+"""Rerun recordings of a tracking run: the only module of jcmm-viz that writes with ``rerun``.
 
 A :class:`Recorder` is a pipeline observer (``recorder(event, image)``): it logs each frame's
 particles, constraint spheres, rectangles, estimate, ground truth, video frame and error
