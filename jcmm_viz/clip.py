@@ -1,7 +1,9 @@
-"""The clip bundle reader: a video OpenCV can decode plus a ``jcmm-clip/1`` JSON sidecar.
+"""The clip bundle reader: one or more videos OpenCV can decode plus a JSON sidecar.
 
-The sidecar carries the calibrated camera, the joint tree and the ground truth (at least a
-complete frame 0, which initialises the tracker). See docs/clip-format.md for the format.
+The sidecar (``jcmm-clip/1``: one video and its camera; ``jcmm-clip/2``: several views, each a
+video and its camera) carries the calibration, the joint tree and the ground truth (at least a
+complete frame 0, which initialises the tracker). A camera is a JSON object or a HumanEva-I
+``.cal`` file (:func:`read_cal`). See docs/clip-format.md for the format.
 
 Every problem with the input is raised as :class:`~jcmm_viz.errors.ClipError`, whose message
 is one line ``"<file>: <what is wrong>"`` naming the sidecar or the video and, for sidecar
@@ -22,8 +24,8 @@ import math
 import operator
 import os
 import re
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -37,11 +39,18 @@ from jcmm_viz.skeleton import MIN_BONE_MM, Skeleton
 
 __all__ = [
     "SCHEMA",
+    "SCHEMA_2",
+    "SCHEMAS",
     "MIN_BONE_MM",
     "VIDEO_SUFFIXES",
+    "CAL_NUMBERS",
     "Clip",
+    "View",
     "Sidecar",
+    "ViewSpec",
     "load_clip",
+    "read_cal",
+    "parse_cal",
     "read_sidecar",
     "parse_sidecar",
     "parse_frame_range",
@@ -49,14 +58,22 @@ __all__ = [
     "bound_frame_range",
 ]
 
-#: The only sidecar schema this reader understands.
+#: The one-view sidecar schema.
 SCHEMA = "jcmm-clip/1"
+#: The multi-view sidecar schema: ``views`` instead of ``video`` and ``camera``.
+SCHEMA_2 = "jcmm-clip/2"
+#: Every schema this reader understands.
+SCHEMAS = (SCHEMA, SCHEMA_2)
 
 #: Suffixes tried, in this order, for ``<stem>.<suffix>`` beside a sidecar without "video".
 VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".wmv")
 
 _REQUIRED_KEYS = ("schema", "fps", "units", "camera", "joints", "parents", "ground_truth")
+_REQUIRED_KEYS_2 = ("schema", "fps", "units", "views", "joints", "parents", "ground_truth")
 _REQUIRED_CAMERA_KEYS = ("image_size", "K", "R", "t")
+_REQUIRED_VIEW_KEYS = ("name", "video", "camera")
+#: The name of a ``jcmm-clip/1`` clip's one view.
+ONE_VIEW_NAME = "camera"
 _BLOCK = 1 << 20  # sha256 read size: 1 MiB
 
 
@@ -130,19 +147,45 @@ def _is_number(value: Any) -> bool:
 
 
 @dataclass(frozen=True, eq=False)
+class ViewSpec:
+    """One view as the sidecar writes it (before any file is opened).
+
+    ``video`` is the file name as written (``jcmm-clip/1``: None when the key is absent);
+    ``camera`` the validated :class:`Camera`, or the path of a ``.cal`` file as written (the
+    camera is read, with the video's image size, by :func:`load_clip`); ``location`` the
+    view's JSON location (``"views[1]"``; ``""`` for the one view of ``jcmm-clip/1``).
+    """
+
+    name: str
+    video: str | None
+    camera: Camera | str
+    frame_offset: int = 0
+    location: str = ""
+
+    @property
+    def camera_location(self) -> str:
+        """The JSON location of the camera: ``camera`` or ``views[i].camera``."""
+        return f"{self.location}.camera" if self.location else "camera"
+
+
+@dataclass(frozen=True, eq=False)
 class Sidecar:
     """The validated content of a sidecar (what :func:`parse_sidecar` returns).
 
-    ``video`` is the sidecar's "video" value as written (None when absent);
+    ``video`` is the first view's "video" value as written (None when absent); ``camera``
+    the first view's camera (None when it is a ``.cal`` file, read with the video);
+    ``views`` every view in the sidecar's order (``jcmm-clip/1``: one, named ``"camera"``);
     ``ground_truth`` is ``(F_gt, K, 3)`` float64 with NaN where unknown, ``F_gt >= 1``.
     """
 
     video: str | None
     fps: float
     units: str
-    camera: Camera
+    camera: Camera | None
     skeleton: Skeleton
     ground_truth: np.ndarray
+    views: tuple[ViewSpec, ...] = ()
+    schema: str = SCHEMA
 
 
 class _Validator:
@@ -193,20 +236,29 @@ class _Validator:
         if not isinstance(data, dict):
             raise self.fail(f"the top level must be a JSON object, got {_describe(data)}")
         schema = self.require(data, "schema")
-        if schema != SCHEMA:
+        if schema not in SCHEMAS:
             shown = _short(json.dumps(schema)) if isinstance(schema, str) else _describe(schema)
-            raise self.fail(f"schema is {shown}, but this reader understands only {SCHEMA!r}")
-        for key in _REQUIRED_KEYS:
+            raise self.fail(
+                f"schema is {shown}, but this reader understands only {SCHEMA!r} and {SCHEMA_2!r}"
+            )
+        if schema == SCHEMA_2:
+            for key in ("video", "camera"):
+                if key in data:
+                    raise self.fail(
+                        f"{key} is a {SCHEMA} key; in {SCHEMA_2} each view has its own "
+                        f"(views[i].{key})"
+                    )
+        for key in _REQUIRED_KEYS if schema == SCHEMA else _REQUIRED_KEYS_2:
             self.require(data, key)
         return data
 
-    def video(self, data: dict) -> str | None:
+    def video(self, data: dict, location: str = "video") -> str | None:
         video = data.get("video")
         if video is None:
             return None
         if not isinstance(video, str) or not video.strip():
             raise self.fail(
-                f"video must be a file name (relative to the sidecar's folder), "
+                f"{location} must be a file name (relative to the sidecar's folder), "
                 f"got {_describe(video)}"
             )
         return video
@@ -230,8 +282,8 @@ class _Validator:
     # their parameters (numbers, the shapes the format defines) and their ValueError into
     # a ClipError at the JSON location.
 
-    def image_size(self, value: Any) -> list[float]:
-        location = "camera.image_size"
+    def image_size(self, value: Any, camera: str = "camera") -> list[float]:
+        location = f"{camera}.image_size"
         if _list_shape(value) != (2,):
             raise self.fail(
                 f"{location} must be [width, height], two positive integers (pixels), "
@@ -239,32 +291,102 @@ class _Validator:
             )
         return [self.number(item, f"{location}[{i}]") for i, item in enumerate(value)]
 
-    def distortion(self, value: Any) -> np.ndarray:
+    def distortion(self, value: Any, camera: str = "camera") -> np.ndarray:
         if value is None:
             return np.zeros(5)
         shape = _list_shape(value)
         if shape is None or len(shape) != 1 or shape[0] < 4:
             got = f"shape {shape}" if shape else _describe(value)
             raise self.fail(
-                f"camera.dist must be an array of 5 numbers [k1, k2, p1, p2, k3] (or 4, "
+                f"{camera}.dist must be an array of 5 numbers [k1, k2, p1, p2, k3] (or 4, "
                 f"k3 = 0), got {got}"
             )
-        return self.array(value, shape, "camera.dist", "an array of numbers")
+        return self.array(value, shape, f"{camera}.dist", "an array of numbers")
 
-    def camera(self, value: Any) -> Camera:
+    def camera(self, value: Any, location: str = "camera") -> Camera | str:
+        """A camera object -> :class:`Camera`; the path of a ``.cal`` file -> the path as
+        written (read later, with its video's image size)."""
+        if isinstance(value, str):
+            if not value.strip() or Path(value.strip()).suffix.lower() != ".cal":
+                raise self.fail(
+                    f"{location} must be an object or the path of a .cal file (relative to "
+                    f"the sidecar's folder), got {_describe(value)}"
+                )
+            return value
         if not isinstance(value, dict):
-            raise self.fail(f"camera must be an object, got {_describe(value)}")
+            raise self.fail(
+                f"{location} must be an object (or the path of a .cal file), got {_describe(value)}"
+            )
         for key in _REQUIRED_CAMERA_KEYS:
-            self.require(value, key, "camera")
-        image_size = self.image_size(value["image_size"])
-        K = self.array(value["K"], (3, 3), "camera.K", "a 3x3 array of numbers")
-        R = self.array(value["R"], (3, 3), "camera.R", "a 3x3 rotation matrix (world -> camera)")
-        t = self.array(value["t"], (3,), "camera.t", "an array of 3 numbers [tx, ty, tz] (mm)")
-        dist = self.distortion(value.get("dist"))
+            self.require(value, key, location)
+        image_size = self.image_size(value["image_size"], location)
+        K = self.array(value["K"], (3, 3), f"{location}.K", "a 3x3 array of numbers")
+        R = self.array(
+            value["R"], (3, 3), f"{location}.R", "a 3x3 rotation matrix (world -> camera)"
+        )
+        t = self.array(value["t"], (3,), f"{location}.t", "an array of 3 numbers [tx, ty, tz] (mm)")
+        dist = self.distortion(value.get("dist"), location)
         try:
             return Camera.from_calibration(K=K, R=R, t=t, image_size=image_size, dist=dist)
         except ValueError as exc:
-            raise self.fail(f"camera.{exc}") from None
+            raise self.fail(f"{location}.{exc}") from None
+
+    def frame_offset(self, value: Any, location: str) -> int:
+        if value is None:
+            return 0
+        offset = self.number(value, location)
+        if not offset.is_integer():
+            raise self.fail(f"{location} must be a whole number of frames, got {_describe(value)}")
+        if offset < 0:
+            raise self.fail(
+                f"{location} must be >= 0 (view frame = clip frame + frame_offset, and clip "
+                f"frame 0 must be in every view), got {_json_number(value)}; give the other "
+                f"views a positive offset instead"
+            )
+        return int(offset)
+
+    def views(self, value: Any) -> tuple[ViewSpec, ...]:
+        if not isinstance(value, list):
+            raise self.fail(
+                f'views must be an array of views ({{"name", "video", "camera"}}), '
+                f"got {_describe(value)}"
+            )
+        if not value:
+            raise self.fail(f"views is empty; a {SCHEMA_2} clip needs at least one view")
+        seen: dict[str, int] = {}
+        out = []
+        for i, entry in enumerate(value):
+            location = f"views[{i}]"
+            if not isinstance(entry, dict):
+                raise self.fail(
+                    f"{location} must be an object with name, video and camera, "
+                    f"got {_describe(entry)}"
+                )
+            for key in _REQUIRED_VIEW_KEYS:
+                self.require(entry, key, location)
+            name = entry["name"]
+            if not isinstance(name, str) or not name.strip():
+                raise self.fail(
+                    f"{location}.name must be a non-empty string, got {_describe(name)}"
+                )
+            if "," in name:
+                raise self.fail(
+                    f"{location}.name {name!r} contains a comma, which separates the names "
+                    f"given to --views"
+                )
+            if name in seen:
+                raise self.fail(
+                    f"{location}.name {name!r} is also the name of views[{seen[name]}]; "
+                    f"view names must be unique"
+                )
+            seen[name] = i
+            video = self.video(entry, f"{location}.video")
+            if video is None:
+                raise self.fail(f"{location}.video must be a file name, got null")
+            camera = self.camera(entry["camera"], f"{location}.camera")
+            offset = self.frame_offset(entry.get("frame_offset"), f"{location}.frame_offset")
+            out.append(ViewSpec(name, video, camera, offset, location))
+        return tuple(out)
 
     def skeleton(self, joints: Any, parents: Any) -> Skeleton:
         if not isinstance(joints, list):
@@ -323,21 +445,51 @@ class _Validator:
                     gt[f, j, axis] = self.number(number, f"{where}[{axis}] ({joints[j]})")
         return gt
 
-    def frame_zero(self, gt0: np.ndarray, camera: Camera, skeleton: Skeleton) -> None:
+    def in_front(
+        self,
+        gt0: np.ndarray,
+        camera: Camera,
+        skeleton: Skeleton,
+        which: str = "the camera",
+        check: str = "camera.R and camera.t",
+    ) -> None:
+        """Every frame-0 joint in front of ``camera`` (``which`` names it in the message,
+        ``check`` says where its extrinsics are written)."""
         not_in_front = np.flatnonzero(~camera.in_front(gt0))
         if not_in_front.size:
             j = int(not_in_front[0])
             z = camera.world_to_camera(gt0[j])[2]
             side = "behind" if z <= 0 else "too close to"
             raise self.fail(
-                f"ground_truth[0][{j}] ({skeleton.joints[j]}) is {side} the camera: "
+                f"ground_truth[0][{j}] ({skeleton.joints[j]}) is {side} {which}: "
                 f"depth {z:.6g} mm, but frame 0 joints must be at least {MIN_DEPTH_MM:g} mm "
-                f"in front of it (check camera.R and camera.t, world -> camera)"
+                f"in front of it (check {check}, world -> camera)"
             )
+
+    def bones(self, gt0: np.ndarray, skeleton: Skeleton) -> None:
         try:
             skeleton.check_bones(gt0)
         except ValueError as exc:
             raise self.fail(f"ground_truth[0]: {exc}") from None
+
+    def frame_zero(self, gt0: np.ndarray, views: tuple[ViewSpec, ...], skeleton: Skeleton) -> None:
+        """The frame-0 rule for every camera known without its video (a ``.cal`` camera is
+        checked by :func:`load_clip`, once read), then the bones."""
+        for view in views:
+            if isinstance(view.camera, Camera):
+                self.in_front(gt0, view.camera, skeleton, *_camera_words(view))
+        self.bones(gt0, skeleton)
+
+
+def _camera_words(view: ViewSpec, cal: Path | None = None) -> tuple[str, str]:
+    """How the frame-0 message names a view's camera and where its extrinsics are written."""
+    if cal is not None:
+        which = "the camera" if not view.location else f"the camera of view {view.name}"
+        return f"{which} ({cal.name})", f"Rc_ext and Tc_ext in {cal.name}"
+    if not view.location:
+        return "the camera", "camera.R and camera.t"
+    where = view.camera_location
+    return f"the camera of view {view.name} ({where})", f"{where}.R and {where}.t"
 
 
 def parse_sidecar(data: Any, path: str | os.PathLike) -> Sidecar:
@@ -346,18 +498,37 @@ def parse_sidecar(data: Any, path: str | os.PathLike) -> Sidecar:
     Pure: touches no file. ``path`` only names the sidecar in the :class:`ClipError` raised
     for the first problem found. Unknown keys are ignored.
     """
+    return _parse_sidecar(data, path)
+
+
+def _parse_sidecar(data: Any, path: str | os.PathLike, *, frame_zero: bool = True) -> Sidecar:
     check = _Validator(Path(path))
     data = check.top_level(data)
-    video = check.video(data)
+    schema = data["schema"]
     units = check.units(data["units"])
     fps = check.fps(data["fps"])
-    camera = check.camera(data["camera"])
+    if schema == SCHEMA:
+        video = check.video(data)
+        views = (ViewSpec(ONE_VIEW_NAME, video, check.camera(data["camera"])),)
+    else:
+        views = check.views(data["views"])
     skeleton = check.skeleton(data["joints"], data["parents"])
     gt = check.ground_truth(data["ground_truth"], skeleton)
-    check.frame_zero(gt[0], camera, skeleton)
+    if frame_zero:
+        check.frame_zero(gt[0], views, skeleton)
+    else:  # the cameras are replaced by the caller's, which checks them
+        check.bones(gt[0], skeleton)
     gt.setflags(write=False)
+    first = views[0]
     return Sidecar(
-        video=video, fps=fps, units=units, camera=camera, skeleton=skeleton, ground_truth=gt
+        video=first.video,
+        fps=fps,
+        units=units,
+        camera=first.camera if isinstance(first.camera, Camera) else None,
+        skeleton=skeleton,
+        ground_truth=gt,
+        views=views,
+        schema=schema,
     )
 
 
@@ -376,6 +547,10 @@ class _DuplicateKey(Exception):
 
 def read_sidecar(path: str | os.PathLike) -> Sidecar:
     """Read, decode and validate a sidecar file (see :func:`parse_sidecar`)."""
+    return _read_sidecar(path)
+
+
+def _read_sidecar(path: str | os.PathLike, *, frame_zero: bool = True) -> Sidecar:
     path = Path(path)
     if not path.exists():
         raise _fail(path, "sidecar not found")
@@ -403,7 +578,94 @@ def read_sidecar(path: str | os.PathLike) -> Sidecar:
         raise _fail(path, f"not valid JSON for a sidecar: duplicate key {exc.args[0]!r}") from None
     except RecursionError:
         raise _fail(path, "not valid JSON for a sidecar: nested too deeply") from None
-    return parse_sidecar(data, path)
+    return _parse_sidecar(data, path, frame_zero=frame_zero)
+
+
+# --------------------------------------------------------------------------------------------
+# HumanEva-I .cal cameras
+
+#: The numbers of a ``.cal`` camera, in file order: (name, count).
+_CAL_FIELDS = (("fc", 2), ("cc", 2), ("alpha_c", 1), ("kc", 5), ("Rc_ext", 9), ("Tc_ext", 3))
+#: How many numbers a ``.cal`` file holds.
+CAL_NUMBERS = sum(n for _, n in _CAL_FIELDS)
+_CAL_LAYOUT = ", ".join(f"{name} {n}" for name, n in _CAL_FIELDS)
+# What each Camera parameter is made of, in the .cal's words (for Camera's ValueError).
+_CAL_TERMS = {
+    "K": "K = [[fc1, alpha_c*fc1, cc1], [0, fc2, cc2], [0, 0, 1]]",
+    "R": "R is Rc_ext",
+    "t": "t is Tc_ext",
+    "dist": "dist is kc",
+}
+_CAL_NUMBER = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
+
+
+def _cal_field(index: int) -> str:
+    for name, n in _CAL_FIELDS:
+        if index < n:
+            return name if n == 1 else f"{name}[{index}]"
+        index -= n
+    return "beyond the last field"
+
+
+def parse_cal(text: str, path: str | os.PathLike, image_size: Any) -> Camera:
+    """The camera of a HumanEva-I ``.cal`` file's text (pure; ``path`` names it in errors).
+
+    22 whitespace-separated numbers: ``fc`` (2), ``cc`` (2), ``alpha_c`` (1), ``kc`` (5,
+    OpenCV's ``k1 k2 p1 p2 k3``), ``Rc_ext`` (9, row-major), ``Tc_ext`` (3, mm). ``K =
+    [[fc1, alpha_c*fc1, cc1], [0, fc2, cc2], [0, 0, 1]]``, ``x_cam = Rc_ext x_world +
+    Tc_ext``. The file has no image size: ``image_size`` (width, height) is the video's.
+    Raises ClipError naming the file; the camera's rules are :class:`Camera`'s.
+    """
+    tokens = text.split()
+    for i, token in enumerate(tokens):
+        if not _CAL_NUMBER.match(token):
+            raise _fail(
+                path, f"number {i + 1} ({_cal_field(i)}) is {_short(repr(token), 30)}, not a number"
+            )
+    if len(tokens) != CAL_NUMBERS:
+        raise _fail(
+            path,
+            f"a .cal camera has {CAL_NUMBERS} numbers ({_CAL_LAYOUT}), but this file has "
+            f"{len(tokens)}",
+        )
+    values = np.array([float(t) for t in tokens])
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        i = int(bad[0])
+        raise _fail(path, f"number {i + 1} ({_cal_field(i)}) is too large: {tokens[i]}")
+    fc, cc, alpha, kc, rot, trans = np.split(values, np.cumsum([n for _, n in _CAL_FIELDS])[:-1])
+    K = np.array([[fc[0], alpha[0] * fc[0], cc[0]], [0.0, fc[1], cc[1]], [0.0, 0.0, 1.0]])
+    try:
+        return Camera.from_calibration(
+            K=K, R=rot.reshape(3, 3), t=trans, image_size=image_size, dist=kc
+        )
+    except ValueError as exc:
+        message = str(exc)
+        term = _CAL_TERMS.get(re.split(r"[\s\[]", message, maxsplit=1)[0])
+        raise _fail(path, f"{message} ({term})" if term else message) from None
+
+
+def read_cal(path: str | os.PathLike, image_size: Any) -> Camera:
+    """Read a HumanEva-I ``.cal`` camera file (see :func:`parse_cal`); ``image_size``
+    (width, height) is the video's, the file has none. Raises ClipError naming the file."""
+    path = Path(path)
+    if not path.exists():
+        raise _fail(path, "camera file not found")
+    if not path.is_file():
+        raise _fail(path, "camera file is not a file")
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise _fail(path, f"cannot read the camera file: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise _fail(
+            path,
+            f"not a .cal text file (byte 0x{raw[exc.start]:02x} at offset {exc.start} is "
+            f"not UTF-8)",
+        ) from None
+    return parse_cal(text, path, image_size)
 
 
 # --------------------------------------------------------------------------------------------
@@ -438,14 +700,14 @@ def _as_bgr(frame: np.ndarray, path: Path, index: int) -> np.ndarray:
     raise _fail(path, f"frame {index} has an unsupported pixel layout {frame.shape}")
 
 
-def _check_size(frame: np.ndarray, camera: Camera, path: Path, index: int, sidecar: Path) -> None:
+def _check_size(frame: np.ndarray, camera: Camera, path: Path, index: int, where: str) -> None:
+    """The frame's size is the camera's; ``where`` says where that size is written."""
     height, width = frame.shape[:2]
     if (width, height) != camera.image_size:
         w, h = camera.image_size
         raise _fail(
             path,
-            f"frame {index} is {width}x{height} pixels, but camera.image_size in "
-            f"{sidecar.name} is [{w}, {h}] (width, height)",
+            f"frame {index} is {width}x{height} pixels, but {where} is [{w}, {h}] (width, height)",
         )
 
 
@@ -490,13 +752,69 @@ def _count_frames(cap: cv2.VideoCapture, path: Path) -> int:
 # The clip
 
 
+@dataclass(frozen=True)
+class View:
+    """One view of a clip: a video and its calibrated camera.
+
+    View frame = clip frame + ``frame_offset``; ``frame_count`` is the number of frames in
+    the video file itself. A ``jcmm-clip/1`` clip has one view, named ``"camera"``.
+    """
+
+    name: str
+    video_path: Path
+    camera: Camera
+    frame_offset: int = 0
+    frame_count: int = 0
+
+
+def _common_frames(views: tuple[View, ...], sidecar: Path) -> tuple[int, tuple[str, ...]]:
+    """The clip frames every view has, and the note saying so when the views differ."""
+    lengths = [view.frame_count - view.frame_offset for view in views]
+    count = min(lengths)
+    if len(set(lengths)) == 1:
+        return count, ()
+    listed = ", ".join(
+        f"{view.name}: {n}"
+        + (f" = {view.frame_count} - frame_offset {view.frame_offset}" if view.frame_offset else "")
+        for view, n in zip(views, lengths, strict=True)
+    )
+    return count, (
+        f"{sidecar}: the views have different lengths ({listed} clip frames); the clip is "
+        f"the {count} frames all of them have",
+    )
+
+
+def _chosen(names: Sequence[str], available: Sequence[str], sidecar: Path) -> list[str]:
+    """``names`` checked against the views' names: ClipError for none, unknown or repeated."""
+    names = [names] if isinstance(names, str) else list(names)
+    listed = ", ".join(available)
+    if not names:
+        raise _fail(sidecar, f"no views chosen; the views are {listed}")
+    unknown = [n for n in names if n not in available]
+    if unknown:
+        which = "no view named" if len(unknown) == 1 else "no views named"
+        shown = ", ".join(repr(n) for n in unknown)
+        raise _fail(sidecar, f"{which} {shown}; the views are {listed}")
+    repeated = sorted({n for n in names if names.count(n) > 1}, key=names.index)
+    if repeated:
+        raise _fail(sidecar, f"view {repeated[0]!r} is chosen twice")
+    return names
+
+
 @dataclass(frozen=True, eq=False)
 class Clip:
-    """A loaded clip bundle: the video's path, calibration, joint tree and ground truth.
+    """A loaded clip bundle: its views (videos and calibrations), joint tree and ground truth.
 
-    ``ground_truth`` is ``(F_gt, K, 3)`` float64 mm (read-only), NaN where unknown, with
-    ``F_gt >= 1`` (frame 0 is complete) and ``F_gt <= frame_count``; joints follow
-    ``skeleton.joints``.
+    ``views`` holds every view in order (``jcmm-clip/1``: one); ``camera`` and
+    ``video_path`` are the first view's. ``frame_count`` is the number of clip frames every
+    view has. ``ground_truth`` is ``(F_gt, K, 3)`` float64 mm (read-only), NaN where unknown,
+    with ``F_gt >= 1`` (frame 0 is complete) and ``F_gt <= frame_count``; joints follow
+    ``skeleton.joints``; ``ground_truth[i]`` is clip frame i. ``notes`` are one-line remarks
+    to show the user once (the views' lengths differ, ...).
+
+    Built without ``views``, the clip has one view of ``video_path`` and ``camera``; a
+    ``camera`` or ``video_path`` other than the first view's (``dataclasses.replace(clip,
+    camera=...)``) replaces the first view's.
     """
 
     sidecar_path: Path
@@ -506,6 +824,17 @@ class Clip:
     skeleton: Skeleton
     ground_truth: np.ndarray
     frame_count: int
+    views: tuple[View, ...] = ()
+    notes: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        views = tuple(self.views)
+        if not views:
+            views = (View(ONE_VIEW_NAME, self.video_path, self.camera, 0, self.frame_count),)
+        elif views[0].camera is not self.camera or views[0].video_path != self.video_path:
+            views = (replace(views[0], camera=self.camera, video_path=self.video_path),) + views[1:]
+        object.__setattr__(self, "views", views)
+        object.__setattr__(self, "notes", tuple(self.notes))
 
     def ground_truth_at(self, frame: int) -> np.ndarray | None:
         """``(K, 3)`` ground truth of ``frame`` (a copy, NaN for missing joints).
@@ -525,7 +854,8 @@ class Clip:
     def frames(
         self, start: int = 0, stop: int | None = None, *, read_ahead: int = 0
     ) -> Iterator[tuple[int, np.ndarray]]:
-        """Decode frames ``start`` to ``stop - 1`` in order: ``(index, BGR uint8 (H, W, 3))``.
+        """Decode the first view's frames for clip frames ``start`` to ``stop - 1`` in order:
+        ``(index, BGR uint8 (H, W, 3))``.
 
         Frames before ``start`` are grabbed (not decoded to BGR) to get there. Raises
         ClipError naming the video when a frame cannot be decoded or its size is not
@@ -537,47 +867,115 @@ class Clip:
         same, an error being raised when the caller reaches the frame that failed; closing
         the iterator stops the thread.
         """
+        start, stop, read_ahead = self._checked_range(start, stop, read_ahead)
+        frames = self._decode(0, start, stop)
+        return ReadAhead(frames, read_ahead) if read_ahead else frames
+
+    def view_frames(
+        self, start: int = 0, stop: int | None = None, *, read_ahead: int = 0
+    ) -> Iterator[tuple[int, tuple[np.ndarray, ...]]]:
+        """Every view's frames for clip frames ``start`` to ``stop - 1``: ``(index, images)``
+        with one BGR uint8 image per view, in ``views`` order (view frame = clip frame +
+        its ``frame_offset``).
+
+        As :meth:`frames`, for each view; ``read_ahead > 0`` decodes each view in a thread
+        of its own, up to that many frames ahead, so the views decode in parallel. An error
+        of any view is raised when the caller reaches the frame that failed; closing the
+        iterator stops every thread.
+        """
+        start, stop, read_ahead = self._checked_range(start, stop, read_ahead)
+        streams = [self._decode(v, start, stop) for v in range(len(self.views))]
+        if read_ahead:
+            streams = [ReadAhead(stream, read_ahead) for stream in streams]
+        return _together(streams)
+
+    def _checked_range(self, start: int, stop: int | None, read_ahead: int) -> tuple[int, int, int]:
         start = operator.index(start)
         stop = self.frame_count if stop is None else operator.index(stop)
         if not 0 <= start <= stop <= self.frame_count:
+            whose = "video's" if len(self.views) == 1 else "clip's"
             raise ValueError(
-                f"frames {start}:{stop} is not a range within the video's {self.frame_count} frames"
+                f"frames {start}:{stop} is not a range within the {whose} {self.frame_count} frames"
             )
         read_ahead = operator.index(read_ahead)
         if read_ahead < 0:
             raise ValueError(f"read_ahead must be >= 0, got {read_ahead}")
-        frames = self._frames(start, stop)
-        return ReadAhead(frames, read_ahead) if read_ahead else frames
+        return start, stop, read_ahead
 
-    def _frames(self, start: int, stop: int) -> Iterator[tuple[int, np.ndarray]]:
+    def _size_source(self, view: View) -> str:
+        if len(self.views) == 1 and view.name == ONE_VIEW_NAME:
+            return f"camera.image_size in {self.sidecar_path.name}"
+        return f"the image_size of view {view.name}'s camera ({self.sidecar_path.name})"
+
+    def _decode(self, v: int, start: int, stop: int) -> Iterator[tuple[int, np.ndarray]]:
+        """View ``v``'s frames for clip frames ``start .. stop - 1`` (its file frames
+        shifted by its offset; messages give the file's frame numbers)."""
         if start == stop:
             return
-        cap = _open_video(self.video_path)
+        view = self.views[v]
+        path, offset, total = view.video_path, view.frame_offset, view.frame_count
+        where = self._size_source(view)
+        cap = _open_video(path)
         try:
-            for index in range(start):
+            for index in range(start + offset):
                 if not cap.grab():
                     raise _fail(
-                        self.video_path,
-                        f"frame {index} cannot be read (while seeking to frame {start} of "
-                        f"{self.frame_count})",
+                        path,
+                        f"frame {index} cannot be read (while seeking to frame {start + offset} "
+                        f"of {total})",
                     )
             for index in range(start, stop):
                 ok, frame = cap.read()
                 if not ok or frame is None:
                     raise _fail(
-                        self.video_path,
-                        f"frame {index} cannot be decoded (the video has {self.frame_count} "
-                        f"frames)",
+                        path,
+                        f"frame {index + offset} cannot be decoded (the video has {total} frames)",
                     )
-                frame = _as_bgr(frame, self.video_path, index)
-                _check_size(frame, self.camera, self.video_path, index, self.sidecar_path)
+                frame = _as_bgr(frame, path, index + offset)
+                _check_size(frame, view.camera, path, index + offset, where)
                 yield index, frame
         finally:
             cap.release()
 
-    def sha256(self) -> dict[str, str]:
-        """SHA-256 hex digests of the video and the sidecar, read in 1 MiB blocks."""
-        return {"video": _sha256(self.video_path), "sidecar": _sha256(self.sidecar_path)}
+    def with_views(self, names: Sequence[str]) -> Clip:
+        """This clip with the views named, in that order (``frame_count`` and ``notes``
+        recomputed for them). ClipError for an unknown name, listing the views."""
+        by_name = {view.name: view for view in self.views}
+        views = tuple(by_name[n] for n in _chosen(names, list(by_name), self.sidecar_path))
+        count, notes = _common_frames(views, self.sidecar_path)
+        return replace(
+            self,
+            video_path=views[0].video_path,
+            camera=views[0].camera,
+            frame_count=count,
+            views=views,
+            notes=notes,
+        )
+
+    def sha256(self) -> dict:
+        """SHA-256 hex digests of the first view's video and of the sidecar, read in 1 MiB
+        blocks; with several views, also ``"views"``: each view's name -> its video's."""
+        digests: dict = {"video": _sha256(self.video_path), "sidecar": _sha256(self.sidecar_path)}
+        if len(self.views) > 1:
+            digests["views"] = {
+                view.name: digests["video"] if i == 0 else _sha256(view.video_path)
+                for i, view in enumerate(self.views)
+            }
+        return digests
+
+
+def _together(streams: list) -> Iterator[tuple[int, tuple[np.ndarray, ...]]]:
+    """One ``(index, images)`` per frame from one ``(index, image)`` stream per view."""
+    try:
+        for stream in streams:
+            start = getattr(stream, "start", None)
+            if start is not None:
+                start()  # every view's thread decodes from the first frame on
+        for items in zip(*streams, strict=False):
+            yield items[0][0], tuple(image for _, image in items)
+    finally:
+        for stream in streams:
+            stream.close()
 
 
 def _sha256(path: Path) -> str:
@@ -611,18 +1009,103 @@ def _find_video(sidecar: Path, declared: str | None) -> Path:
     )
 
 
-def load_clip(video: str | os.PathLike | None, sidecar: str | os.PathLike | None = None) -> Clip:
+def _beside(sidecar: Path, name: str) -> Path:
+    path = Path(name)
+    return path if path.is_absolute() else sidecar.parent / path
+
+
+def _open_view(
+    spec: ViewSpec,
+    video_path: Path,
+    sidecar: Path,
+    parsed: Sidecar,
+    override: Camera | Path | None,
+) -> tuple[View, float]:
+    """Open one view's video: frame 0 decodes at its camera's size (a ``.cal`` camera takes
+    the size from it), its frames are counted, and its frame-0 joints are in front of a
+    camera read here. Returns the view and the video's own frame rate (0 when unknown)."""
+    try:
+        cap = _open_video(video_path)
+    except ClipError as exc:
+        if not spec.location:
+            raise
+        raise _fail(exc.path, f"{exc.reason} (view {spec.name} in {sidecar.name})") from None
+    try:
+        ok, frame = cap.read()
+        if not ok or frame is None:
+            raise _fail(video_path, "the video has no frames, or its first frame cannot be decoded")
+        frame = _as_bgr(frame, video_path, 0)
+        size = (frame.shape[1], frame.shape[0])
+        cal: Path | None = None
+        if isinstance(override, Camera):
+            camera = override
+            _check_size(frame, camera, video_path, 0, "the image_size of the camera given")
+            words = ("the camera given", "its R and t")
+        else:
+            if override is not None:
+                cal = override
+            elif not isinstance(spec.camera, Camera):
+                cal = _beside(sidecar, spec.camera)
+            if cal is not None:
+                camera = read_cal(cal, size)
+                words = _camera_words(spec, cal)
+            else:
+                camera = spec.camera
+                where = f"{spec.camera_location}.image_size in {sidecar.name}"
+                _check_size(frame, camera, video_path, 0, where)
+                words = None  # checked with the sidecar
+        fps = cap.get(cv2.CAP_PROP_FPS)
+        frame_count = _count_frames(cap, video_path)
+    finally:
+        cap.release()
+    if words is not None:
+        _Validator(sidecar).in_front(parsed.ground_truth[0], camera, parsed.skeleton, *words)
+    view = View(spec.name, video_path, camera, spec.frame_offset, frame_count)
+    return view, fps if math.isfinite(fps) and fps > 0 else 0.0
+
+
+def _check_rates(views: list[View], rates: list[float], sidecar: Path, fps: float) -> None:
+    """Every view's video at one frame rate (those that say theirs): the sidecar's ``fps``
+    is the clip's, as for one video, but clip frame i must be the same instant in every view."""
+    known = [(view, rate) for view, rate in zip(views, rates, strict=True) if rate > 0]
+    if all(math.isclose(rate, known[0][1], rel_tol=_SAME_RATE) for _, rate in known):
+        return
+    listed = ", ".join(f"{view.name} ({view.video_path.name}) {rate:g} fps" for view, rate in known)
+    raise _fail(
+        sidecar,
+        f"the views' videos have different frame rates: {listed}; clip frame i must be the "
+        f"same instant in every view, so convert them to one rate (the sidecar's fps is "
+        f"{fps:g})",
+    )
+
+
+#: Relative difference below which two videos' frame rates are the same.
+_SAME_RATE = 1e-4
+
+
+def load_clip(
+    video: str | os.PathLike | None,
+    sidecar: str | os.PathLike | None = None,
+    *,
+    views: Sequence[str] | None = None,
+    camera: str | os.PathLike | Camera | None = None,
+) -> Clip:
     """Load and check a clip bundle.
 
     ``video`` is the video file (its sidecar defaults to the same path with suffix
     ``.json``), or the sidecar itself when it ends in ``.json``, or None to take the video
     from the sidecar's "video" key (relative to the sidecar's folder; without the key, the
     one ``<stem>.avi``/``.mp4``/... beside the sidecar). An explicit ``video`` wins over
-    the key.
+    the key. A ``jcmm-clip/2`` sidecar names every view's video: give it alone.
 
-    Checks the sidecar (see :func:`parse_sidecar`), that the video opens, that its first
-    frame decodes at ``camera.image_size``, and that the ground truth is not longer than the
-    video. Raises :class:`ClipError` for any problem.
+    ``views`` keeps the views named, in that order (only their videos are opened);
+    ``camera`` (the path of a ``.cal`` file, or a :class:`Camera`) replaces the camera of a
+    one-view clip (after ``views``).
+
+    Checks the sidecar (see :func:`parse_sidecar`), that every video opens, that its first
+    frame decodes at its camera's ``image_size``, that the videos share one frame rate, that
+    every view has clip frame 0, and that the ground truth is not longer than the clip.
+    Raises :class:`ClipError` for any problem.
     """
     video_path = None if video is None else Path(os.fspath(video))
     sidecar_path = None if sidecar is None else Path(os.fspath(sidecar))
@@ -640,37 +1123,73 @@ def load_clip(video: str | os.PathLike | None, sidecar: str | os.PathLike | None
                 f"sidecar not found: {video_path.name} needs a JSON sidecar with the same "
                 f"stem ({sidecar_path.name}) or one named explicitly",
             )
+    override = None
+    if camera is not None:
+        override = camera if isinstance(camera, Camera) else Path(os.fspath(camera))
+        if isinstance(override, Path) and override.suffix.lower() != ".cal":
+            raise _fail(override, "expected a .cal camera file")
 
-    parsed = read_sidecar(sidecar_path)
-    if video_path is None:
-        video_path = _find_video(sidecar_path, parsed.video)
+    parsed = _read_sidecar(sidecar_path, frame_zero=override is None)
+    if video_path is not None and parsed.schema == SCHEMA_2:
+        raise _fail(
+            sidecar_path,
+            f"a {SCHEMA_2} sidecar names the video of every view; give the sidecar alone, "
+            f"without {video_path.name}",
+        )
+    specs = parsed.views
+    if views is not None:
+        by_name = {spec.name: spec for spec in specs}
+        specs = tuple(by_name[n] for n in _chosen(views, list(by_name), sidecar_path))
+    if override is not None and len(specs) != 1:
+        raise _fail(
+            sidecar_path,
+            f"a camera given for the clip replaces the camera of a one-view clip, but this "
+            f"one has {len(specs)} views ({', '.join(s.name for s in specs)}); choose one "
+            f"(--views)",
+        )
 
-    cap = _open_video(video_path)
-    try:
-        ok, frame = cap.read()
-        if not ok or frame is None:
-            raise _fail(video_path, "the video has no frames, or its first frame cannot be decoded")
-        frame = _as_bgr(frame, video_path, 0)
-        _check_size(frame, parsed.camera, video_path, 0, sidecar_path)
-        frame_count = _count_frames(cap, video_path)
-    finally:
-        cap.release()
+    loaded, rates = [], []
+    for spec in specs:
+        path = video_path if video_path is not None else _find_video(sidecar_path, spec.video)
+        view, rate = _open_view(spec, path, sidecar_path, parsed, override)
+        loaded.append(view)
+        rates.append(rate)
+    _check_rates(loaded, rates, sidecar_path, parsed.fps)
+    for spec, view in zip(specs, loaded, strict=True):
+        if view.frame_offset >= view.frame_count:
+            raise _fail(
+                sidecar_path,
+                f"{spec.location}.frame_offset is {view.frame_offset}, but view {view.name}'s "
+                f"video {view.video_path.name} has {view.frame_count} frames "
+                f"(0..{view.frame_count - 1}): no clip frame is in every view",
+            )
+    all_views = tuple(loaded)
+    frame_count, notes = _common_frames(all_views, sidecar_path)
 
     gt_frames = len(parsed.ground_truth)
     if gt_frames > frame_count:
+        first = all_views[0]
+        if len(all_views) == 1 and not first.frame_offset:
+            has = f"the video {first.video_path.name} has {frame_count}"
+            index = "video frame i"
+        else:
+            has = f"the clip has {frame_count} (the frames all its views have)"
+            index = "clip frame i"
         raise _fail(
             sidecar_path,
-            f"ground_truth has {gt_frames} frames but the video {video_path.name} has "
-            f"{frame_count}; ground_truth[i] is video frame i, so it cannot be longer",
+            f"ground_truth has {gt_frames} frames but {has}; ground_truth[i] is {index}, so "
+            f"it cannot be longer",
         )
     return Clip(
         sidecar_path=sidecar_path,
-        video_path=video_path,
+        video_path=all_views[0].video_path,
         fps=parsed.fps,
-        camera=parsed.camera,
+        camera=all_views[0].camera,
         skeleton=parsed.skeleton,
         ground_truth=parsed.ground_truth,
         frame_count=frame_count,
+        views=all_views,
+        notes=notes,
     )
 
 

@@ -84,8 +84,8 @@ class _Worker:
 class ReadAhead(Generic[T]):
     """Iterate ``items`` with a daemon thread running up to ``depth`` items ahead.
 
-    The thread starts at the first ``next()``. Use it as an iterator, or as a context manager
-    to close it on leaving the block.
+    The thread starts at the first ``next()`` (or :meth:`start`). Use it as an iterator, or as
+    a context manager to close it on leaving the block.
     """
 
     def __init__(self, items: Iterator[T], depth: int) -> None:
@@ -98,12 +98,18 @@ class ReadAhead(Generic[T]):
     def __iter__(self) -> ReadAhead[T]:
         return self
 
+    def start(self) -> None:
+        """Start the thread now rather than at the first ``next()`` (several read-aheads
+        then fill together). Does nothing once started or closed."""
+        if self._worker is None and self._items is not None:
+            self._worker = _Worker(self._items, self._depth)
+            self._items = None
+
     def __next__(self) -> T:
         if self._worker is None:
             if self._items is None:
                 raise StopIteration
-            self._worker = _Worker(self._items, self._depth)
-            self._items = None
+            self.start()
         item, exc = self._worker.slots.get()
         if exc is not None:
             self.close()

@@ -358,7 +358,7 @@ ROT_X_180 = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
 SIDECAR_CASES = [
     # top level and schema
     ("missing-schema", _delete("schema"), "missing key 'schema'"),
-    ("bad-schema", _set("schema", value="jcmm-clip/2"), 'schema is "jcmm-clip/2"'),
+    ("bad-schema", _set("schema", value="jcmm-clip/9"), 'schema is "jcmm-clip/9"'),
     ("schema-number", _set("schema", value=1), f"understands only '{SCHEMA}'"),
     ("typo-key", _rename("ground_truth", "ground_truh"), "found 'ground_truh': a typo?"),
     ("units-m", _set("units", value="m"), 'only "mm" is supported'),
