@@ -41,6 +41,32 @@ def _frame_range(ctx, param, value):
         raise click.BadParameter(str(exc)) from None
 
 
+def _view_names(ctx, param, value):
+    """``--views C1,C3`` -> ``("C1", "C3")``; which names exist is the clip's to say."""
+    if value is None:
+        return None
+    names = [name.strip() for name in value.split(",")]
+    if not any(names):
+        raise click.BadParameter(f"{value!r} names no view; give view names like C1,C3")
+    if not all(names):
+        raise click.BadParameter(f"{value!r} has an empty view name; separate names with one comma")
+    repeated = [name for i, name in enumerate(names) if name in names[:i]]
+    if repeated:
+        raise click.BadParameter(f"{value!r} names view {repeated[0]!r} twice")
+    return tuple(names)
+
+
+def _cal_file(ctx, param, value):
+    """``--camera FILE.cal``: a HumanEva-I camera file (read with the video, for its size)."""
+    if value is None:
+        return None
+    if value.suffix.lower() != ".cal":
+        raise click.BadParameter(f"{value}: expected a .cal camera file (HumanEva-I's 22 numbers)")
+    if not value.is_file():
+        raise click.BadParameter(f"{value}: camera file not found")
+    return value
+
+
 def _checked(declared: Knob):
     """A click callback that refuses what ``declared`` does not allow, in its words."""
 
@@ -106,12 +132,26 @@ TRACKER_KEYS = tuple(KNOBS)
 
 
 def tracker_options(func):
-    """Add ``--sidecar``, ``--frames`` and one option per declared knob (config.KNOBS)."""
+    """Add ``--sidecar``, ``--views``, ``--camera``, ``--frames`` and one option per declared
+    knob (config.KNOBS)."""
     decorators = [
         click.option(
             "--sidecar",
             type=click.Path(dir_okay=False, path_type=Path),
             help="The JSON sidecar (default: CLIP with .json).",
+        ),
+        click.option(
+            "--views",
+            callback=_view_names,
+            metavar="NAME,...",
+            help="Use these views of a multi-view clip, in this order (default: every view).",
+        ),
+        click.option(
+            "--camera",
+            type=click.Path(dir_okay=False, path_type=Path),
+            callback=_cal_file,
+            metavar="FILE.cal",
+            help="Replace the camera of a one-view clip with this HumanEva-I .cal file.",
         ),
         click.option(
             "--frames",
@@ -151,13 +191,20 @@ def check_spf(config: TrackerConfig, skeleton, where: Path | str | None = None) 
         raise click.BadParameter(message, param_hint="--particles") from None
 
 
-def load_clip_or_fail(clip_path: Path, sidecar: Path | None):
+def load_clip_or_fail(
+    clip_path: Path, sidecar: Path | None, *, views=None, camera: Path | None = None
+):
+    """:func:`jcmm_viz.clip.load_clip`, its error as one line (exit 1); the clip's notes
+    (the views' lengths differ, ...) are printed once to stderr."""
     from jcmm_viz.clip import load_clip
 
     try:
-        return load_clip(clip_path, sidecar)
+        clip = load_clip(clip_path, sidecar, views=views, camera=camera)
     except JcmmError as exc:
         raise click.ClickException(str(exc)) from None
+    for note in clip.notes:
+        click.echo(f"note: {note}", err=True)
+    return clip
 
 
 def report_errors(func):

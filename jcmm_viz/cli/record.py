@@ -40,7 +40,8 @@ def _progress(total: int, label: str):
 
 def _target(clip_path: Path, output: Path | None, bundle) -> Path:
     target = output if output is not None else clip_path.with_suffix(".rrd")
-    inputs = {Path(bundle.video_path).resolve(), Path(bundle.sidecar_path).resolve()}
+    videos = [view.video_path for view in bundle.views]
+    inputs = {Path(p).resolve() for p in [*videos, bundle.video_path, bundle.sidecar_path]}
     if target.resolve() in inputs:
         raise click.BadParameter(
             f"{target} is an input of the clip; choose another output", param_hint="-o"
@@ -87,7 +88,17 @@ Examples:
 )
 @report_errors
 def record(
-    clip: Path, sidecar, frame_range, output, no_video, spawn, connect, compare, **options
+    clip: Path,
+    sidecar,
+    views,
+    camera,
+    frame_range,
+    output,
+    no_video,
+    spawn,
+    connect,
+    compare,
+    **options,
 ) -> None:
     """Track CLIP and write a Rerun recording of everything the tracker did (CLIP.rrd).
 
@@ -99,7 +110,7 @@ def record(
     config = config_from_options(options)
     if compare and options.get("algorithm"):
         raise click.UsageError("--compare runs both algorithms; leave out --algorithm")
-    bundle = load_clip_or_fail(clip, sidecar)
+    bundle = load_clip_or_fail(clip, sidecar, views=views, camera=camera)
     start, stop = frame_bounds(frame_range, bundle.frame_count, clip)
     target = _target(clip, output, bundle)
     if compare:

@@ -72,6 +72,8 @@ Examples:
   jcmm-viz track recordings/sample.avi
   jcmm-viz track clip.avi --preset paper --particles 200 --metrics out.json
   jcmm-viz track clip.avi --algorithm spf -n 30 --frames 0:100
+  jcmm-viz track trial.json --views C2,C1       # a jcmm-clip/2 sidecar
+  jcmm-viz track clip.avi --camera C1.cal       # HumanEva-I calibration
 """
 )
 @click.argument("clip", type=click.Path(dir_okay=False, path_type=Path))
@@ -83,12 +85,14 @@ Examples:
     help="Write the metrics as JSON here.",
 )
 @report_errors
-def track(clip: Path, sidecar, frame_range, metrics_path, **options) -> None:
-    """Track CLIP (video + JSON sidecar) and print the accuracy table."""
+def track(clip: Path, sidecar, views, camera, frame_range, metrics_path, **options) -> None:
+    """Track CLIP (video + JSON sidecar, or the sidecar of a multi-view clip) and print the
+    accuracy table. A multi-view clip is loaded whole (--views picks some) and tracked in its
+    first view."""
     from jcmm_viz.pipeline import run
 
     config = config_from_options(options)
-    bundle = load_clip_or_fail(clip, sidecar)
+    bundle = load_clip_or_fail(clip, sidecar, views=views, camera=camera)
     check_spf(config, bundle.skeleton)
     start, stop = frame_bounds(frame_range, bundle.frame_count, clip)
     progress = progress_observer(stop - start)
