@@ -57,6 +57,21 @@ def test_items_in_order_and_the_thread_joined(depth) -> None:
     assert next(reader, "done") == "done"
 
 
+def test_start_begins_before_the_first_next() -> None:
+    source = Source(5)
+    reader = ReadAhead(source.items, 2)
+    reader.start()
+    deadline = time.monotonic() + 10
+    while len(source.produced) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert source.produced[:2] == [0, 1] and source.ran_in.name == THREAD_NAME
+    reader.start()  # once started, nothing more
+    assert list(reader) == [0, 1, 2, 3, 4]
+    assert not source.ran_in.is_alive()
+    reader.start()  # closed: nothing
+    assert next(reader, "done") == "done"
+
+
 def test_empty_source() -> None:
     assert list(ReadAhead(iter(()), 3)) == []
     assert not _threads()
