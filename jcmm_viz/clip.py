@@ -1046,6 +1046,10 @@ def _open_view(
                 cal = override
             elif not isinstance(spec.camera, Camera):
                 cal = _beside(sidecar, spec.camera)
+                if not cal.exists():
+                    raise _fail(
+                        cal, f"camera file not found ({spec.camera_location} in {sidecar.name})"
+                    )
             if cal is not None:
                 camera = read_cal(cal, size)
                 words = _camera_words(spec, cal)

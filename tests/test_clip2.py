@@ -626,7 +626,7 @@ def test_cal_missing_or_not_text(tmp_path):
         read_cal(path, (64, 48))
 
 
-def test_cal_camera_in_a_one_view_sidecar(make_clip, tmp_path):
+def test_cal_camera_in_a_one_view_sidecar(make_clip, make_views, tmp_path):
     files = make_clip()
     (tmp_path / "C1.cal").write_text(cal_text(files.camera))
     files.data["camera"] = "C1.cal"
@@ -636,7 +636,14 @@ def test_cal_camera_in_a_one_view_sidecar(make_clip, tmp_path):
     assert [v.name for v in clip.views] == ["camera"]
 
     (tmp_path / "C1.cal").unlink()
-    assert str(refused(files.video)) == f"{tmp_path / 'C1.cal'}: camera file not found"
+    assert str(refused(files.video)) == (
+        f"{tmp_path / 'C1.cal'}: camera file not found (camera in clip.json)"
+    )
+    multi = make_views(V("C1"), V("C2", cal=True))
+    (tmp_path / "C2.cal").unlink()
+    assert str(refused(multi)) == (
+        f"{tmp_path / 'C2.cal'}: camera file not found (views[1].camera in trial.json)"
+    )
 
 
 def test_cal_camera_seeing_nothing_at_frame_zero(make_views, tmp_path):
