@@ -744,7 +744,7 @@ def _invoke(*args):
     return CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
 
 
-def test_track_a_multi_view_clip_with_its_first_view(tracked, tmp_path):
+def test_track_a_multi_view_clip_with_all_or_some_views(tracked, tmp_path):
     def per_joint(clip, *more):
         out = tmp_path / "m.json"
         result = _invoke("track", clip, *more, "-n", "20", "--seed", "3", "--metrics", out)
@@ -752,9 +752,14 @@ def test_track_a_multi_view_clip_with_its_first_view(tracked, tmp_path):
         return json.loads(out.read_text())["per_joint"]
 
     one = per_joint(tracked["video"])
-    assert per_joint(tracked["multi"]) == one
-    assert per_joint(tracked["multi"], "--views", "C2,C1") == one  # C2: a copy of C1's video
+    # One view picked out of the multi-view clip is the one-view clip, bit for bit.
+    assert per_joint(tracked["multi"], "--views", "C1") == one
+    assert per_joint(tracked["multi"], "--views", "C2") == one  # C2: a copy of C1's video
     assert per_joint(tracked["video"], "--camera", tracked["cal"]) == one  # the same camera
+    # Both views: each scores, so the run differs from one view's (C2 doubles the evidence).
+    both = per_joint(tracked["multi"])
+    assert both != one
+    assert per_joint(tracked["multi"], "--views", "C2,C1") == both
 
 
 def test_track_prints_the_shortest_view_note_once(tracked):
