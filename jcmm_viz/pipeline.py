@@ -22,6 +22,7 @@ from jcmm_viz.config import TrackerConfig
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.events import FrameEvent
 from jcmm_viz.filters import ArmModel, make_filter
+from jcmm_viz.lost import LostDetector
 from jcmm_viz.metrics import MetricsCollector
 
 __all__ = ["RunResult", "run", "track", "Observer", "READ_AHEAD", "attach_ground_truth"]
@@ -88,7 +89,8 @@ def track(
 
 @dataclass
 class RunResult:
-    """What a run produced: the metrics collector and the timings (ms per frame)."""
+    """What a run produced: the metrics collector, the lost-frame detector (it never reads
+    the ground truth; see :mod:`jcmm_viz.lost`) and the timings (ms per frame)."""
 
     config: TrackerConfig
     metrics: MetricsCollector
@@ -96,6 +98,7 @@ class RunResult:
     tracking_ms: list[float] = field(default_factory=list)
     total_s: float = 0.0
     interrupted: BaseException | None = None
+    lost: LostDetector | None = None
 
     @property
     def ms_per_frame(self) -> dict[str, float]:
@@ -107,18 +110,29 @@ class RunResult:
         }
 
     def as_dict(self, clip_name: str | None = None) -> dict:
-        """The ``--metrics`` JSON document."""
+        """The ``--metrics`` JSON document.
+
+        ``per_joint`` holds each joint's accuracy (joints with ground truth after the start)
+        and, for every joint, the detector's ``lost_frames``, ``first_lost`` (None when never
+        lost), ``lost_reasons`` and ``median_ess``; ``lost_detector`` its thresholds.
+        """
         cfg = self.config
+        per_joint = {k: v.as_dict() for k, v in self.metrics.summary().items()}
+        if self.lost is not None:
+            for name, lost in self.lost.summary().items():
+                per_joint[name] = {**per_joint.get(name, {}), **lost.as_dict()}
         out = {
             "algorithm": cfg.algorithm,
             "preset": cfg.preset,
             "particles_per_joint": cfg.particles,
             "frames": self.frames,
             "seed": cfg.seed,
-            "per_joint": {k: v.as_dict() for k, v in self.metrics.summary().items()},
+            "per_joint": per_joint,
             "ms_per_frame": self.ms_per_frame,
             "config": cfg.as_dict(),
         }
+        if self.lost is not None:
+            out["lost_detector"] = self.lost.thresholds()
         if clip_name is not None:
             out["clip"] = clip_name
         if self.interrupted is not None:
@@ -135,8 +149,12 @@ def run(
     observers: Iterable[Observer] = (),
     catch: tuple[type[BaseException], ...] = (),
     read_ahead: int = READ_AHEAD,
+    lost: LostDetector | None = None,
 ) -> RunResult:
     """Track ``clip`` over ``[start, stop)``, feeding every observer.
+
+    Every event goes to the metrics collector and a :class:`~jcmm_viz.lost.LostDetector`
+    (``lost``, to share one with the observers, else a new one) before the observers.
 
     ``tracking_ms`` times the tracker's step and the frame decode; the observers' time is
     only in ``total_s``. Exceptions listed in ``catch`` (e.g. ``KeyboardInterrupt``) end the
@@ -146,6 +164,7 @@ def run(
     """
     observers = list(observers)
     result = RunResult(config, MetricsCollector(clip.skeleton.joints))
+    result.lost = LostDetector(config) if lost is None else lost
     t0 = time.perf_counter()
     stream = track(clip, config, start=start, stop=stop, read_ahead=read_ahead)
     try:
@@ -157,6 +176,7 @@ def run(
             result.tracking_ms.append(1000.0 * (time.perf_counter() - tick))
             event, image = item
             result.metrics(event)
+            result.lost(event)
             for observer in observers:
                 observer(event, image)
             # Counted once every observer has it: a frame stopped part-way (Ctrl-C before the
