@@ -147,3 +147,31 @@ def fresh_python() -> Callable[..., subprocess.CompletedProcess]:
         )
 
     return run
+
+
+#: The dark clip's frames, and the first black one.
+DARK_FRAMES = 24
+DARK_FROM = 10
+
+
+@pytest.fixture(scope="session")
+def dark_clip(tmp_path_factory) -> Path:
+    """A rendered frontal clip (24 frames, seed 2) whose video is rewritten with every frame
+    from 10 on black; the sidecar (camera, ground truth) is kept. Returns the video's path."""
+    from jcmm_viz.clip import load_clip
+    from jcmm_viz.synth import write_clip
+
+    video, _ = write_clip(
+        tmp_path_factory.mktemp("dark"), frames=DARK_FRAMES, seed=2, motion="frontal", name="dark"
+    )
+    clip = load_clip(video)
+    frames = [image.copy() for _, image in clip.frames()]
+    tmp = video.with_name("tmp-" + video.name)
+    writer = cv2.VideoWriter(
+        str(tmp), cv2.VideoWriter_fourcc(*"MJPG"), clip.fps, clip.camera.image_size
+    )
+    for i, image in enumerate(frames):
+        writer.write(image if i < DARK_FROM else np.zeros_like(image))
+    writer.release()
+    tmp.replace(video)
+    return video

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 import pytest
 
@@ -20,7 +19,6 @@ from jcmm_viz.lost import (
     LostDetector,
 )
 from jcmm_viz.pipeline import run
-from jcmm_viz.synth import write_clip
 
 N = 4
 SHOULDER = np.array([0.0, 0.0, 1000.0])
@@ -213,32 +211,14 @@ def test_the_detector_never_reads_the_ground_truth():
     assert verdict.joints[1].reasons == ("likelihood",)
 
 
-def blacken(video, from_frame: int) -> None:
-    clip = load_clip(video)
-    frames = [image.copy() for _, image in clip.frames()]
-    tmp = video.with_name("tmp-" + video.name)
-    writer = cv2.VideoWriter(
-        str(tmp), cv2.VideoWriter_fourcc(*"MJPG"), clip.fps, clip.camera.image_size
-    )
-    for i, image in enumerate(frames):
-        writer.write(image if i < from_frame else np.zeros_like(image))
-    writer.release()
-    tmp.replace(video)
-
-
-@pytest.fixture(scope="module")
-def dark_clip(tmp_path_factory):
-    """A rendered frontal clip whose video is black from frame 10 on; its sidecar is kept."""
-    video, _ = write_clip(tmp_path_factory.mktemp("dark"), frames=24, seed=2, motion="frontal")
-    blacken(video, 10)
-    return load_clip(video)
-
-
 @pytest.mark.parametrize("name", ["robust", "paper"])
 def test_a_video_that_goes_dark_is_lost_from_frame_11(dark_clip, name):
+    """The video is black from frame 10 (tests/conftest.py): from frame 11 on, the elbow and
+    the wrist are lost at every frame, for a reason the image gives."""
     config = preset(name, particles=30, seed=1)
     events = {}
-    result = run(dark_clip, config, observers=[lambda e, img: events.update({e.frame: e})])
+    clip = load_clip(dark_clip)
+    result = run(clip, config, observers=[lambda e, img: events.update({e.frame: e})])
     assert sorted(events) == list(range(24))
     lost = result.lost.summary()
     for joint in ("right_elbow", "right_wrist"):
