@@ -63,6 +63,8 @@ __all__ = [
     "JointLost",
     "LostDetector",
     "format_lost_lines",
+    "format_lost_markdown",
+    "frame_ranges",
 ]
 
 #: The ``likelihood`` rule: the best particle lost more than this fraction of the reference's
@@ -277,7 +279,7 @@ class LostDetector:
                 held=j.held,
                 frames=judged,
                 lost_frames=tuple(j.lost_frames),
-                reasons=dict(j.reasons),
+                reasons={r: j.reasons[r] for r in REASONS if r in j.reasons},
                 median_ess=float(np.median(j.ess)) if j.ess else math.nan,
             )
         return out
@@ -308,3 +310,42 @@ def format_lost_lines(summary: dict[str, JointLost]) -> list[str]:
         ess = "nan" if math.isnan(s.median_ess) else f"{s.median_ess:.1f}"
         lines.append(f"{name:<16} {text}; median ESS {ess}")
     return lines
+
+
+def frame_ranges(frames, limit: int = 12) -> str:
+    """``[3, 4, 5, 9]`` -> ``"3-5, 9"``; after ``limit`` ranges, ``", ..."``."""
+    ranges: list[list[int]] = []
+    for f in frames:
+        if ranges and f == ranges[-1][1] + 1:
+            ranges[-1][1] = f
+        else:
+            ranges.append([f, f])
+    text = [f"{a}" if a == b else f"{a}-{b}" for a, b in ranges[:limit]]
+    return ", ".join(text + (["..."] if len(ranges) > limit else []))
+
+
+def format_lost_markdown(summary: dict[str, JointLost]) -> list[str]:
+    """The lines of a markdown table: per joint the frames lost (how many, which, the first),
+    the reasons and the median ESS."""
+    from jcmm_viz.metrics import markdown_table
+
+    header = ["joint", "lost", "first", "frames", "reasons", "median ESS"]
+    rows = []
+    for name, s in summary.items():
+        if s.held:
+            rows.append([name, "held", "", "", "", ""])
+            continue
+        ess = "–" if math.isnan(s.median_ess) else f"{s.median_ess:.1f}"
+        rows.append(
+            [
+                name,
+                f"{len(s.lost_frames)} of {s.frames}",
+                "–" if s.first_lost is None else str(s.first_lost),
+                frame_ranges(s.lost_frames) or "–",
+                ", ".join(f"{r} {n}" for r, n in s.reasons.items()) or "–",
+                ess,
+            ]
+        )
+    if not rows:
+        rows = [["(no frames)", "", "", "", "", ""]]
+    return markdown_table(header, rows, numbers_from=None)

@@ -37,7 +37,8 @@ from jcmm_viz import __version__
 from jcmm_viz.config import TrackerConfig
 from jcmm_viz.errors import JcmmError
 from jcmm_viz.events import FrameEvent
-from jcmm_viz.metrics import format_joint_table_markdown, format_value
+from jcmm_viz.lost import LostDetector, format_lost_markdown
+from jcmm_viz.metrics import LOST_THRESHOLD_MM, format_joint_table_markdown, format_value
 
 __all__ = [
     "APPLICATION_ID",
@@ -203,6 +204,9 @@ def make_blueprint(
         return [
             rrb.TextLogView(name=f"Fallbacks {_root_label(r)}".strip(), origin=f"/{r}log")
             for r in roots
+        ] + [
+            rrb.TextLogView(name=f"Lost {_root_label(r)}".strip(), origin=f"/{r}lost")
+            for r in roots
         ]
 
     def summaries() -> list[rrb.TextDocumentView]:
@@ -220,7 +224,12 @@ def make_blueprint(
         top = rrb.Horizontal(view3d(roots[0]), camera, column_shares=[3, 2])
         bottom = rrb.Horizontal(
             *series("error", "Error (mm)"),
-            rrb.Tabs(*series("ess", "ESS"), *series("flags", "Resampled / fallback"), *logs()),
+            rrb.Tabs(
+                *series("ess", "ESS"),
+                *series("flags", "Resampled / fallback"),
+                *series("lost", "Lost (detector)"),
+                *logs(),
+            ),
             *summaries(),
             column_shares=[2, 2, 2],
         )
@@ -228,7 +237,12 @@ def make_blueprint(
         top = rrb.Horizontal(*[view3d(r) for r in roots], camera)
         bottom = rrb.Horizontal(
             rrb.Tabs(*series("error", "Error (mm)")),
-            rrb.Tabs(*series("ess", "ESS"), *series("flags", "Resampled / fallback"), *logs()),
+            rrb.Tabs(
+                *series("ess", "ESS"),
+                *series("flags", "Resampled / fallback"),
+                *series("lost", "Lost (detector)"),
+                *logs(),
+            ),
             rrb.Tabs(*summaries()),
         )
     return rrb.Blueprint(
@@ -402,6 +416,8 @@ class Recorder:
             cheaper and leave fewer chunks (the file sink keeps a little metadata per chunk
             for the file's footer until the end).
         spawn, connect: see :class:`Recording` (only when ``sink`` is a path).
+        lost: the run's :class:`~jcmm_viz.lost.LostDetector` (share it with
+            ``pipeline.run(..., lost=)``); by default the recorder feeds its own.
     """
 
     def __init__(
@@ -419,9 +435,11 @@ class Recorder:
         max_delay: float | None = None,
         spawn: bool = False,
         connect: str | None = None,
+        lost: LostDetector | None = None,
     ) -> None:
         self.clip = clip
         self.config = config
+        self.lost = LostDetector(config) if lost is None else lost
         self.video = bool(video)
         self.root = _norm_root(root)
         self.shared = shared
@@ -460,6 +478,8 @@ class Recorder:
             "estimate_px": f"world/camera/image/{r}estimate",
             "flags": f"{r}metrics/flags",
             "log": f"{r}log",
+            "lost": f"{r}lost",
+            "threshold": f"{r}metrics/error/threshold",
             "summary": f"{r}summary",
         }
         self._p3d = [f"{r}world/particles/{j}" for j in sk.joints]
@@ -468,6 +488,7 @@ class Recorder:
         self._rects = [f"world/camera/image/{r}rects/{j}" for j in sk.joints]
         self._error = [f"{r}metrics/error/{j}" for j in sk.joints]
         self._ess = [f"{r}metrics/ess/{j}" for j in sk.joints]
+        self._lost = [f"{r}metrics/lost/{j}" for j in sk.joints]
         self._tracked: list[int] | None = None
         try:
             if self.recording.digests is None:
@@ -588,6 +609,15 @@ class Recorder:
                 ),
                 static=True,
             )
+        rec.log(
+            self._paths["threshold"],
+            rr.SeriesLines(
+                names=[f"lost: 3D error over {LOST_THRESHOLD_MM:g} mm"],
+                colors=[(150, 150, 150)],
+                widths=[1.0],
+            ),
+            static=True,
+        )
 
     def _log_tracked_static(self, event: FrameEvent) -> None:
         """Styles of the tracked joints' entities, once they are known (first frame).
@@ -603,6 +633,16 @@ class Recorder:
             rec.log(
                 self._ess[j],
                 rr.SeriesLines(names=[f"{self.joints[j]} ESS"], colors=[colour]),
+                static=True,
+            )
+            rec.log(
+                self._lost[j],
+                rr.SeriesPoints(
+                    names=[f"{self.joints[j]} lost"],
+                    colors=[colour],
+                    markers=["cross"],
+                    marker_sizes=[4.0],
+                ),
                 static=True,
             )
             rec.log(self._p2d[j], rr.Points2D.from_fields(radii=[RADIUS_2D_PX]), static=True)
@@ -645,10 +685,12 @@ class Recorder:
         jpeg = None
         if self._encoder is not None and image is not None:
             jpeg = self._encoder.submit(_encode_jpeg, image, self.jpeg_params)
-        if event.any_fallback:
-            which = ", ".join(s.name for s in event.joints if s.fallback)
+        verdict = self.lost(event)
+        if event.any_fallback or verdict.any_lost:
             self.rec.set_time("frame", sequence=event.frame)
             self.rec.set_time("time", duration=event.time)
+        if event.any_fallback:
+            which = ", ".join(s.name for s in event.joints if s.fallback)
             self.rec.log(
                 self._paths["log"],
                 rr.TextLog(
@@ -656,10 +698,15 @@ class Recorder:
                     level="WARN",
                 ),
             )
+        if verdict.any_lost:
+            which = "; ".join(f"{v.name} ({v.reason})" for v in verdict.lost_joints)
+            self.rec.log(
+                self._paths["lost"], rr.TextLog(f"frame {event.frame}: lost {which}", level="WARN")
+            )
         if not self._kept:
             self._kept_since = time.monotonic()
         # One append per frame: a Ctrl-C lands before or after it, never half-way.
-        self._kept.append(_Frame(event, jpeg))
+        self._kept.append(_Frame(event, jpeg, tuple(v.lost for v in verdict.joints)))
         self.frames += 1
         if self.first_frame is None:
             self.first_frame = event.frame
@@ -737,11 +784,19 @@ class Recorder:
                 dtype=np.float64,
             )
             send(self._paths["flags"], every, rr.Scalars.columns(scalars=flags))
+            for j in self._tracked:
+                lost = np.array([float(r.lost[j]) for r in kept])
+                send(self._lost[j], every, rr.Scalars.columns(scalars=lost))
         with_gt = [r for r in kept if r.event.ground_truth is not None]
         if with_gt:
             diff = np.stack([r.event.estimate - r.event.ground_truth for r in with_gt])  # (F, K, 3)
             errors = np.concatenate([diff, np.linalg.norm(diff, axis=2, keepdims=True)], axis=2)
             known = np.isfinite(errors).all(axis=2)
+            send(
+                self._paths["threshold"],
+                index(with_gt),
+                rr.Scalars.columns(scalars=np.full(len(with_gt), LOST_THRESHOLD_MM)),
+            )
             for j in range(k):
                 rows = [r for r, ok in zip(with_gt, known[:, j], strict=True) if ok]
                 if rows:
@@ -833,6 +888,7 @@ class Recorder:
             frames=(self.first_frame, self.last_frame, self.frames),
             error=error,
             digests=self.digests,
+            lost=self.lost,
         )
         self.rec.log(
             self._paths["summary"],
@@ -865,13 +921,15 @@ class Recorder:
 
 
 class _Frame:
-    """A frame kept until the next send: its event and its JPEG (a future, or None)."""
+    """A frame kept until the next send: its event, its JPEG (a future, or None) and the
+    detector's lost flag per joint."""
 
-    __slots__ = ("event", "jpeg")
+    __slots__ = ("event", "jpeg", "lost")
 
-    def __init__(self, event: FrameEvent, jpeg: Future | None) -> None:
+    def __init__(self, event: FrameEvent, jpeg: Future | None, lost: tuple[bool, ...]) -> None:
         self.event = event
         self.jpeg = jpeg
+        self.lost = lost
 
 
 def _encode_jpeg(image: np.ndarray, params: list[int]) -> bytes | None:
@@ -905,8 +963,10 @@ def summary_markdown(
     frames: tuple[int | None, int | None, int] = (None, None, 0),
     error: BaseException | None = None,
     digests: dict[str, str] | None = None,
+    lost: LostDetector | None = None,
 ) -> str:
-    """The recording's summary: Table-1-style metrics, timing, config, clip, versions."""
+    """The recording's summary: Table-1-style metrics, the lost frames (``lost``, else the
+    run's detector), timing, config, clip, versions."""
     first, last, count = frames
     algorithm = {"jcmm": "JCMMPF", "spf": "SPF"}.get(config.algorithm, config.algorithm)
     title = f"# {Path(clip.video_path).name}: {algorithm}" + (f" (`{root}/`)" if root else "")
@@ -943,6 +1003,19 @@ def summary_markdown(
             "",
             f"Time per frame: {format_value(ms['tracking'], 2)} ms tracking (median), "
             f"{format_value(ms['total'], 2)} ms in all (recording included).",
+            "",
+        ]
+    if lost is None:
+        lost = getattr(result, "lost", None)
+    if lost is not None:
+        lines += [
+            "## Lost frames",
+            "",
+            "Found by the lost-frame detector from the tracker's own evidence, never from the "
+            "ground truth (docs/events.md): per joint the frames lost, the first, the rules "
+            "that fired and the median ESS.",
+            "",
+            *format_lost_markdown(lost.summary()),
             "",
         ]
     lines += ["## Tracker configuration", "", "| option | value |", "|---|---|"]

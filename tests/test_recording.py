@@ -263,3 +263,44 @@ def test_two_roots_share_a_recording(clip, config, tmp_path):
     props = static(store, "/__properties/**")
     assert props["property:tracker_jcmm:algorithm"] == ["jcmm"]
     assert props["property:tracker_spf:algorithm"] == ["spf"]
+
+
+def test_lost_frames_on_the_timeline_and_in_the_summary(dark_clip, tmp_path):
+    """The detector's verdicts: a `lost` text log per lost frame with the reasons, a 0/1
+    series per tracked joint, the 100 mm threshold beside the error series, the summary."""
+    from jcmm_viz.lost import LostDetector, frame_ranges
+    from jcmm_viz.metrics import LOST_THRESHOLD_MM
+
+    clip = load_clip(dark_clip)
+    config = preset("robust", particles=N, seed=1)
+    detector = LostDetector(config)
+    path = tmp_path / "dark.rrd"
+    with Recorder(path, clip, config, video=False, lost=detector) as recorder:
+        result = run(clip, config, observers=[recorder], lost=detector)
+        recorder.finish(result)
+    verify(path)
+    store = load(path)
+    lost = detector.lost_frames
+    assert set(range(11, 24)) <= set(lost["right_wrist"])
+    any_lost = sorted(set(lost["right_elbow"]) | set(lost["right_wrist"]))
+    assert frames_of(store, "/lost") == any_lost
+    text = row(store, "/lost", 15)["/lost:TextLog:text"][0]
+    assert text.startswith("frame 15: lost right_elbow (") and "right_wrist (" in text
+    assert "likelihood" in text
+    for joint in ("right_elbow", "right_wrist"):
+        entity = f"/metrics/lost/{joint}"
+        assert frames_of(store, entity) == list(range(24))
+        table = store.reader(index="frame", contents=entity).to_arrow_table().to_pylist()
+        flagged = [r["frame"] for r in table if r[f"{entity}:Scalars:scalars"] == [1.0]]
+        assert flagged == lost[joint]
+    assert "/metrics/lost/right_shoulder" not in store.schema().entity_paths()  # held
+    threshold = row(store, "/metrics/error/threshold", 7)
+    assert threshold["/metrics/error/threshold:Scalars:scalars"] == [LOST_THRESHOLD_MM]
+    summary = static(store, "/summary")["/summary:TextDocument:text"][0]
+    assert "## Lost frames" in summary
+    wrist = detector.summary()["right_wrist"]
+    assert (
+        f"| right_wrist | {len(wrist.lost_frames)} of 23 | {wrist.first_lost} | "
+        f"{frame_ranges(wrist.lost_frames)} |"
+    ) in summary
+    assert "| right_shoulder | held |" in summary
