@@ -219,3 +219,45 @@ class DeferredCtrlC:
     def __exit__(self, *exc_info) -> None:
         if self._previous is not None:
             signal.signal(signal.SIGINT, self._previous)
+
+
+#: Exit status of ``--fail-on-lost`` when the detector marked any joint lost at any frame.
+LOST_EXIT = 3
+
+
+def per_frame_options(func):
+    """Add ``--trajectory FILE.csv`` and ``--fail-on-lost`` (``track`` and ``record``)."""
+    decorators = [
+        click.option(
+            "--trajectory",
+            type=click.Path(dir_okay=False, path_type=Path),
+            metavar="FILE.csv",
+            help="Write one CSV row per frame and joint: the estimate (mm, px), the error where "
+            "there is ground truth, the ESS, and whether the joint was lost (and why).",
+        ),
+        click.option(
+            "--fail-on-lost",
+            is_flag=True,
+            help=f"Exit with status {LOST_EXIT} (after writing everything) if the lost-frame "
+            "detector marked any joint lost at any frame.",
+        ),
+    ]
+    for decorator in reversed(decorators):
+        func = decorator(func)
+    return func
+
+
+def open_trajectory(path: Path | None, detector):
+    """The ``--trajectory`` writer (None without the option), made before anything is
+    tracked so that an unwritable path fails at once. Close it when the run is over; should
+    the command end by an unexpected exception first, it is closed then (or its temporary
+    file removed, when no frame was written)."""
+    if path is None:
+        return None
+    from jcmm_viz.trajectory import TrajectoryWriter
+
+    writer = TrajectoryWriter(path, detector)
+    ctx = click.get_current_context(silent=True)
+    if ctx is not None:
+        ctx.call_on_close(writer.settle)
+    return writer

@@ -13,11 +13,14 @@ from pathlib import Path
 import click
 
 from jcmm_viz.cli.options import (
+    LOST_EXIT,
     DeferredCtrlC,
     check_spf,
     config_from_options,
     frame_bounds,
     load_clip_or_fail,
+    open_trajectory,
+    per_frame_options,
     report_errors,
     tracker_options,
 )
@@ -62,6 +65,7 @@ Examples:
   jcmm-viz clip.avi -o /tmp/run.rrd --particles 200 --no-video
   jcmm-viz clip.avi --spawn                      # watch it live in the Rerun viewer
   jcmm-viz clip.avi --compare -n 50              # JCMMPF and SPF side by side
+  jcmm-viz clip.avi --trajectory run.csv --fail-on-lost   # per-frame CSV; exit 3 if lost
   rerun recordings/sample.rrd                    # open a recording later
 """
 )
@@ -85,20 +89,34 @@ Examples:
     is_flag=True,
     help="Track with JCMMPF and SPF into one recording (roots jcmm/ and spf/), shown side by side.",
 )
+@per_frame_options
 @report_errors
 def record(
-    clip: Path, sidecar, frame_range, output, no_video, spawn, connect, compare, **options
+    clip: Path,
+    sidecar,
+    frame_range,
+    output,
+    no_video,
+    spawn,
+    connect,
+    compare,
+    trajectory,
+    fail_on_lost,
+    **options,
 ) -> None:
     """Track CLIP and write a Rerun recording of everything the tracker did (CLIP.rrd).
 
     Takes every option of `jcmm-viz track`. Open the result with `rerun CLIP.rrd`.
     """
+    from jcmm_viz.lost import LostDetector
     from jcmm_viz.pipeline import run
     from jcmm_viz.recording import Recorder, Recording, make_blueprint
 
     config = config_from_options(options)
     if compare and options.get("algorithm"):
         raise click.UsageError("--compare runs both algorithms; leave out --algorithm")
+    if compare and trajectory is not None:
+        raise click.UsageError("--trajectory writes one tracker's rows; leave out --compare")
     bundle = load_clip_or_fail(clip, sidecar)
     start, stop = frame_bounds(frame_range, bundle.frame_count, clip)
     target = _target(clip, output, bundle)
@@ -111,6 +129,8 @@ def record(
         configs = [("", config)]
     for _, cfg in configs:
         check_spf(cfg, bundle.skeleton)
+    detectors = [LostDetector(cfg) for _, cfg in configs]
+    writer = open_trajectory(trajectory, detectors[0])
 
     recording = Recording(
         target,
@@ -130,10 +150,12 @@ def record(
                 root=root,
                 shared=i == 0,
                 command=sys.argv,
+                lost=detectors[i],
             ) as recorder:
                 label = f"recording {root or cfg.algorithm}"
                 progress = _progress(stop - start, label)
-                observers = [ctrl_c, recorder] + ([progress] if progress else [])
+                observers = [ctrl_c, recorder] + ([writer] if writer else [])
+                observers += [progress] if progress else []
                 result = run(
                     bundle,
                     cfg,
@@ -141,6 +163,7 @@ def record(
                     stop=stop,
                     observers=observers,
                     catch=(KeyboardInterrupt, JcmmError),
+                    lost=detectors[i],
                 )
                 if progress is not None:
                     progress.close()
@@ -157,6 +180,8 @@ def record(
             click.echo(f"[{root}/]")
         click.echo(format_table(result, bundle))
     click.echo(f"wrote {path} ({_size(path)})")
+    if writer is not None:
+        click.echo(f"wrote {writer.close()} ({writer.rows} rows)")
     root, last = results[-1]
     stopped = last.interrupted
     if isinstance(stopped, KeyboardInterrupt):
@@ -165,3 +190,5 @@ def record(
         sys.exit(INTERRUPTED_EXIT)
     if stopped is not None:
         raise click.ClickException(f"{stopped} (stopped after {last.frames} frames; wrote {path})")
+    if fail_on_lost and any(d.any_lost for d in detectors):
+        sys.exit(LOST_EXIT)

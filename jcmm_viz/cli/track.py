@@ -9,11 +9,14 @@ from pathlib import Path
 import click
 
 from jcmm_viz.cli.options import (
+    LOST_EXIT,
     DeferredCtrlC,
     check_spf,
     config_from_options,
     frame_bounds,
     load_clip_or_fail,
+    open_trajectory,
+    per_frame_options,
     report_errors,
     tracker_options,
 )
@@ -22,20 +25,33 @@ __all__ = ["track", "format_table", "progress_observer", "write_metrics"]
 
 
 def format_table(result, clip=None) -> str:
-    """The run's settings, then :func:`jcmm_viz.metrics.format_joint_table` and the time."""
+    """The run's settings, then :func:`jcmm_viz.metrics.format_joint_table`, the lost frames
+    (:func:`jcmm_viz.lost.format_lost_lines`: per joint how many, the first, the median ESS)
+    and the time. Without ground truth after the start frame the accuracy table would be
+    empty: one line says so and the lost frames and ESS are what is printed."""
+    from jcmm_viz.lost import format_lost_lines
     from jcmm_viz.metrics import format_joint_table
 
     cfg = result.config
     name = Path(clip.video_path).name if clip is not None else ""
     ms = result.ms_per_frame
-    return "\n".join(
-        [
-            f"{name}  algorithm={cfg.algorithm} preset={cfg.preset} N={cfg.particles} "
-            f"seed={cfg.seed} frames={result.frames}",
-            format_joint_table(result.metrics.summary()),
-            f"time per frame: {ms['tracking']:.2f} ms tracking (median), {ms['total']:.2f} ms total",
-        ]
+    summary = result.metrics.summary()
+    lost = getattr(result, "lost", None)
+    lines = [
+        f"{name}  algorithm={cfg.algorithm} preset={cfg.preset} N={cfg.particles} "
+        f"seed={cfg.seed} frames={result.frames}",
+    ]
+    if summary or lost is None:
+        lines.append(format_joint_table(summary))
+    else:
+        lines.append("no ground truth after the start frame: no accuracy figures")
+    if lost is not None:
+        lines.append("lost frames (found from the tracker's evidence, not the ground truth):")
+        lines += ["  " + line for line in format_lost_lines(lost.summary())]
+    lines.append(
+        f"time per frame: {ms['tracking']:.2f} ms tracking (median), {ms['total']:.2f} ms total"
     )
+    return "\n".join(lines)
 
 
 def progress_observer(total: int, label: str = "tracking"):
@@ -72,6 +88,7 @@ Examples:
   jcmm-viz track recordings/sample.avi
   jcmm-viz track clip.avi --preset paper --particles 200 --metrics out.json
   jcmm-viz track clip.avi --algorithm spf -n 30 --frames 0:100
+  jcmm-viz track clip.avi --trajectory run.csv --fail-on-lost
 """
 )
 @click.argument("clip", type=click.Path(dir_okay=False, path_type=Path))
@@ -82,26 +99,42 @@ Examples:
     type=click.Path(dir_okay=False, path_type=Path),
     help="Write the metrics as JSON here.",
 )
+@per_frame_options
 @report_errors
-def track(clip: Path, sidecar, frame_range, metrics_path, **options) -> None:
-    """Track CLIP (video + JSON sidecar) and print the accuracy table."""
+def track(
+    clip: Path, sidecar, frame_range, metrics_path, trajectory, fail_on_lost, **options
+) -> None:
+    """Track CLIP (video + JSON sidecar) and print the accuracy table and the lost frames."""
+    from jcmm_viz.lost import LostDetector
     from jcmm_viz.pipeline import run
 
     config = config_from_options(options)
     bundle = load_clip_or_fail(clip, sidecar)
     check_spf(config, bundle.skeleton)
     start, stop = frame_bounds(frame_range, bundle.frame_count, clip)
+    lost = LostDetector(config)
+    writer = open_trajectory(trajectory, lost)
     progress = progress_observer(stop - start)
     with DeferredCtrlC() as ctrl_c:
-        observers = [ctrl_c] + ([progress] if progress else [])
+        observers = [ctrl_c] + ([writer] if writer else []) + ([progress] if progress else [])
         result = run(
-            bundle, config, start=start, stop=stop, observers=observers, catch=(KeyboardInterrupt,)
+            bundle,
+            config,
+            start=start,
+            stop=stop,
+            observers=observers,
+            catch=(KeyboardInterrupt,),
+            lost=lost,
         )
     if progress is not None:
         progress.close()
     click.echo(format_table(result, bundle))
     if metrics_path is not None:
         write_metrics(metrics_path, result.as_dict(Path(bundle.video_path).name))
+    if writer is not None:
+        click.echo(f"wrote {writer.close()} ({writer.rows} rows)")
     if result.interrupted is not None:
         click.echo(f"interrupted after {result.frames} frames", err=True)
         sys.exit(130)
+    if fail_on_lost and lost.any_lost:
+        sys.exit(LOST_EXIT)
