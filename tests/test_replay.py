@@ -132,7 +132,8 @@ def test_inspect_text(recorded, bundle):
     assert any(line.split() == ["hs_bins", "12x4"] for line in lines)
     assert f"0-{FRAMES - 1}: {FRAMES} recorded of the clip's {FRAMES}" in out
     assert "right_wrist       Mean" in out  # the metrics table, as jcmm-viz track prints it
-    assert "lost frames\n  not recorded" in out
+    # The lost-frame detector's series, one per tracked joint (the held shoulder has none).
+    assert "lost frames\n  right_elbow lost: " in out and "  right_wrist lost: " in out
     assert "jcmm_viz 0.1.0" in out and f"rerun_sdk {rr.__version__}" in out
     assert (
         f"regenerate: jcmm-viz synth OUT_DIR --frames {FRAMES} --seed 0 --noise 2 "
@@ -152,7 +153,8 @@ def test_inspect_json(recorded, bundle):
     assert only["interrupted"] is None
     assert set(only["metrics"]) == {"right_shoulder", "right_elbow", "right_wrist"}
     assert only["metrics"]["right_wrist"]["frames"] == FRAMES - 1
-    assert only["lost"] is None
+    assert set(only["lost"]) == {"right_elbow lost", "right_wrist lost"}
+    assert all(isinstance(frames, list) for frames in only["lost"].values())
     assert only["lossless_estimates"] is True
     digests = load_clip(bundle).sha256()
     assert info["clip"]["video_sha256"] == digests["video"]
@@ -164,23 +166,27 @@ def test_inspect_json(recorded, bundle):
     assert info["bvh"] is None
 
 
-def test_inspect_reads_a_lost_entity(bundle, tmp_path):
-    """Whatever a lost-frame detector logs under a ``lost`` path is listed per series."""
-    clip = load_clip(bundle)
+def test_inspect_lists_the_detectors_lost_frames(dark_clip, tmp_path):
+    """On a clip whose video goes black from frame 10, the recording's lost series (the
+    detector's, per tracked joint) are what inspect lists, frame for frame."""
+    from jcmm_viz.lost import LostDetector
+
+    clip = load_clip(dark_clip)
     config = preset("robust", particles=N, seed=SEED)
+    detector = LostDetector(config)
     path = tmp_path / "lost.rrd"
-    with Recorder(path, clip, config) as recorder:
-        recorder.finish(run(clip, config, observers=[recorder]))
-        rec = recorder.rec
-        rec.log("metrics/lost", rr.SeriesPoints(names=["right_wrist lost"]), static=True)
-        rec.send_columns(
-            "metrics/lost",
-            [rr.TimeColumn("frame", sequence=range(FRAMES))],
-            rr.Scalars.columns(scalars=[0, 0, 1, 1, 0, 1, 0, 0]),
-        )
+    with Recorder(path, clip, config, lost=detector) as recorder:
+        recorder.finish(run(clip, config, observers=[recorder], lost=detector))
     info = json.loads(invoke("inspect", path, "--json").output)
-    assert info["runs"][0]["lost"] == {"right_wrist lost": [2, 3, 5]}
-    assert "right_wrist lost: 2-3, 5 (3 frames)" in invoke("inspect", path).output
+    lost = info["runs"][0]["lost"]
+    # The per-joint series, and the text log's entries (a frame where any joint was lost).
+    assert set(lost) == {"right_elbow lost", "right_wrist lost", "/lost"}
+    assert set(lost["/lost"]) == set(lost["right_elbow lost"]) | set(lost["right_wrist lost"])
+    for joint in ("right_elbow", "right_wrist"):
+        flagged = lost[f"{joint} lost"]
+        assert flagged and min(flagged) >= 10  # the black frames, not the lit ones
+        assert set(range(11, clip.frame_count)) <= set(flagged)
+    assert "right_wrist lost: " in invoke("inspect", path).output
 
 
 def test_inspect_reads_no_tracker(recorded, fresh_python):
