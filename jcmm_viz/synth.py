@@ -50,9 +50,23 @@ self-occlusion and a limb pointing at the camera: the paper's setting, "made in 
 reduce the self-occlusions"; the wrist still moves 250-300 mm towards and away from the
 camera).
 
+Multi-view clips (``write_clip(..., views=N)``, N up to :data:`MAX_VIEWS`): the same motion
+filmed by the N cameras of :func:`multi_view_cameras` (C1 is :func:`synth_camera`; C2 and C3 at
+the subject's right and left, C4 behind, C5-C8 on the diagonals, all at C1's distance and
+height, looking at the arm), written as ``<name>_C1.avi`` .. ``<name>_CN.avi`` and one
+``jcmm-clip/2`` sidecar (:func:`multi_view_sidecar_dict`). Every view renders the same 3D
+scene through its own camera (its own visible surfaces, depth order and occlusion, under the
+one fixed light and brightness drift) over one backdrop at infinity: C1's background image
+over C1's field of view and a seeded panorama with the same texture elsewhere
+(:func:`_view_background`); each view has its own pixel noise. C1's video is byte for byte the
+one-view clip's. The motion is chosen for C1 (frame 0 clear, ``frontal``'s checks); the other
+views are only checked to keep every joint and the hand in the image (:func:`check_views`):
+they may see the arm foreshortened or hidden behind the body.
+
 Everything is deterministic for a seed: each concern draws from its own
 ``np.random.default_rng([seed, stream])`` sub-stream (:func:`jcmm_viz.scene.substream`; frame
-``i``'s noise from ``[seed, stream, i]``), never from the global RNG.
+``i``'s noise from ``[seed, stream, i]``, view k >= 1's from ``[seed, stream, k, i]``), never
+from the global RNG.
 """
 
 from __future__ import annotations
@@ -71,13 +85,18 @@ import numpy as np
 
 from jcmm_viz.camera import Camera
 from jcmm_viz.scene import (
+    MAX_VIEWS,
     SHOULDER,
+    STREAM_BACKDROP,
     STREAM_BACKGROUND,
     STREAM_BODY,
     STREAM_DRIFT,
     STREAM_MOTION,
     STREAM_NOISE,
+    STREAM_VIEW_NOISE,
+    VIEW_TARGET,
     check_seed,
+    multi_view_cameras,
     substream,
     synth_camera,
 )
@@ -89,13 +108,23 @@ __all__ = [
     "COLOURS",
     "SCHEMA",
     "arm_trajectory",
+    "MULTI_VIEW_SCHEMA",
+    "MAX_VIEWS",
     "synth_camera",
+    "multi_view_cameras",
+    "check_views",
     "render_frames",
+    "render_views",
     "write_clip",
     "sidecar_dict",
+    "multi_view_sidecar_dict",
+    "view_name",
+    "view_video_name",
 ]
 
 SCHEMA = "jcmm-clip/1"
+#: The schema of a multi-view clip (:func:`write_clip` with ``views`` > 1).
+MULTI_VIEW_SCHEMA = "jcmm-clip/2"
 SYNTH_VERSION = 1
 JOINTS = ("right_shoulder", "right_elbow", "right_wrist")
 PARENTS = (None, "right_shoulder", "right_elbow")
@@ -597,9 +626,20 @@ def _paint(polys: _Polys, camera: Camera, image: np.ndarray, depth: np.ndarray) 
 
 
 def _background(seed: int, size: tuple[int, int]) -> np.ndarray:
-    """A textured, low-saturation background: colour blobs plus finer clutter."""
+    """C1's backdrop: a textured, low-saturation image (colour blobs plus finer clutter)."""
+    return _texture(substream(seed, STREAM_BACKGROUND), size, (6, 8), (15, 20), 160)
+
+
+def _texture(
+    rng: np.random.Generator,
+    size: tuple[int, int],
+    coarse_grid: tuple[int, int],
+    medium_grid: tuple[int, int],
+    clutter: int,
+) -> np.ndarray:
+    """Low-saturation colour blobs (a coarse and a medium ``(rows, cols)`` grid of colours,
+    cubic-interpolated) plus ``clutter`` rectangles, ellipses and lines, lightly blurred."""
     width, height = size
-    rng = substream(seed, STREAM_BACKGROUND)
 
     def muted(n: int) -> np.ndarray:
         hsv = np.stack(
@@ -613,14 +653,14 @@ def _background(seed: int, size: tuple[int, int]) -> np.ndarray:
         hsv = np.clip(np.rint(hsv), 0, [179, 255, 255]).astype(np.uint8)
         return cv2.cvtColor(hsv[None], cv2.COLOR_HSV2BGR)[0].astype(np.float64)
 
-    coarse = muted(6 * 8).reshape(6, 8, 3).astype(np.float32)
+    coarse = muted(coarse_grid[0] * coarse_grid[1]).reshape(*coarse_grid, 3).astype(np.float32)
     img = cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC)
-    medium = muted(15 * 20).reshape(15, 20, 3).astype(np.float32)
+    medium = muted(medium_grid[0] * medium_grid[1]).reshape(*medium_grid, 3).astype(np.float32)
     medium = cv2.resize(medium, (width, height), interpolation=cv2.INTER_CUBIC)
     img = 0.75 * img + 0.25 * medium
     img = np.clip(img, 0, 255).astype(np.uint8)
-    cols = muted(160)
-    for k in range(160):
+    cols = muted(clutter)
+    for k in range(clutter):
         col = tuple(float(v) for v in cols[k])
         kind = rng.integers(0, 3)
         x, y = (int(v) for v in rng.integers(0, [width, height]))
@@ -634,6 +674,87 @@ def _background(seed: int, size: tuple[int, int]) -> np.ndarray:
             x2, y2 = x + int(rng.integers(-60, 61)), y + int(rng.integers(-60, 61))
             cv2.line(img, (x, y), (x2, y2), col, int(rng.integers(1, 4)), cv2.LINE_AA)
     return cv2.GaussianBlur(img, (3, 3), 0.8)
+
+
+#: The backdrop beyond C1's view: a panorama on a vertical cylinder at infinity, this many
+#: pixels per radian (about the cameras' focal length, so its texture has C1's scale) and
+#: this many pixels high (+-22 degrees of elevation around the horizon).
+_BACKDROP_PX_PER_RAD = 1000.0
+_BACKDROP_HEIGHT = 800
+
+
+def _backdrop(seed: int) -> np.ndarray:
+    """The panorama around the scene (360 degrees of azimuth), textured like C1's backdrop:
+    the same blob and clutter sizes and density, from its own sub-stream."""
+    width = int(round(2 * np.pi * _BACKDROP_PX_PER_RAD))
+    height = _BACKDROP_HEIGHT
+    area = width * height / (640 * 480)
+    grid = (round(6 * height / 480), round(8 * width / 640))
+    fine = (round(15 * height / 480), round(20 * width / 640))
+    return _texture(
+        substream(seed, STREAM_BACKDROP), (width, height), grid, fine, round(160 * area)
+    )
+
+
+def _undistort(camera: Camera, uv: np.ndarray) -> np.ndarray:
+    """``(P, 2)`` pixels -> the undistorted normalised coordinates ``(P, 2)`` that
+    :meth:`Camera.project` maps to them (fixed-point iteration, as OpenCV's
+    ``undistortPoints``; converged far below a pixel for these mild lenses)."""
+    K = camera.K
+    yd = (uv[:, 1] - K[1, 2]) / K[1, 1]
+    xd = (uv[:, 0] - K[0, 2] - K[0, 1] * yd) / K[0, 0]
+    k1, k2, p1, p2, k3 = camera.dist
+    x, y = xd.copy(), yd.copy()
+    for _ in range(20):
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        x = (xd - 2.0 * p1 * x * y - p2 * (r2 + 2.0 * x * x)) / radial
+        y = (yd - p1 * (r2 + 2.0 * y * y) - 2.0 * p2 * x * y) / radial
+    return np.stack([x, y], axis=1)
+
+
+def _view_background(camera: Camera, first: Camera, first_bg: np.ndarray, panorama: np.ndarray):
+    """What ``camera`` sees of the backdrop, which lies at infinity (only directions matter).
+
+    The backdrop is C1's own background image over C1's field of view (each pixel's viewing
+    direction projected through ``first``, distortion included) and the panorama everywhere
+    else, so that every view sees the same surroundings. The panorama's seam lies on C1's
+    optical axis, inside that field of view.
+    """
+    width, height = camera.image_size
+    v, u = np.mgrid[0:height, 0:width].astype(np.float64)
+    xy = _undistort(camera, np.stack([u, v], axis=-1).reshape(-1, 2))
+    rays = np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=1) @ camera.R  # world
+    # In C1's field of view: C1's background image.
+    ray1 = rays @ first.R.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n1 = ray1[:, :2] / ray1[:, 2:]
+    near_axis = (ray1[:, 2] > 0) & (np.abs(n1) < 1.0).all(axis=1)
+    n1[~near_axis] = 0.0
+    d1 = first.distort(n1)
+    K1 = first.K
+    uv1 = np.stack(
+        [K1[0, 0] * d1[:, 0] + K1[0, 1] * d1[:, 1] + K1[0, 2], K1[1, 1] * d1[:, 1] + K1[1, 2]],
+        axis=1,
+    )
+    inside = near_axis & first.in_image(uv1)
+    maps = uv1.reshape(height, width, 2).astype(np.float32)
+    seen_by_first = cv2.remap(
+        first_bg, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    )
+    # Elsewhere: the panorama, azimuth measured from C1's optical axis.
+    axis1 = first.R[2]
+    azimuth0 = math.atan2(axis1[1], axis1[0])
+    azimuth = np.mod(np.arctan2(rays[:, 1], rays[:, 0]) - azimuth0, 2 * np.pi)
+    pu = azimuth * _BACKDROP_PX_PER_RAD
+    pv = (panorama.shape[0] - 1) / 2 - _BACKDROP_PX_PER_RAD * rays[:, 2] / np.hypot(
+        rays[:, 0], rays[:, 1]
+    )
+    pmaps = np.stack([pu, pv], axis=1).reshape(height, width, 2).astype(np.float32)
+    seen = cv2.remap(
+        panorama, pmaps[..., 0], pmaps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
+    )
+    return np.where(inside.reshape(height, width, 1), seen_by_first, seen)
 
 
 @functools.cache
@@ -683,10 +804,53 @@ def render_frames(
     return _render(traj, camera, seed, noise)
 
 
-def _render(traj: np.ndarray, camera: Camera, seed: int, noise: float) -> Iterator[np.ndarray]:
+def render_views(
+    trajectory: np.ndarray, *, seed: int = 0, noise: float = 2.0, views: int = 2
+) -> list[Iterator[np.ndarray]]:
+    """The frames of every view of a multi-view clip: one lazy iterator per camera of
+    :func:`multi_view_cameras` ``(seed, views)``, C1 first, yielding what :func:`write_clip`
+    writes for that view (before MJPEG compression). C1's frames are :func:`render_frames`
+    ``(trajectory, synth_camera(seed))``; every view films the same body, arm, light and
+    backdrop, with its own pixel noise."""
+    traj = _check_trajectory(trajectory)
+    seed = check_seed(seed)
+    noise = float(noise)
+    if not (math.isfinite(noise) and noise >= 0):
+        raise ValueError(f"noise must be a non-negative number, got {noise!r}")
+    return _view_renders(traj, multi_view_cameras(seed, views), seed, noise)
+
+
+def _view_renders(
+    traj: np.ndarray, cameras: list[Camera], seed: int, noise: float
+) -> list[Iterator[np.ndarray]]:
+    backgrounds: list[np.ndarray | None] = [None]
+    if len(cameras) > 1:
+        first = cameras[0]
+        first_bg = _background(seed, first.image_size)
+        panorama = _backdrop(seed)
+        backgrounds += [_view_background(c, first, first_bg, panorama) for c in cameras[1:]]
+    return [
+        _render(traj, camera, seed, noise, view=k, background=background)
+        for k, (camera, background) in enumerate(zip(cameras, backgrounds, strict=True))
+    ]
+
+
+def _render(
+    traj: np.ndarray,
+    camera: Camera,
+    seed: int,
+    noise: float,
+    *,
+    view: int = 0,
+    background: np.ndarray | None = None,
+) -> Iterator[np.ndarray]:
+    """The frames of ``camera``: view 0 (C1) with :func:`_background` and the noise stream
+    ``[seed, STREAM_NOISE, i]``; view ``k >= 1`` with the given ``background`` (what it sees
+    of the backdrop) and the stream ``[seed, STREAM_VIEW_NOISE, k, i]``. The body, the arm and
+    the light are the same 3D scene for every view, and so is the brightness drift."""
     width, height = camera.image_size
     eye = camera.centre_world
-    base = _background(seed, (width, height))
+    base = _background(seed, (width, height)) if background is None else background.copy()
     static_depth = np.full((height, width), np.inf, np.float32)
     _paint(_polys(_body_parts(traj[0, 0]), eye, *_STATIC_DETAIL), camera, base, static_depth)
     drift = _drift(seed, traj.shape[0])
@@ -703,7 +867,10 @@ def _render(traj: np.ndarray, camera: Camera, seed: int, noise: float) -> Iterat
         out = frame.astype(np.float32)
         out *= np.float32(drift[i])
         if noise > 0:
-            rng = substream(seed, STREAM_NOISE, i)
+            if view == 0:
+                rng = substream(seed, STREAM_NOISE, i)
+            else:
+                rng = substream(seed, STREAM_VIEW_NOISE, view, i)
             index = np.frombuffer(rng.bytes(2 * out.size), dtype=np.uint16).reshape(out.shape)
             out += noise_table[index]
         out += np.float32(0.5)
@@ -743,16 +910,111 @@ def sidecar_dict(
 
 
 def _dumps(data: dict) -> str:
-    """JSON with one top-level key per line and one ground-truth frame per line."""
+    """JSON with one top-level key per line and one ground-truth frame (or view) per line."""
     lines = []
     for key, value in data.items():
-        if key == "ground_truth":
+        if key in ("ground_truth", "views"):
             rows = ",\n  ".join(json.dumps(frame) for frame in value)
             text = f"[\n  {rows}\n ]" if value else "[]"
         else:
             text = json.dumps(value)
         lines.append(f" {json.dumps(key)}: {text}")
     return "{\n" + ",\n".join(lines) + "\n}\n"
+
+
+def view_name(index: int) -> str:
+    """The name of view ``index`` (0-based) of a multi-view clip: ``C1``, ``C2``, ..."""
+    return f"C{index + 1}"
+
+
+def view_video_name(name: str, index: int) -> str:
+    """The video file of view ``index`` (0-based) of the multi-view clip ``name``."""
+    return f"{name}_{view_name(index)}.avi"
+
+
+def multi_view_sidecar_dict(
+    name: str, cameras: list[Camera], trajectory: np.ndarray, fps: float, synth: dict
+) -> dict:
+    """The ``jcmm-clip/2`` sidecar of the views ``cameras`` (C1, C2, ...) as a dict: the keys
+    of :func:`sidecar_dict` with ``views`` in place of ``video`` and ``camera``."""
+    return {
+        "schema": MULTI_VIEW_SCHEMA,
+        "fps": float(fps),
+        "units": "mm",
+        "views": [
+            {"name": view_name(k), "video": view_video_name(name, k), "camera": _camera_dict(c)}
+            for k, c in enumerate(cameras)
+        ],
+        "joints": list(JOINTS),
+        "parents": list(PARENTS),
+        "ground_truth": np.asarray(trajectory, dtype=np.float64).tolist(),
+        "synth": synth,
+    }
+
+
+#: Every joint (and the hand's tip) must stay this far inside every view of a multi-view clip.
+VIEW_MARGIN_PX = 20.0
+
+
+def check_views(trajectory: np.ndarray, cameras: list[Camera]) -> None:
+    """ValueError unless every joint of every frame of ``trajectory`` (``(F, 3, 3)`` world mm),
+    and the tip of the hand, projects into every camera's image, :data:`VIEW_MARGIN_PX` inside
+    its border, at least 500 mm in front of it. (Occlusion is not checked: a side view may see
+    the arm behind the body.)"""
+    traj = _check_trajectory(trajectory)
+    fore = traj[:, 2] - traj[:, 1]
+    norm = np.linalg.norm(fore, axis=1, keepdims=True)
+    fore = np.where(norm > 0, fore / np.maximum(norm, 1e-12), _DOWN)
+    points = np.concatenate([traj, (traj[:, 2] + HAND_LENGTH * fore)[:, None]], axis=1)
+    names = (*JOINTS, "tip of the right hand")
+    for k, camera in enumerate(cameras):
+        depth = camera.world_to_camera(points)[..., 2]
+        uv, _ = camera.project(points)
+        ok = (depth >= 500.0) & camera.in_image(uv, margin=VIEW_MARGIN_PX)
+        if ok.all():
+            continue
+        frame, joint = (int(i) for i in np.argwhere(~ok)[0])
+        if depth[frame, joint] < 500.0:
+            where = f"is {depth[frame, joint]:.0f} mm from its image plane (at least 500 needed)"
+        else:
+            u, v = uv[frame, joint]
+            where = (
+                f"projects to ({u:.1f}, {v:.1f}), outside the {camera.width}x{camera.height} "
+                f"image less a {VIEW_MARGIN_PX:g} px margin"
+            )
+        raise ValueError(
+            f"view {view_name(k)} of {len(cameras)} loses the arm: at frame {frame} the "
+            f"{names[joint]} {where}; use fewer views, another seed or another motion"
+        )
+
+
+def _placement(camera: Camera) -> dict:
+    """Where a view stands, seen from the arm region (C1's nominal target): azimuth from the
+    subject's front, positive toward the subject's left; elevation; distance."""
+    rel = camera.centre_world - VIEW_TARGET
+    distance = float(np.linalg.norm(rel))
+    azimuth = math.degrees(math.atan2(rel[1], rel[0])) + 90.0
+    return {
+        "azimuth_deg": round((azimuth + 180.0) % 360.0 - 180.0, 2),
+        "elevation_deg": round(math.degrees(math.asin(rel[2] / distance)), 2),
+        "distance_mm": round(distance, 1),
+    }
+
+
+def _write_video(path: Path, images: Iterator[np.ndarray], fps: float, size: tuple[int, int]):
+    # OpenCV's own MJPEG writer: unlike the FFmpeg backend it honours the quality setting.
+    writer = cv2.VideoWriter(
+        str(path), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*"MJPG"), float(fps), size
+    )
+    try:
+        if not writer.isOpened():
+            raise OSError(f"cannot open {path} for writing")
+        if not writer.set(cv2.VIDEOWRITER_PROP_QUALITY, VIDEO_QUALITY):
+            raise OSError(f"{path}: the MJPEG writer refused quality {VIDEO_QUALITY}")
+        for image in images:
+            writer.write(image)
+    finally:
+        writer.release()
 
 
 def write_clip(
@@ -765,14 +1027,21 @@ def write_clip(
     name: str = "clip",
     trajectory: np.ndarray | None = None,
     fps: float = 25.0,
+    views: int = 1,
 ) -> tuple[Path, Path]:
     """Render and write ``out_dir/<name>.avi`` and ``out_dir/<name>.json``; create ``out_dir``.
 
     With ``trajectory`` (``(F, 3, 3)`` world mm, e.g. from motion capture) that motion is
     rendered instead of :func:`arm_trajectory` and ``frames``/``motion`` are ignored.
-    Returns ``(video, sidecar)``. Raises ``OSError`` when the files cannot be written and
-    ``ValueError`` for bad arguments. Both files are written under temporary names and moved
-    into place, so a failure leaves no half-written bundle.
+
+    With ``views`` N > 1 (at most :data:`MAX_VIEWS`) the same motion is filmed by the N
+    cameras of :func:`multi_view_cameras`: ``<name>_C1.avi`` .. ``<name>_CN.avi`` and one
+    ``jcmm-clip/2`` sidecar ``<name>.json``; view C1 is the one-view clip's camera and video,
+    frame for frame. A motion that leaves a view is refused (:func:`check_views`).
+
+    Returns ``(video, sidecar)`` (the first view's video). Raises ``OSError`` when the files
+    cannot be written and ``ValueError`` for bad arguments. Every file is written under a
+    temporary name and moved into place, so a failure leaves no half-written bundle.
     """
     if not name or any(sep in name for sep in ("/", "\\")) or name.startswith("."):
         raise ValueError(f"name must be a plain file stem, got {name!r}")
@@ -780,7 +1049,8 @@ def write_clip(
     noise = float(noise)
     if not (math.isfinite(noise) and noise >= 0):
         raise ValueError(f"noise must be a non-negative number, got {noise!r}")
-    camera = synth_camera(seed)
+    cameras = multi_view_cameras(seed, views)
+    camera = cameras[0]
     synth: dict = {"seed": seed, "noise": noise}
     if trajectory is None:
         traj, info = _trajectory_info(frames, seed, motion, fps)
@@ -789,6 +1059,8 @@ def write_clip(
         traj = _check_trajectory(trajectory)
         synth["motion"] = "external"
         info = {"peak_wrist_speed_m_s": _peak_speed(traj, fps)}
+    if views > 1:
+        check_views(traj, cameras)
     synth.update(
         {
             "version": SYNTH_VERSION,
@@ -805,38 +1077,31 @@ def write_clip(
             "video_quality": VIDEO_QUALITY,
         }
     )
+    if views > 1:
+        synth["views"] = [{"name": view_name(k), **_placement(c)} for k, c in enumerate(cameras)]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    video = out / f"{name}.avi"
+    if views == 1:
+        videos = [out / f"{name}.avi"]
+        text = _dumps(sidecar_dict(videos[0].name, camera, traj, fps, synth))
+    else:
+        videos = [out / view_video_name(name, k) for k in range(views)]
+        text = _dumps(multi_view_sidecar_dict(name, cameras, traj, fps, synth))
     sidecar = out / f"{name}.json"
-    tmp_video = out / f".{name}.tmp.avi"
+    tmp_videos = [v.with_name(f".{v.stem}.tmp.avi") for v in videos]
     tmp_sidecar = out / f".{name}.tmp.json"
-    width, height = camera.image_size
-    # OpenCV's own MJPEG writer: unlike the FFmpeg backend it honours the quality setting.
-    writer = cv2.VideoWriter(
-        str(tmp_video),
-        cv2.CAP_OPENCV_MJPEG,
-        cv2.VideoWriter_fourcc(*"MJPG"),
-        float(fps),
-        (width, height),
-    )
     try:
-        if not writer.isOpened():
-            raise OSError(f"cannot open {tmp_video} for writing")
-        if not writer.set(cv2.VIDEOWRITER_PROP_QUALITY, VIDEO_QUALITY):
-            raise OSError(f"{tmp_video}: the MJPEG writer refused quality {VIDEO_QUALITY}")
-        for image in _render(traj, camera, seed, noise):
-            writer.write(image)
-        writer.release()
-        text = _dumps(sidecar_dict(video.name, camera, traj, fps, synth))
+        renders = _view_renders(traj, cameras, seed, noise)
+        for cam, images, tmp in zip(cameras, renders, tmp_videos, strict=True):
+            _write_video(tmp, images, fps, cam.image_size)
         tmp_sidecar.write_text(text, encoding="utf-8")
-        os.replace(tmp_video, video)
+        for tmp, video in zip(tmp_videos, videos, strict=True):
+            os.replace(tmp, video)
         os.replace(tmp_sidecar, sidecar)
     finally:
-        writer.release()
-        for tmp in (tmp_video, tmp_sidecar):
+        for tmp in (*tmp_videos, tmp_sidecar):
             try:
                 tmp.unlink()
             except OSError:
                 pass
-    return video, sidecar
+    return videos[0], sidecar

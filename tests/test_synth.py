@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
-from itertools import islice
+from itertools import combinations, islice
 from pathlib import Path
 
 import cv2
@@ -12,6 +13,7 @@ import pytest
 from click.testing import CliRunner
 
 from jcmm_viz import synth
+from jcmm_viz.camera import Camera
 from jcmm_viz.cli.synth import synth as synth_command
 from jcmm_viz.skeleton import Skeleton
 
@@ -294,3 +296,251 @@ def test_the_clip_reader_loads_a_written_bundle(tmp_path: Path) -> None:
     )
     np.testing.assert_array_equal(clip.camera.K, synth.synth_camera(4).K)
     assert sum(1 for _ in clip.frames(0, 3)) == 3
+
+
+# --------------------------------------------------------------------------------------------
+# Multi-view clips (--views N)
+
+#: sha256 of the one-view bundles as written before multi-view clips existed (the commit
+#: before "synth: write_clip(views=N)"): views=1 must keep writing exactly these bytes. The
+#: video bytes are those of OpenCV's built-in MJPEG encoder (opencv-python 4.x/5.x here).
+ONE_VIEW_PINS = {
+    ("frontal", 4, 2, 2.0, "pin"): (
+        "f81758a15f4ba0648b23e68b00a812256a079d0f3eddfd1cc7d0ca9443391d2f",
+        "76a329686c2495001d19dc3033b0352736542ef96e4b6ae6485f3ca4a2291a8d",
+    ),
+    ("mixed", 3, 7, 0.0, "pin2"): (
+        "d3e4a01487b844f4282472e5096a2961aee9027d211aaf16033eb7c1339257ad",
+        "fb688b53417df988a3839a04dd81a9110834f1c904b3af49046899559ab7dd62",
+    ),
+}
+
+
+@pytest.mark.parametrize("views", [None, 1])
+@pytest.mark.parametrize("key", sorted(ONE_VIEW_PINS))
+def test_one_view_clip_is_unchanged(tmp_path: Path, key: tuple, views: int | None) -> None:
+    motion, frames, seed, noise, name = key
+    extra = {} if views is None else {"views": views}
+    video, sidecar = synth.write_clip(
+        tmp_path, frames=frames, seed=seed, noise=noise, motion=motion, name=name, **extra
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"{name}.avi", f"{name}.json"]
+    digests = tuple(hashlib.sha256(p.read_bytes()).hexdigest() for p in (video, sidecar))
+    assert digests == ONE_VIEW_PINS[key]
+
+
+def test_multi_view_cameras_surround_the_arm() -> None:
+    cams = synth.multi_view_cameras(3, synth.MAX_VIEWS)
+    first = synth.synth_camera(3)
+    for name in ("K", "R", "t", "dist"):
+        assert np.array_equal(getattr(cams[0], name), getattr(first, name))
+    # The list for n is the first n of the list for MAX_VIEWS; another seed moves them.
+    for n in (1, 3):
+        short = synth.multi_view_cameras(3, n)
+        assert [c.t.tolist() for c in short] == [c.t.tolist() for c in cams[:n]]
+    assert not np.allclose(synth.multi_view_cameras(4, 3)[2].t, cams[2].t)
+    target = np.array([-150.0, 0.0, 1150.0])
+    azimuths = []
+    for cam in cams:
+        rel = cam.centre_world - target
+        assert 3350 < np.linalg.norm(rel) < 3700
+        assert 1200 < cam.centre_world[2] < 1400  # the same height
+        uv, _ = cam.project(target)  # each looks at the arm's region
+        assert np.linalg.norm(uv - [319.5, 239.5]) < 30
+        azimuths.append(np.degrees(np.arctan2(rel[1], rel[0])) + 90.0)
+    offsets = np.array(azimuths) - azimuths[0] - [0, -90, 90, 180, -45, 45, -135, 135]
+    assert np.all(np.abs((offsets + 180.0) % 360.0 - 180.0) < 10.5), offsets
+    for bad in (0, synth.MAX_VIEWS + 1, 2.0, True):
+        with pytest.raises(ValueError, match="views"):
+            synth.multi_view_cameras(0, bad)
+
+
+def _camera_of(entry: dict) -> Camera:
+    c = entry["camera"]
+    return Camera(K=c["K"], R=c["R"], t=c["t"], image_size=c["image_size"], dist=c["dist"])
+
+
+def test_three_view_bundle(tmp_path: Path) -> None:
+    video, sidecar = synth.write_clip(
+        tmp_path / "mv", frames=4, seed=2, motion="frontal", views=3, name="take"
+    )
+    assert video == tmp_path / "mv" / "take_C1.avi" and sidecar == tmp_path / "mv" / "take.json"
+    assert sorted(p.name for p in video.parent.iterdir()) == [
+        "take.json", "take_C1.avi", "take_C2.avi", "take_C3.avi"
+    ]  # fmt: skip
+    data = json.loads(sidecar.read_text())
+    assert list(data) == [
+        "schema", "fps", "units", "views", "joints", "parents", "ground_truth", "synth"
+    ]  # fmt: skip
+    assert data["schema"] == "jcmm-clip/2" and data["fps"] == 25.0 and data["units"] == "mm"
+    assert [v["name"] for v in data["views"]] == ["C1", "C2", "C3"]
+    assert [v["video"] for v in data["views"]] == ["take_C1.avi", "take_C2.avi", "take_C3.avi"]
+    assert all(sorted(v) == ["camera", "name", "video"] for v in data["views"])
+    cameras = synth.multi_view_cameras(2, 3)
+    for entry, cam in zip(data["views"], cameras, strict=True):
+        assert sorted(entry["camera"]) == ["K", "R", "dist", "image_size", "t"]
+        assert entry["camera"]["image_size"] == [640, 480]
+        for name in ("K", "R", "t", "dist"):
+            np.testing.assert_array_equal(entry["camera"][name], getattr(cam, name))
+    centres = [_camera_of(v).centre_world for v in data["views"]]
+    assert min(np.linalg.norm(a - b) for a, b in combinations(centres, 2)) > 2000
+    np.testing.assert_array_equal(
+        data["ground_truth"], synth.arm_trajectory(4, seed=2, motion="frontal")
+    )
+    # Everything the one-view sidecar says, but the video and the camera, and where the views are.
+    _, one_sidecar = synth.write_clip(tmp_path / "one", frames=4, seed=2, motion="frontal")
+    one = json.loads(one_sidecar.read_text())
+    assert {k: v for k, v in one.items() if k not in ("schema", "video", "camera")} == {
+        k: v for k, v in data.items() if k not in ("schema", "views", "synth")
+    } | {"synth": one["synth"]}
+    assert {k: v for k, v in data["synth"].items() if k != "views"} == one["synth"]
+    assert [v["name"] for v in data["synth"]["views"]] == ["C1", "C2", "C3"]
+    assert data["views"][0]["camera"] == one["camera"]
+    # View C1 is the one-view clip, byte for byte.
+    assert video.read_bytes() == (tmp_path / "one" / "clip.avi").read_bytes()
+    # Each video is its view's render (up to MJPEG), not a copy of another view.
+    decoded = [_decode(video.with_name(v["video"])) for v in data["views"]]
+    renders = [list(r) for r in synth.render_views(data["ground_truth"], seed=2, views=3)]
+    for frames, rendered in zip(decoded, renders, strict=True):
+        assert len(frames) == 4
+        for a, b in zip(frames, rendered, strict=True):
+            assert np.abs(a.astype(float) - b).mean() < 3.0
+    for a, b in combinations(decoded, 2):
+        assert np.abs(a[0].astype(float) - b[0]).mean() > 15.0
+
+
+def test_render_views_starts_with_the_one_view_render() -> None:
+    traj = synth.arm_trajectory(3, seed=5)
+    views = synth.render_views(traj, seed=5, views=2)
+    assert len(views) == 2
+    one = synth.render_frames(traj, synth.synth_camera(5), seed=5)
+    assert all(np.array_equal(a, b) for a, b in zip(views[0], one, strict=True))
+    # Each view has its own noise: C2 rendered with and without it differs by about 2 grey
+    # levels, and not the way C1's noise does.
+    noisy = next(synth.render_views(traj, seed=5, views=2)[1])
+    clean = next(synth.render_views(traj, seed=5, views=2, noise=0.0)[1])
+    diff = noisy.astype(float) - clean
+    assert 1.5 < diff[:100, 500:].std() < 2.5
+    c1 = next(synth.render_frames(traj, synth.synth_camera(5), seed=5)).astype(float)
+    c1 -= next(synth.render_frames(traj, synth.synth_camera(5), seed=5, noise=0.0))
+    assert abs(np.corrcoef(diff.ravel(), c1.ravel())[0, 1]) < 0.05
+
+
+def test_the_backdrop_is_one_scene() -> None:
+    """Every view sees one backdrop at infinity: C1's own background over C1's field of view
+    (projected back through C1 it is exactly C1's image) and a panorama elsewhere, which the
+    other views see from their own directions."""
+    cams = synth.multi_view_cameras(0, synth.MAX_VIEWS)
+    first = synth._background(0, cams[0].image_size)
+    panorama = synth._backdrop(0)
+    np.testing.assert_array_equal(synth._view_background(cams[0], cams[0], first, panorama), first)
+    # A camera elsewhere, turned like C1, sees the same thing (the backdrop is at infinity).
+    moved = Camera(K=cams[0].K, R=cams[0].R, t=cams[0].t + [900.0, -300.0, 50.0],
+                   image_size=cams[0].image_size, dist=cams[0].dist)  # fmt: skip
+    np.testing.assert_array_equal(synth._view_background(moved, cams[0], first, panorama), first)
+    # A camera turned 90 degrees sees only the panorama, the part at that azimuth.
+    seen = synth._view_background(cams[1], cams[0], np.zeros_like(first), panorama)
+    assert seen.min(axis=-1).mean() > 60  # nothing of C1's (here black) image
+
+
+def _colour_seen(point: np.ndarray, eye: np.ndarray, parts: list, margin: float = 12.0):
+    """The colour of the first surface on the ray from ``eye`` to ``point`` (the 3D scene's
+    own occlusion: capsules, an open end a flat cut), or None where it is a close call: a
+    surface of another colour within ``margin`` mm of the ray before it, or the ray only
+    grazing that surface (not entering it shrunk by ``margin``)."""
+    # The last 1.5 m of the ray, where the subject is, in 2 mm steps.
+    n = 750
+    line = point + np.linspace(1500.0, 0.0, n)[:, None] * _unit(eye - point)
+
+    def first(part, pad: float, d: np.ndarray, s: np.ndarray, length: float) -> int:
+        inside = d < part.radius + pad
+        if length > 0:
+            inside &= (s >= -pad / length) | part.cap_a
+            inside &= (s <= 1 + pad / length) | part.cap_b
+        hit = np.flatnonzero(inside)
+        return int(hit[0]) if hit.size else n
+
+    entries: dict = {}  # colour -> first step inside at pad 0, -margin, +margin
+    for part in parts:
+        ab = part.b - part.a
+        length = float(np.linalg.norm(ab))
+        s = np.zeros(n) if length == 0 else (line - part.a) @ ab / length**2
+        d = np.linalg.norm(line - (part.a + np.clip(s, 0.0, 1.0)[:, None] * ab), axis=1)
+        hits = [first(part, pad, d, s, length) for pad in (0.0, -margin, margin)]
+        old = entries.get(part.colour, [n, n, n])
+        entries[part.colour] = [min(a, b) for a, b in zip(old, hits, strict=True)]
+    colour = min(entries, key=lambda c: entries[c][0])
+    shrunk = entries[colour][1]
+    if shrunk == n or any(v[2] < shrunk for c, v in entries.items() if c != colour):
+        return None
+    return colour
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def test_projected_ground_truth_lands_on_the_arm_in_every_view() -> None:
+    """In every view, the ground truth projected through that view's camera lands where the
+    3D scene says it is seen: on the sleeve, skin or glove around each joint, or on the body
+    part that hides it from that camera."""
+    seed = 0
+    # Every third pose of a 30-frame motion (each frame is rendered on its own).
+    traj = synth.arm_trajectory(30, seed=seed, motion="mixed")[::3]
+    cams = synth.multi_view_cameras(seed, synth.MAX_VIEWS)
+    renders = [list(r) for r in synth.render_views(traj, seed=seed, noise=0.0, views=len(cams))]
+    arm = {synth.COLOURS[k] for k in ("sleeve", "skin", "glove")}
+    skip = {synth.COLOURS["trousers"], synth.COLOURS["hair"]}  # too dull for a hue test
+    hidden = 0
+    for k, cam in enumerate(cams):
+        checked = {"on the arm": 0, "hidden": 0}
+        for i in range(len(traj)):
+            s, e, w = traj[i]
+            up, fore = (s - e) / np.linalg.norm(s - e), (w - e) / np.linalg.norm(w - e)
+            # The joints, and either side of the elbow and the wrist (beyond the other limb's
+            # radius, so each probe lies in one limb only).
+            probes = (s, e, w, e + 40 * up, e + 50 * fore, w - 35 * fore, w + 35 * fore)
+            parts = synth._body_parts(traj[0, 0]) + synth._arm_parts(traj[i])
+            for point in probes:
+                colour = _colour_seen(point, cam.centre_world, parts)
+                if colour is None or colour in skip:
+                    continue
+                uv, in_front = cam.project(point)
+                assert in_front and cam.in_image(uv, margin=20.0)
+                hue, sat = _hue_sat(renders[k][i], uv)
+                want = _hue_of(colour)
+                assert min(abs(hue - want), 180 - abs(hue - want)) < 10 and sat > 60, (
+                    f"C{k + 1}",
+                    i,
+                    colour,
+                    hue,
+                    sat,
+                )
+                checked["on the arm" if colour in arm else "hidden"] += 1
+        assert checked["on the arm"] >= 5, (f"C{k + 1}", checked)
+        hidden += checked["hidden"]
+    assert hidden >= 20  # the views behind the subject see the arm hidden by the body
+
+
+def test_multi_view_clip_is_byte_deterministic(tmp_path: Path) -> None:
+    def files(out: str, seed: int) -> dict[str, bytes]:
+        synth.write_clip(tmp_path / out, frames=3, seed=seed, views=3)
+        return {p.name: p.read_bytes() for p in sorted((tmp_path / out).iterdir())}
+
+    a, b, c = files("a", 5), files("b", 5), files("c", 6)
+    assert list(a) == ["clip.json", "clip_C1.avi", "clip_C2.avi", "clip_C3.avi"]
+    assert a == b
+    assert all(a[name] != c[name] for name in a)
+
+
+def test_a_motion_that_leaves_a_view_is_refused(tmp_path: Path) -> None:
+    # The arm moved 1.2 m away from C1: C1 still sees it, the side view C2 does not.
+    traj = synth.arm_trajectory(5, seed=0, motion="frontal") + [0.0, 1200.0, 0.0]
+    cams = synth.multi_view_cameras(0, 3)
+    synth.check_views(traj, cams[:1])
+    with pytest.raises(ValueError, match=r"view C2 of 3 loses the arm: at frame 0 the right_"):
+        synth.write_clip(tmp_path / "out", trajectory=traj, views=3)
+    assert not (tmp_path / "out").exists()
+    synth.write_clip(tmp_path / "one", trajectory=traj)  # one view: as before, no check
+    with pytest.raises(ValueError, match="views"):
+        synth.write_clip(tmp_path / "bad", frames=3, views=9)
