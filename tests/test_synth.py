@@ -544,3 +544,31 @@ def test_a_motion_that_leaves_a_view_is_refused(tmp_path: Path) -> None:
     synth.write_clip(tmp_path / "one", trajectory=traj)  # one view: as before, no check
     with pytest.raises(ValueError, match="views"):
         synth.write_clip(tmp_path / "bad", frames=3, views=9)
+
+
+def test_cli_writes_a_multi_view_clip(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    result = CliRunner().invoke(
+        synth_command, [str(out), "--frames", "3", "--views", "3", "--name", "take"]
+    )
+    assert result.exit_code == 0, result.output
+    assert result.output.splitlines() == [str(out / f"take_C{k}.avi") for k in (1, 2, 3)] + [
+        str(out / "take.json")
+    ]
+    data = json.loads((out / "take.json").read_text())
+    assert data["schema"] == "jcmm-clip/2" and len(data["views"]) == 3
+    assert "--views 3" in CliRunner().invoke(synth_command, ["--help"]).output
+
+
+@pytest.mark.parametrize("value", ["0", "9", "-1", "two"])
+def test_cli_rejects_a_bad_views_count(tmp_path: Path, value: str) -> None:
+    result = CliRunner().invoke(synth_command, [str(tmp_path / "out"), "--views", value])
+    assert result.exit_code == 2
+    assert "'--views'" in _one_error_line(result.output)
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_and_scene_agree_on_the_most_views() -> None:
+    from jcmm_viz.cli import synth as cli_synth
+
+    assert cli_synth.MAX_VIEWS == synth.MAX_VIEWS

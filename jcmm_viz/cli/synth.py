@@ -10,6 +10,8 @@ import click
 from jcmm_viz.errors import JcmmError
 
 MOTION_CHOICES = ("mixed", "frontal", "depth", "across", "fast")
+#: The most views --views takes (jcmm_viz.scene.MAX_VIEWS; not imported, to keep --help light).
+MAX_VIEWS = 8
 
 
 def _frames(ctx: click.Context, param: click.Parameter, value: int) -> int:
@@ -50,6 +52,12 @@ def _bvh(ctx: click.Context, param: click.Parameter, value: Path | None):
         raise click.BadParameter(str(exc)) from None
 
 
+def _views(ctx: click.Context, param: click.Parameter, value: int) -> int:
+    if not 1 <= value <= MAX_VIEWS:
+        raise click.BadParameter(f"must be from 1 to {MAX_VIEWS} views, got {value}")
+    return value
+
+
 def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
     if not value or value.startswith(".") or any(sep in value for sep in ("/", "\\")):
         raise click.BadParameter(
@@ -67,6 +75,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
   jcmm-viz synth out/ --frames 100 --seed 3 --motion depth
   jcmm-viz synth recordings --frames 100 --seed 0 --motion mixed --name sample
   jcmm-viz synth out/ --bvh ../shared/data/mocap/cmu_02_05_punch_strike.bvh --frames 60
+  jcmm-viz synth out/ --views 3 --motion frontal   # out/clip_C1.avi .. clip_C3.avi, clip.json
 """,
 )
 @click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
@@ -108,7 +117,20 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
     default="clip",
     show_default=True,
     callback=_name,
-    help="File stem: writes NAME.avi and NAME.json.",
+    help="File stem: writes NAME.avi and NAME.json (with --views N > 1: NAME_C1.avi .. "
+    "NAME_CN.avi and NAME.json).",
+)
+@click.option(
+    "--views",
+    type=int,
+    default=1,
+    show_default=True,
+    callback=_views,
+    metavar="N",
+    help=f"Film the same motion with N calibrated cameras (1-{MAX_VIEWS}) and write a "
+    "jcmm-clip/2 multi-view sidecar. C1 is the one-view clip's camera (its video is the same); "
+    "C2, C3 stand at the subject's right and left, C4 behind, C5-C8 on the diagonals, all "
+    "about 3.5 m from the arm. A motion that leaves a view is an error.",
 )
 @click.option(
     "--bvh",
@@ -135,6 +157,7 @@ def synth(
     noise: float,
     motion: str,
     name: str,
+    views: int,
     bvh,
     bvh_start: float | None,
 ) -> None:
@@ -144,6 +167,9 @@ def synth(
     sidecar: camera calibration and per-frame 3D ground truth of shoulder, elbow and wrist
     in mm), then prints the two paths. The same options give the same files.
 
+    With --views N > 1: OUT_DIR/NAME_C1.avi .. NAME_CN.avi, one per camera, and the
+    jcmm-clip/2 sidecar OUT_DIR/NAME.json with every camera; prints the N + 1 paths.
+
     With --bvh the arm follows real motion capture (jcmm_viz.bvh: the CMU files credit
     mocap.cs.cmu.edu, NSF EIA-0196217); a motion that leaves the camera's view is an error.
     """
@@ -152,14 +178,20 @@ def synth(
     try:
         if bvh is None:
             video, sidecar = write_clip(
-                out_dir, frames=frames, seed=seed, noise=noise, motion=motion, name=name
+                out_dir,
+                frames=frames,
+                seed=seed,
+                noise=noise,
+                motion=motion,
+                name=name,
+                views=views,
             )
         else:
             from jcmm_viz.bvh import camera_arm
 
             trajectory = camera_arm(bvh, seed=seed, start_s=bvh_start or 0.0, frames=frames)
             video, sidecar = write_clip(
-                out_dir, trajectory=trajectory, seed=seed, noise=noise, name=name
+                out_dir, trajectory=trajectory, seed=seed, noise=noise, name=name, views=views
             )
     except OSError as exc:
         reason = exc.strerror or str(exc)
@@ -167,7 +199,13 @@ def synth(
         raise click.ClickException(f"cannot write the clip to {where}: {reason}") from None
     except (JcmmError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None
-    click.echo(str(video))
+    if views == 1:
+        click.echo(str(video))
+    else:
+        from jcmm_viz.synth import view_video_name
+
+        for k in range(views):
+            click.echo(str(video.with_name(view_video_name(name, k))))
     click.echo(str(sidecar))
 
 
