@@ -1,0 +1,235 @@
+"""One check of every output path, for every command, before any work.
+
+Rules (each a one-line error with exit status 2, :data:`jcmm_viz.cli.exits.USAGE`: another
+path fixes it):
+
+* an output is never an input of the run: the same path once links are followed
+  (``os.path.realpath``), or the same file (``os.path.samefile``: hard links);
+* a file output is never a folder, and its folder exists (the missing one is named); a
+  folder output is not a file (it is created with its parents when missing);
+* a file output that is a character device or a FIFO is written straight through (a FIFO
+  needs a reader), never replaced; inside an output folder such files are refused, as are
+  block devices and sockets anywhere;
+* two outputs of one run are never the same file.
+
+Use it on a new option like this::
+
+    @click.option("--trajectory", type=click.Path(path_type=Path), callback=output_file)
+
+and, in the command, once the inputs are known and before any work::
+
+    check_outputs(inputs=[clip.video_path, clip.sidecar_path])
+
+``check_outputs`` checks every option declared with :func:`output_file` /
+:func:`output_folder` (and the ``extra`` outputs a command derives, e.g. ``CLIP.rrd``)
+against the inputs, and removes from their folders the temporary files that runs which died
+left there (:func:`jcmm_viz.outputs.remove_debris`), saying so in one line on stderr.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import click
+
+from jcmm_viz import outputs as files
+from jcmm_viz.cli import exits
+
+__all__ = [
+    "Output",
+    "OutputError",
+    "check_output",
+    "check_outputs",
+    "output_file",
+    "output_folder",
+]
+
+_META_KEY = "jcmm_viz.outputs"
+
+
+class OutputError(click.ClickException):
+    """An output path that must not or cannot be written: one line, exit status 2."""
+
+    exit_code = exits.USAGE
+
+
+@dataclass(frozen=True)
+class Output:
+    """An output of a run: its path, the option that named it (for messages), whether it is
+    a folder, whether a character device or FIFO there is written through (``through``) or
+    refused, and whether the writer creates the file's folder (``parents``: a file inside an
+    output folder)."""
+
+    path: Path
+    hint: str = ""
+    folder: bool = False
+    through: bool = True
+    parents: bool = False
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    if files.real_target(a) == files.real_target(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist
+        return False
+
+
+def _folder_of(path: Path) -> Path:
+    return Path(os.path.dirname(os.fspath(path)) or ".")
+
+
+def _problem(path: Path, *, folder: bool, through: bool, parents: bool) -> str | None:
+    """What is wrong with writing ``path`` on its own (no inputs), or None."""
+    try:
+        kind = files.target_kind(path)
+    except OSError as exc:  # e.g. a loop of links, a folder that cannot be searched
+        return f"cannot be written ({exc.strerror or exc})"
+    if folder:
+        if kind == "folder":
+            return None if os.access(path, os.W_OK | os.X_OK) else "cannot write in this folder"
+        if kind != files.MISSING:
+            return f"is a {kind}, not a folder"
+        ancestor = Path(os.path.abspath(path)).parent
+        while not ancestor.exists() and ancestor != ancestor.parent:
+            ancestor = ancestor.parent
+        if not ancestor.is_dir():
+            return f"cannot create it: {ancestor} is not a folder"
+        return None if os.access(ancestor, os.W_OK | os.X_OK) else f"cannot create it in {ancestor}"
+    if kind == "folder":
+        return "is a folder; name a file"
+    if kind in files.THROUGH:
+        if not through:
+            return f"is a {kind}; choose a regular file"
+        if not os.access(path, os.W_OK):
+            return f"cannot write to this {kind} (permission denied)"
+        if kind == files.FIFO and files.hold_fifo(path) is None:
+            return "is a FIFO that no process reads; start its reader first"
+        return None
+    if kind not in (files.REGULAR, files.MISSING):
+        return f"is a {kind}; choose a regular file"
+    parent = _folder_of(path)
+    if parents and not parent.exists():
+        return _problem(parent, folder=True, through=False, parents=True)
+    if not parent.exists():
+        return f"the folder {parent} does not exist"
+    if not parent.is_dir():
+        return f"cannot be written: {parent} is not a folder"
+    real_parent = files.real_target(path).parent
+    if not os.access(real_parent, os.W_OK | os.X_OK):
+        return f"cannot write in the folder {real_parent} (permission denied)"
+    return None
+
+
+def check_output(
+    path: str | os.PathLike,
+    *,
+    inputs: Iterable[str | os.PathLike | None] = (),
+    hint: str = "",
+    folder: bool = False,
+    through: bool = True,
+    parents: bool = False,
+) -> Path:
+    """Refuse writing ``path`` (:class:`OutputError`, exit 2, one line starting with
+    ``hint`` and the path) when it is one of ``inputs`` or cannot be written; return it.
+
+    ``folder``: an output folder (created when missing) rather than a file. ``through``: a
+    character device or a FIFO at ``path`` is written through (else refused). ``parents``:
+    the writer creates the file's folder when missing (a file inside an output folder).
+    """
+    path = Path(os.fspath(path))
+    label = f"{hint} {path}" if hint else str(path)
+    for source in inputs:
+        if source is not None and _same_file(path, Path(os.fspath(source))):
+            source = Path(os.fspath(source))
+            what = "" if os.path.abspath(source) == os.path.abspath(path) else f" ({source})"
+            raise OutputError(f"{label}: is an input of this run{what}; choose another path")
+    problem = _problem(path, folder=folder, through=through, parents=parents)
+    if problem is not None:
+        raise OutputError(f"{label}: {problem}")
+    return path
+
+
+def _register(ctx: click.Context, output: Output) -> None:
+    ctx.meta.setdefault(_META_KEY, []).append(output)
+    # A FIFO the check opened stays open until its writer has it, or the command ends.
+    ctx.call_on_close(functools.partial(files.release_fifo, output.path))
+
+
+def _hint(param: click.Parameter) -> str:
+    if isinstance(param, click.Option):
+        return max(param.opts, key=len)
+    return (param.human_readable_name or "").upper()
+
+
+def output_file(ctx: click.Context, param: click.Parameter, value):
+    """The click callback of a file output option: checks it at once (without the inputs)
+    and registers it for :func:`check_outputs`."""
+    if value is None:
+        return None
+    output = Output(Path(os.fspath(value)), _hint(param))
+    check_output(output.path, hint=output.hint)
+    _register(ctx, output)
+    return output.path
+
+
+def output_folder(ctx: click.Context, param: click.Parameter, value):
+    """The click callback of a folder output (argument or option), like :func:`output_file`."""
+    if value is None:
+        return None
+    output = Output(Path(os.fspath(value)), _hint(param), folder=True)
+    check_output(output.path, hint=output.hint, folder=True)
+    _register(ctx, output)
+    return output.path
+
+
+def check_outputs(
+    inputs: Iterable[str | os.PathLike | None] = (),
+    extra: Iterable[Output] = (),
+    *,
+    ctx: click.Context | None = None,
+    clean: bool = True,
+) -> list[Output]:
+    """Check every registered output of the command (and ``extra``) against ``inputs`` and
+    against each other; then (``clean``) remove what dead runs left in their folders,
+    reporting it in one line on stderr. Call it before any work."""
+    ctx = ctx or click.get_current_context()
+    inputs = [Path(os.fspath(p)) for p in inputs if p is not None]
+    checked: list[Output] = []
+    extra = list(extra)
+    for output in extra:
+        ctx.call_on_close(functools.partial(files.release_fifo, output.path))
+    for output in [*ctx.meta.get(_META_KEY, []), *extra]:
+        check_output(
+            output.path,
+            inputs=inputs,
+            hint=output.hint,
+            folder=output.folder,
+            through=output.through,
+            parents=output.parents,
+        )
+        for other in checked:
+            if not output.folder and not other.folder and _same_file(output.path, other.path):
+                label = f"{output.hint} {output.path}" if output.hint else str(output.path)
+                also = f"the {other.hint} output" if other.hint else f"an output ({other.path})"
+                raise OutputError(f"{label}: is also {also}; choose another path")
+        checked.append(output)
+    if clean:
+        folders = {
+            files.real_target(o.path) if o.folder else files.real_target(o.path).parent
+            for o in checked
+        }
+        removed = [p for folder in sorted(folders) for p in files.remove_debris(folder)]
+        if removed:
+            what = (
+                "1 temporary file left by a run that died"
+                if len(removed) == 1
+                else f"{len(removed)} temporary files left by runs that died"
+            )
+            click.echo(f"removed {what}: {', '.join(map(str, removed))}", err=True)
+    return checked
