@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import os
 import platform
-import secrets
 import shlex
 import sys
 import time
@@ -38,6 +37,17 @@ from jcmm_viz.config import TrackerConfig
 from jcmm_viz.errors import JcmmError
 from jcmm_viz.events import FrameEvent
 from jcmm_viz.metrics import format_joint_table_markdown, format_value
+from jcmm_viz.outputs import (
+    FIFO,
+    MISSING,
+    REGULAR,
+    THROUGH,
+    hold_fifo,
+    real_target,
+    release_fifo,
+    reserve_temp,
+    target_kind,
+)
 
 __all__ = [
     "APPLICATION_ID",
@@ -247,11 +257,19 @@ def make_blueprint(
 class Recording:
     """A ``RecordingStream`` writing ``path`` (and optionally a live viewer).
 
-    The file is written as ``.<name>.<random>.tmp`` beside ``path`` and renamed to ``path`` by
-    :meth:`close`, so a reader never sees a half-written file under the final name. An
-    unwritable ``path`` raises :class:`RecordingError` at once. ``spawn`` starts a Rerun viewer
-    and streams to it live; ``connect`` streams to a running viewer at that URL (e.g.
+    A regular file is written as ``.<name>.<pid>.<random>.tmp`` beside ``path`` (links
+    followed) and renamed onto it by :meth:`close`, so a reader never sees a half-written
+    file under the final name and an existing file is replaced whole or not at all (see
+    :mod:`jcmm_viz.outputs`). A character device (``/dev/null``) or a FIFO is written
+    straight through, never replaced; a FIFO needs a reader. An unwritable ``path`` raises
+    :class:`RecordingError` at once. ``spawn`` starts a Rerun viewer and streams to it live;
+    ``connect`` streams to a running viewer at that URL (e.g.
     ``rerun+http://127.0.0.1:9876/proxy``). ``path=None`` with a viewer writes no file.
+
+    ``lazy=True`` keeps what is logged in memory and opens the file (and the live viewer)
+    only at :meth:`begin` (the CLI calls it at the first tracked frame); a lazy recording
+    closed before :meth:`begin` writes nothing and leaves ``path`` untouched, like
+    :meth:`discard`.
 
     Usable as a context manager; leaving it (even by an exception) flushes and closes the
     stream, keeping what was logged.
@@ -265,12 +283,18 @@ class Recording:
         spawn: bool = False,
         connect: str | None = None,
         recording_name: str | None = None,
+        lazy: bool = False,
     ) -> None:
         self.path = None if path is None else Path(os.fspath(path))
         #: Whether a live viewer is a sink (spawned or connected).
         self.live = bool(spawn or connect)
         self.temp_path: Path | None = None
+        #: Whether the file is written straight through (a character device or a FIFO).
+        self.through = False
         self.closed = False
+        self._written: Path | None = None
+        #: Whether the sinks are attached (what is logged reaches the file and the viewer).
+        self.begun = False
         #: The clip's SHA-256 digests, computed once by the first recorder.
         self.digests: dict[str, str] | None = None
         #: Problems that did not stop the recording (e.g. an unreachable live viewer).
@@ -278,12 +302,12 @@ class Recording:
         if self.path is None and not spawn and connect is None:
             raise ValueError("a Recording needs a path, spawn=True or a connect URL")
         if self.path is not None:
-            self.temp_path = _reserve_temp(self.path)
+            self.through = _check_target(self.path)
+            if not self.through:
+                self.temp_path = _reserve_temp(self.path)
+        self._sinks: list[Any] = []
         try:
             self.stream = rr.RecordingStream(APPLICATION_ID, send_properties=True)
-            sinks: list[Any] = []
-            if self.temp_path is not None:
-                sinks.append(rr.FileSink(str(self.temp_path), write_footer=WRITE_FOOTER))
             if spawn:
                 try:
                     rr.spawn(connect=False, recording=self.stream, hide_welcome_screen=True)
@@ -294,21 +318,56 @@ class Recording:
                 connect = connect or DEFAULT_VIEWER_URL
             if connect is not None:
                 try:
-                    sinks.append(rr.GrpcSink(connect))
+                    self._sinks.append(rr.GrpcSink(connect))
                 except Exception as exc:
                     raise RecordingError(f"--connect {connect}: {_one_line(exc)}") from None
-            self.stream.set_sinks(*sinks)
             if blueprint is not None:
                 self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
             if recording_name:
                 self.stream.send_recording_name(recording_name)
+            if not lazy:
+                self.begin()
         except BaseException:
-            self._discard()
+            self.discard()
             raise
 
-    def _discard(self) -> None:
+    def begin(self) -> None:
+        """Attach the file and the live viewer: what was logged so far, and everything after,
+        reaches them. Idempotent; raises :class:`RecordingError` for a FIFO left without a
+        reader."""
+        if self.begun or self.closed:
+            return
+        self.begun = True
+        sinks = list(self._sinks)
+        fifo = self.through and target_kind(self.path) == FIFO
+        if self.path is not None:
+            target = self.temp_path if self.temp_path is not None else self.path
+            if fifo:
+                # Rerun would block in open() until a reader comes: hold the write end (this
+                # fails at once without a reader) until the sink has its own.
+                try:
+                    held = hold_fifo(self.path)
+                except OSError as exc:
+                    held, fifo = None, False
+                    why = exc.strerror
+                else:
+                    why = "no process reads it"
+                if held is None:
+                    raise RecordingError(
+                        f"{self.path}: cannot write the recording to this FIFO ({why})"
+                    ) from None
+            sinks.insert(0, rr.FileSink(str(target), write_footer=WRITE_FOOTER))
+        try:
+            self.stream.set_sinks(*sinks)
+        finally:
+            if fifo:
+                release_fifo(self.path)
+
+    def discard(self) -> None:
+        """Drop the recording: end the stream and remove the temporary file, leaving ``path``
+        as it was (what was already written through to a device or FIFO stays written)."""
         stream = getattr(self, "stream", None)
-        if stream is not None:
+        if stream is not None and not self.closed:
             stream.disconnect()
         if self.temp_path is not None:
             self.temp_path.unlink(missing_ok=True)
@@ -317,10 +376,14 @@ class Recording:
     def close(self) -> Path | None:
         """Flush, end the stream (writing the file's footer) and rename it into place.
 
-        Returns the final path (None without a file). Safe to call twice.
+        Returns the final path (None without a file, or when a lazy recording never began
+        and so wrote nothing). Safe to call twice.
         """
         if self.closed:
-            return self.path
+            return self._written
+        if not self.begun:
+            self.discard()
+            return None
         self.closed = True
         try:
             self.stream.flush()
@@ -330,12 +393,13 @@ class Recording:
             self.stream.disconnect()
         if self.temp_path is not None and self.path is not None:
             try:
-                os.replace(self.temp_path, self.path)
+                os.replace(self.temp_path, real_target(self.path))
             except OSError as exc:
                 self.temp_path.unlink(missing_ok=True)
                 raise RecordingError(
                     f"{self.path}: cannot write the recording ({exc.strerror or exc})"
                 ) from None
+        self._written = self.path
         return self.path
 
     def __enter__(self) -> Recording:
@@ -349,27 +413,32 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
+def _check_target(path: Path) -> bool:
+    """Whether ``path`` is written through (a character device or a FIFO); RecordingError
+    for what cannot hold a recording. Regular files and missing paths need their folder."""
+    kind = target_kind(path)
+    if kind in THROUGH:
+        return True
+    if kind == "folder":
+        raise RecordingError(f"{path}: is a directory, not a recording file")
+    if kind not in (REGULAR, MISSING):
+        raise RecordingError(f"{path}: is a {kind}, not a recording file")
+    parent = real_target(path).parent
+    if not parent.is_dir():
+        shown = path.parent if str(path.parent) else Path(".")
+        why = "is not a directory" if parent.exists() else "does not exist"
+        raise RecordingError(f"{path}: cannot write the recording: {shown} {why}")
+    return False
+
+
 def _reserve_temp(path: Path) -> Path:
     """Create the temporary file beside ``path``, or fail with one clear line."""
-    parent = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise RecordingError(f"{path}: is a directory, not a recording file")
-    if not parent.is_dir():
-        why = "is not a directory" if parent.exists() else "does not exist"
-        raise RecordingError(f"{path}: cannot write the recording: {parent} {why}")
-    for _ in range(100):
-        temp = parent / f".{path.name}.{secrets.token_hex(4)}.tmp"
-        try:
-            fd = os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        except FileExistsError:
-            continue
-        except OSError as exc:
-            raise RecordingError(
-                f"{path}: cannot write the recording ({exc.strerror or exc})"
-            ) from None
-        os.close(fd)
-        return temp
-    raise RecordingError(f"{path}: cannot find a free temporary name beside it")
+    try:
+        return reserve_temp(path)
+    except OSError as exc:
+        raise RecordingError(
+            f"{path}: cannot write the recording ({exc.strerror or exc})"
+        ) from None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -921,7 +990,7 @@ def summary_markdown(
     interrupted = error if error is not None else getattr(result, "interrupted", None)
     if interrupted is not None:
         reason = (
-            "Ctrl-C"
+            getattr(interrupted, "name", "Ctrl-C")  # the CLI's Interrupted names its signal
             if isinstance(interrupted, KeyboardInterrupt)
             else f"{type(interrupted).__name__}: {interrupted}"
         )
