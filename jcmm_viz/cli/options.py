@@ -10,16 +10,21 @@ from __future__ import annotations
 
 import functools
 import signal
+import sys
 import threading
 from pathlib import Path
 
 import click
 
+from jcmm_viz.cli import exits
 from jcmm_viz.config import KNOBS, PRESETS, ConfigError, Knob, TrackerConfig, preset
 from jcmm_viz.errors import JcmmError
 
 __all__ = [
+    "DeferredStop",
     "DeferredCtrlC",
+    "Interrupted",
+    "exit_code_of",
     "tracker_options",
     "config_from_options",
     "load_clip_or_fail",
@@ -161,12 +166,17 @@ def load_clip_or_fail(clip_path: Path, sidecar: Path | None):
 
 
 def report_errors(func):
-    """Turn the library's one-line errors into a ClickException (one line, exit 1)."""
+    """Turn the library's one-line errors into a ClickException (one line, exit 1), and a
+    signal that stopped the command outside a run's frame loop into the line
+    ``interrupted`` and its exit status (129, 130 or 143; not click's "Aborted!", exit 1)."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
             return func(*args, **kwargs)
+        except KeyboardInterrupt as exc:
+            click.echo("interrupted", err=True)
+            sys.exit(exit_code_of(exc))
         except JcmmError as exc:
             raise click.ClickException(str(exc)) from None
         except OSError as exc:
@@ -188,34 +198,74 @@ def frame_bounds(frame_range, frame_count: int, video: Path | str) -> tuple[int,
         raise click.BadParameter(f"{video}: {exc}", param_hint="--frames") from None
 
 
-class DeferredCtrlC:
-    """Defer Ctrl-C to the next frame boundary: an observer that raises KeyboardInterrupt there.
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by SIGINT (Ctrl-C), SIGTERM or SIGHUP: a KeyboardInterrupt that knows
+    its signal (``signum``), its name and the exit status it means (:attr:`exit_code`)."""
 
-    A SIGINT landing inside the tracker's compiled kernels (numba) would surface as a
+    def __init__(self, signum: int = signal.SIGINT) -> None:
+        self.signum = int(signum)
+        super().__init__(self.name)
+
+    @property
+    def name(self) -> str:
+        return "Ctrl-C" if self.signum == signal.SIGINT else signal.Signals(self.signum).name
+
+    @property
+    def exit_code(self) -> int:
+        return exits.interrupted(self.signum)
+
+
+def exit_code_of(interruption: BaseException) -> int:
+    """The exit status of a KeyboardInterrupt (an :class:`Interrupted` knows its signal)."""
+    return getattr(interruption, "exit_code", exits.interrupted(signal.SIGINT))
+
+
+class DeferredStop:
+    """Defer SIGINT (Ctrl-C), SIGTERM and SIGHUP to the next frame boundary: an observer that
+    raises :class:`Interrupted` there.
+
+    A signal landing inside the tracker's compiled kernels (numba) would surface as a
     SystemError rather than a KeyboardInterrupt; landing inside a Rerun call it could cut a
     frame in half. So the handler only notes the request and this observer, first in the
-    list, raises KeyboardInterrupt before the recorder sees the next frame (``pipeline.run``
-    catches it). A second Ctrl-C interrupts at once.
+    list, raises :class:`Interrupted` before the recorder sees the next frame
+    (``pipeline.run`` catches KeyboardInterrupt). A second signal interrupts at once (with
+    the first one's exit status). ``at_once=True`` interrupts at the first signal, for
+    commands without frame boundaries (``bench``, ``synth``).
+
+    While the block runs the three signals are handled alike; leaving it restores the
+    previous handlers. Outside the main thread it installs nothing.
     """
 
-    def __init__(self) -> None:
-        self.requested = False
-        self._previous = None
+    def __init__(self, *, at_once: bool = False) -> None:
+        self.at_once = at_once
+        #: The first signal received, or None.
+        self.signum: int | None = None
+        self._previous: dict[int, object] = {}
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
 
     def _handle(self, signum, frame) -> None:
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
+        if self.signum is not None or self.at_once:
+            raise Interrupted(self.signum if self.signum is not None else signum)
+        self.signum = signum
 
     def __call__(self, event, image) -> None:
-        if self.requested:
-            raise KeyboardInterrupt
+        if self.signum is not None:
+            raise Interrupted(self.signum)
 
-    def __enter__(self) -> DeferredCtrlC:
+    def __enter__(self) -> DeferredStop:
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
+            for signum in exits.STOP_SIGNALS:
+                self._previous[signum] = signal.signal(signum, self._handle)
         return self
 
     def __exit__(self, *exc_info) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
+        self._previous = {}
+
+
+#: The former name (Ctrl-C only): the same class.
+DeferredCtrlC = DeferredStop
