@@ -279,7 +279,7 @@ def test_cli_reports_an_unwritable_out_dir(tmp_path: Path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     result = CliRunner().invoke(synth_command, [str(blocker / "out"), "--frames", "3"])
-    assert result.exit_code == 1
+    assert result.exit_code == 2  # a path problem: a usage error, before any work
     assert result.output.strip() == _one_error_line(result.output)
     assert str(blocker / "out") in result.output
 

@@ -177,8 +177,10 @@ def test_unwritable_metrics_path(sample, tmp_path):
     video, _ = sample
     target = tmp_path / "no" / "such" / "dir" / "m.json"
     result = CliRunner().invoke(cli, ["track", str(video), "-n", "5", "--metrics", str(target)])
-    assert result.exit_code == 1
-    assert "m.json" in result.output and "cannot write metrics" in result.output
+    assert result.exit_code == 2  # a path problem: a usage error, before any work
+    assert result.output.strip() == (
+        f"Error: --metrics {target}: the folder {target.parent} does not exist"
+    )
 
 
 def test_missing_ground_truth_frames_are_skipped(sample, tmp_path):

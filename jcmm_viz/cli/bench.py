@@ -11,12 +11,15 @@ from pathlib import Path
 import click
 
 from jcmm_viz.cli.options import (
+    DeferredStop,
     _frame_range,
     check_spf,
+    exit_code_of,
     frame_bounds,
     load_clip_or_fail,
     report_errors,
 )
+from jcmm_viz.cli.outputs import Output, check_outputs, output_folder
 from jcmm_viz.config import PRESETS, preset
 
 __all__ = ["bench"]
@@ -123,9 +126,10 @@ repeat a fresh worker process; with --jobs > 1 the runs share the cores, so use
 @click.option(
     "--out",
     "out_dir",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     default=Path("bench-out"),
     show_default=True,
+    callback=output_folder,
     help="Output folder (a sub-folder per preset).",
 )
 @click.option(
@@ -168,6 +172,7 @@ def bench(
     paper's Tables 1-3 (JCMMPF accuracy by N, time per frame of JCMMPF and SPF, their
     accuracy side by side) with the paper's figures beside ours, results.json and plots."""
     from jcmm_viz import bench as lib
+    from jcmm_viz.outputs import write_text
     from jcmm_viz.parts import tracked_joints
 
     if plots == "matplotlib" and not lib.have_matplotlib():
@@ -175,8 +180,10 @@ def bench(
     # Check every clip before running anything: one-line errors, nothing half-written.
     infos: dict[str, dict] = {}
     tracked: dict[str, int] = {}
+    inputs: list[Path] = []
     for path in clips:
         clip = load_clip_or_fail(path, None)
+        inputs += [path, Path(clip.video_path), Path(clip.sidecar_path)]
         key = str(path)
         if key in infos:
             raise click.BadParameter(f"{path} is given twice", param_hint="CLIP")
@@ -197,6 +204,18 @@ def bench(
             spf_stop=spf_stop,
         )
         tracked[key] = k
+    names = ["tables.md", "results.json", "bench_time.png"] + [
+        f"bench_error_{label}.png"
+        for label in [*lib.clip_labels([str(p) for p in clips]).values(), "pooled"]
+    ]
+    check_outputs(
+        inputs=inputs,
+        extra=[
+            Output(out_dir / preset_name / name, "--out", through=False, parents=True)
+            for preset_name in presets
+            for name in names
+        ],
+    )
     tasks = lib.schedule(
         lib.Task(
             key,
@@ -224,9 +243,11 @@ def bench(
         )
 
     try:
-        measurements = lib.run_tasks(tasks, jobs, progress)
-    except KeyboardInterrupt:
-        raise click.ClickException("interrupted: nothing written") from None
+        with DeferredStop(at_once=True):  # no frame boundary here: the workers are killed
+            measurements = lib.run_tasks(tasks, jobs, progress)
+    except KeyboardInterrupt as exc:
+        click.echo("interrupted: nothing written", err=True)
+        sys.exit(exit_code_of(exc))
     settings = lib.collect(measurements, tracked)
     header = {
         "command": shlex.join(
@@ -252,9 +273,9 @@ def bench(
         target = out_dir / preset_name
         target.mkdir(parents=True, exist_ok=True)
         text = lib.render_tables(preset_name, blocks, particles, notes)
-        (target / "tables.md").write_text(text)
+        write_text(target / "tables.md", text)
         document = lib.results_document(preset_name, blocks, by_clip, header)
-        (target / "results.json").write_text(json.dumps(document, indent=1, allow_nan=False) + "\n")
+        write_text(target / "results.json", json.dumps(document, indent=1, allow_nan=False) + "\n")
         images = lib.save_plots(target, preset_name, blocks, by_clip, plots)
         click.echo(text)
         click.echo(

@@ -1,33 +1,39 @@
 """``jcmm-viz CLIP`` (the default command): track CLIP and record the run for the Rerun viewer.
 
-The recording is written frame by frame under a temporary name beside the target and renamed
-at the end; an error or Ctrl-C part-way still leaves a valid ``.rrd`` with every frame
-processed. See docs/recording.md for what the recording holds.
+The output is checked before any work (:mod:`jcmm_viz.cli.outputs`). The recording is
+written frame by frame under a temporary name beside the target and renamed at the end; an
+error or a signal (SIGINT, SIGTERM, SIGHUP) part-way still leaves a valid ``.rrd`` with every
+frame processed, and a run that stops before its first frame writes nothing. See
+docs/recording.md.
 """
 
 from __future__ import annotations
 
+import stat
 import sys
 from pathlib import Path
 
 import click
 
+from jcmm_viz.cli import exits
 from jcmm_viz.cli.options import (
-    DeferredCtrlC,
+    DeferredStop,
     check_spf,
     config_from_options,
+    exit_code_of,
     frame_bounds,
     load_clip_or_fail,
     report_errors,
     tracker_options,
 )
+from jcmm_viz.cli.outputs import Output, check_outputs, output_file
 from jcmm_viz.cli.track import format_table
 from jcmm_viz.errors import JcmmError
 
 __all__ = ["record", "INTERRUPTED_EXIT"]
 
-#: Exit status after Ctrl-C (128 + SIGINT), as shells report it.
-INTERRUPTED_EXIT = 130
+#: Exit status after Ctrl-C (128 + SIGINT); SIGTERM gives 143, SIGHUP 129 (cli/exits.py).
+INTERRUPTED_EXIT = exits.interrupted()
 
 
 def _progress(total: int, label: str):
@@ -38,21 +44,13 @@ def _progress(total: int, label: str):
     return progress_observer(total, label)
 
 
-def _target(clip_path: Path, output: Path | None, bundle) -> Path:
-    target = output if output is not None else clip_path.with_suffix(".rrd")
-    inputs = {Path(bundle.video_path).resolve(), Path(bundle.sidecar_path).resolve()}
-    if target.resolve() in inputs:
-        raise click.BadParameter(
-            f"{target} is an input of the clip; choose another output", param_hint="-o"
-        )
-    return target
-
-
 def _size(path: Path) -> str:
+    """`` (12.3 MiB)`` for a regular file; nothing for a device or a FIFO."""
     try:
-        return f"{path.stat().st_size / 2**20:.1f} MiB"
+        info = path.stat()
     except OSError:
-        return "?"
+        return " (?)"
+    return f" ({info.st_size / 2**20:.1f} MiB)" if stat.S_ISREG(info.st_mode) else ""
 
 
 @click.command(
@@ -71,7 +69,9 @@ Examples:
     "-o",
     "--output",
     type=click.Path(path_type=Path),
-    help="Write the recording here (default: CLIP with the suffix .rrd, beside it).",
+    callback=output_file,
+    help="Write the recording here (default: CLIP with the suffix .rrd, beside it); a "
+    "character device or a FIFO is written through.",
 )
 @click.option("--no-video", is_flag=True, help="Leave the video frames out (a much smaller file).")
 @click.option("--spawn", is_flag=True, help="Also open a Rerun viewer and stream to it live.")
@@ -93,15 +93,24 @@ def record(
 
     Takes every option of `jcmm-viz track`. Open the result with `rerun CLIP.rrd`.
     """
-    from jcmm_viz.pipeline import run
-    from jcmm_viz.recording import Recorder, Recording, make_blueprint
-
     config = config_from_options(options)
     if compare and options.get("algorithm"):
         raise click.UsageError("--compare runs both algorithms; leave out --algorithm")
+    with DeferredStop() as stop:
+        _record(stop, clip, sidecar, frame_range, output, no_video, spawn, connect, compare, config)
+
+
+def _record(stop, clip, sidecar, frame_range, output, no_video, spawn, connect, compare, config):
+    from jcmm_viz.pipeline import run
+    from jcmm_viz.recording import Recorder, Recording, make_blueprint
+
     bundle = load_clip_or_fail(clip, sidecar)
-    start, stop = frame_bounds(frame_range, bundle.frame_count, clip)
-    target = _target(clip, output, bundle)
+    start, stop_frame = frame_bounds(frame_range, bundle.frame_count, clip)
+    target = output if output is not None else clip.with_suffix(".rrd")
+    check_outputs(
+        inputs=[clip, sidecar, bundle.video_path, bundle.sidecar_path],
+        extra=[] if output is not None else [Output(target)],
+    )
     if compare:
         configs = [
             ("jcmm", config.replace(algorithm="jcmm")),
@@ -118,9 +127,10 @@ def record(
         spawn=spawn,
         connect=connect,
         recording_name=Path(bundle.video_path).name,
+        lazy=True,  # opened at the first frame: a run that fails before it writes nothing
     )
     results = []
-    with recording, DeferredCtrlC() as ctrl_c:
+    with recording:
         for i, (root, cfg) in enumerate(configs):
             with Recorder(
                 recording,
@@ -132,36 +142,43 @@ def record(
                 command=sys.argv,
             ) as recorder:
                 label = f"recording {root or cfg.algorithm}"
-                progress = _progress(stop - start, label)
-                observers = [ctrl_c, recorder] + ([progress] if progress else [])
+                progress = _progress(stop_frame - start, label)
+                observers = [stop, lambda event, image: recording.begin(), recorder]
+                observers += [progress] if progress else []
                 result = run(
                     bundle,
                     cfg,
                     start=start,
-                    stop=stop,
+                    stop=stop_frame,
                     observers=observers,
                     catch=(KeyboardInterrupt, JcmmError),
                 )
                 if progress is not None:
                     progress.close()
-                recorder.finish(result)
+                if result.frames or recording.begun:
+                    recorder.finish(result)
             results.append((root, result))
             if result.interrupted is not None:
                 break
-    path = recording.path
+    path = recording.close()
     for warning in recording.warnings:
         click.echo(f"warning: {warning}", err=True)
 
-    for root, result in results:
-        if root:
-            click.echo(f"[{root}/]")
-        click.echo(format_table(result, bundle))
-    click.echo(f"wrote {path} ({_size(path)})")
     root, last = results[-1]
     stopped = last.interrupted
+    where = f" ({root})" if root else ""
+    if path is None:  # stopped before the first frame: nothing written, the target untouched
+        if isinstance(stopped, KeyboardInterrupt):
+            click.echo(f"interrupted after 0 frames{where}; nothing written", err=True)
+            sys.exit(exit_code_of(stopped))
+        raise click.ClickException(str(stopped) if stopped else "no frame tracked; nothing written")
+    for root_name, result in results:
+        if root_name:
+            click.echo(f"[{root_name}/]")
+        click.echo(format_table(result, bundle))
+    click.echo(f"wrote {path}{_size(path)}")
     if isinstance(stopped, KeyboardInterrupt):
-        where = f" ({root})" if root else ""
         click.echo(f"interrupted after {last.frames} frames{where}; wrote {path}", err=True)
-        sys.exit(INTERRUPTED_EXIT)
+        sys.exit(exit_code_of(stopped))
     if stopped is not None:
         raise click.ClickException(f"{stopped} (stopped after {last.frames} frames; wrote {path})")

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import click
 
+from jcmm_viz.cli.options import DeferredStop, exit_code_of
+from jcmm_viz.cli.outputs import Output, check_outputs, output_folder
 from jcmm_viz.errors import JcmmError
 
 MOTION_CHOICES = ("mixed", "frontal", "depth", "across", "fast")
@@ -69,7 +72,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
   jcmm-viz synth out/ --bvh ../shared/data/mocap/cmu_02_05_punch_strike.bvh --frames 60
 """,
 )
-@click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.argument("out_dir", type=click.Path(path_type=Path), callback=output_folder)
 @click.option(
     "--frames",
     type=int,
@@ -147,6 +150,22 @@ def synth(
     With --bvh the arm follows real motion capture (jcmm_viz.bvh: the CMU files credit
     mocap.cs.cmu.edu, NSF EIA-0196217); a motion that leaves the camera's view is an error.
     """
+    check_outputs(
+        inputs=[getattr(bvh, "path", None)],
+        extra=[
+            Output(out_dir / f"{name}{suffix}", "OUT_DIR", through=False, parents=True)
+            for suffix in (".avi", ".json")
+        ],
+    )
+    try:
+        with DeferredStop(at_once=True):  # write_clip removes its temporary files on the way out
+            _write(out_dir, frames, seed, noise, motion, name, bvh, bvh_start)
+    except KeyboardInterrupt as exc:
+        click.echo("interrupted: nothing written", err=True)
+        sys.exit(exit_code_of(exc))
+
+
+def _write(out_dir, frames, seed, noise, motion, name, bvh, bvh_start) -> None:
     from jcmm_viz.synth import write_clip
 
     try:

@@ -9,14 +9,17 @@ from pathlib import Path
 import click
 
 from jcmm_viz.cli.options import (
-    DeferredCtrlC,
+    DeferredStop,
     check_spf,
     config_from_options,
+    exit_code_of,
     frame_bounds,
     load_clip_or_fail,
     report_errors,
     tracker_options,
 )
+from jcmm_viz.cli.outputs import check_outputs, output_file
+from jcmm_viz.errors import JcmmError
 
 __all__ = ["track", "format_table", "progress_observer", "write_metrics"]
 
@@ -55,12 +58,13 @@ def progress_observer(total: int, label: str = "tracking"):
 
 
 def write_metrics(path: Path, document: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+    """Write the metrics JSON: a regular file through a temporary file renamed into place, a
+    character device or a FIFO straight through (jcmm_viz.outputs.write_text)."""
+    from jcmm_viz.outputs import write_text
+
     try:
-        tmp.write_text(json.dumps(document, indent=2, allow_nan=False, default=float) + "\n")
-        tmp.replace(path)
+        write_text(path, json.dumps(document, indent=2, allow_nan=False, default=float) + "\n")
     except (OSError, ValueError) as exc:
-        tmp.unlink(missing_ok=True)
         raise click.ClickException(
             f"{path}: cannot write metrics ({getattr(exc, 'strerror', None) or exc})"
         ) from None
@@ -79,8 +83,9 @@ Examples:
 @click.option(
     "--metrics",
     "metrics_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Write the metrics as JSON here.",
+    type=click.Path(path_type=Path),
+    callback=output_file,
+    help="Write the metrics as JSON here (a character device or a FIFO is written through).",
 )
 @report_errors
 def track(clip: Path, sidecar, frame_range, metrics_path, **options) -> None:
@@ -88,20 +93,36 @@ def track(clip: Path, sidecar, frame_range, metrics_path, **options) -> None:
     from jcmm_viz.pipeline import run
 
     config = config_from_options(options)
-    bundle = load_clip_or_fail(clip, sidecar)
-    check_spf(config, bundle.skeleton)
-    start, stop = frame_bounds(frame_range, bundle.frame_count, clip)
-    progress = progress_observer(stop - start)
-    with DeferredCtrlC() as ctrl_c:
-        observers = [ctrl_c] + ([progress] if progress else [])
+    with DeferredStop() as stop:
+        bundle = load_clip_or_fail(clip, sidecar)
+        check_spf(config, bundle.skeleton)
+        start, stop_frame = frame_bounds(frame_range, bundle.frame_count, clip)
+        check_outputs(inputs=[clip, sidecar, bundle.video_path, bundle.sidecar_path])
+        progress = progress_observer(stop_frame - start)
+        observers = [stop] + ([progress] if progress else [])
         result = run(
-            bundle, config, start=start, stop=stop, observers=observers, catch=(KeyboardInterrupt,)
+            bundle,
+            config,
+            start=start,
+            stop=stop_frame,
+            observers=observers,
+            catch=(KeyboardInterrupt, JcmmError),
         )
-    if progress is not None:
-        progress.close()
+        if progress is not None:
+            progress.close()
+    stopped = result.interrupted
+    if result.frames == 0 and stopped is not None:  # nothing tracked: nothing written
+        if isinstance(stopped, KeyboardInterrupt):
+            click.echo("interrupted after 0 frames", err=True)
+            sys.exit(exit_code_of(stopped))
+        raise click.ClickException(str(stopped))
     click.echo(format_table(result, bundle))
+    wrote = ""
     if metrics_path is not None:
         write_metrics(metrics_path, result.as_dict(Path(bundle.video_path).name))
-    if result.interrupted is not None:
+        wrote = f"; wrote {metrics_path}"
+    if isinstance(stopped, KeyboardInterrupt):
         click.echo(f"interrupted after {result.frames} frames", err=True)
-        sys.exit(130)
+        sys.exit(exit_code_of(stopped))
+    if stopped is not None:
+        raise click.ClickException(f"{stopped} (stopped after {result.frames} frames{wrote})")
