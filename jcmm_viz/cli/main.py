@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 import click
@@ -35,6 +36,20 @@ def cli() -> None:
     `jcmm-viz CLIP` tracks CLIP and writes CLIP.rrd (a Rerun recording) beside it.
     """
     configure_threads()  # before any command starts numba's threads
+    quiet_video_logs()  # before any command imports cv2
+
+
+#: OpenCV's own log and FFmpeg's (``[mjpeg @ 0x...] overread 8``), which its FFmpeg backend
+#: prints from C on stderr: off, so that a damaged video gives the command's one-line error
+#: alone. Set the variables to see them (e.g. OPENCV_FFMPEG_LOGLEVEL=24, OPENCV_LOG_LEVEL=INFO).
+QUIET_VIDEO_LOGS = {"OPENCV_FFMPEG_LOGLEVEL": "-8", "OPENCV_LOG_LEVEL": "SILENT"}
+
+
+def quiet_video_logs() -> None:
+    """Silence OpenCV's and FFmpeg's logging unless the user set the variables. They are read
+    when cv2 starts (the commands import it later), and inherited by bench's workers."""
+    for name, value in QUIET_VIDEO_LOGS.items():
+        os.environ.setdefault(name, value)
 
 
 def _register() -> None:
