@@ -780,7 +780,7 @@ def test_record_a_multi_view_clip(tracked, tmp_path):
     assert out.is_file() and f"wrote {out}" in result.output
     # Writing over any view's video is refused.
     result = _invoke(tracked["multi"], "-o", tracked["out"] / "copy.avi", "-n", "10")
-    assert result.exit_code == 2 and "is an input of the clip" in result.output
+    assert result.exit_code == 2 and "is an input of this run" in result.output
 
 
 @pytest.mark.parametrize(

@@ -222,9 +222,9 @@ def test_an_unwritable_trajectory_is_one_line_before_tracking(bundle, tmp_path, 
         args.remove("-o")
         args.remove(str(tmp_path / "r.rrd"))
     result = CliRunner().invoke(cli, [*args, "--trajectory", str(target)])
-    assert result.exit_code == 1
+    assert result.exit_code == 2  # an output path the user can change: a usage error
     assert result.output.strip().splitlines() == [
-        f"Error: {target}: cannot write: {target.parent} does not exist"
+        f"Error: --trajectory {target}: the folder {target.parent} does not exist"
     ]
     assert list(tmp_path.iterdir()) == []
 

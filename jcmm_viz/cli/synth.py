@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import click
 
+from jcmm_viz.cli.options import DeferredStop, exit_code_of
+from jcmm_viz.cli.outputs import Output, check_outputs, output_folder
 from jcmm_viz.errors import JcmmError
 
 MOTION_CHOICES = ("mixed", "frontal", "depth", "across", "fast")
@@ -78,7 +81,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
   jcmm-viz synth out/ --views 3 --motion frontal   # out/clip_C1.avi .. clip_C3.avi, clip.json
 """,
 )
-@click.argument("out_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.argument("out_dir", type=click.Path(path_type=Path), callback=output_folder)
 @click.option(
     "--frames",
     type=int,
@@ -173,7 +176,25 @@ def synth(
     With --bvh the arm follows real motion capture (jcmm_viz.bvh: the CMU files credit
     mocap.cs.cmu.edu, NSF EIA-0196217); a motion that leaves the camera's view is an error.
     """
-    from jcmm_viz.synth import write_clip
+    from jcmm_viz.synth import view_video_name
+
+    files = [f"{name}.json"] + (
+        [f"{name}.avi"] if views == 1 else [view_video_name(name, k) for k in range(views)]
+    )
+    check_outputs(
+        inputs=[getattr(bvh, "path", None)],
+        extra=[Output(out_dir / file, "OUT_DIR", through=False, parents=True) for file in files],
+    )
+    try:
+        with DeferredStop(at_once=True):  # write_clip removes its temporary files on the way out
+            _write(out_dir, frames, seed, noise, motion, name, views, bvh, bvh_start)
+    except KeyboardInterrupt as exc:
+        click.echo("interrupted: nothing written", err=True)
+        sys.exit(exit_code_of(exc))
+
+
+def _write(out_dir, frames, seed, noise, motion, name, views, bvh, bvh_start) -> None:
+    from jcmm_viz.synth import view_video_name, write_clip
 
     try:
         if bvh is None:
@@ -202,8 +223,6 @@ def synth(
     if views == 1:
         click.echo(str(video))
     else:
-        from jcmm_viz.synth import view_video_name
-
         for k in range(views):
             click.echo(str(video.with_name(view_video_name(name, k))))
     click.echo(str(sidecar))
