@@ -44,9 +44,17 @@ def render(out: Path, frames: int, seeds: list[int], views: int) -> list[tuple[s
             if not path.exists():
                 continue
             name = f"{path.stem.split('_', 3)[-1]}-{seed}"
-            arm = camera_arm(path, seed=seed, frames=frames)
-            _, sidecar = write_clip(out, seed=seed, name=name, trajectory=arm, views=views)
-            clips.append((name, sidecar))
+            # The whole motion may leave a view (the punch ends at the camera): take the
+            # longest start of it, in steps of 30 frames, that every view keeps in sight.
+            for length in range(frames, 0, -30):
+                arm = camera_arm(path, seed=seed, frames=length)
+                try:
+                    _, sidecar = write_clip(out, seed=seed, name=name, trajectory=arm, views=views)
+                except ValueError as exc:
+                    print(f"{name}: {length} frames: {exc}", file=sys.stderr)
+                    continue
+                clips.append((f"{name} ({length} fr)", sidecar))
+                break
     return clips
 
 

@@ -63,9 +63,11 @@ _EYE.setflags(write=False)
 #: The most views :func:`multi_view_cameras` places.
 MAX_VIEWS = 8
 #: Nominal azimuth of view C1, C2, ... (degrees about the vertical through the arm region,
-#: from C1, positive toward the subject's left): the tracked arm's side and the other side,
-#: then behind, then the diagonals; eight make a ring 45 degrees apart.
-VIEW_AZIMUTHS_DEG = (0.0, -90.0, 90.0, 180.0, -45.0, 45.0, -135.0, 135.0)
+#: from C1, positive toward the subject's left): the views that see the tracked right arm
+#: first (its side, behind it, in front of it), then the left half; eight make a ring 45
+#: degrees apart. A left camera as C3 sees the right arm behind the torso (measured: 3 views
+#: then tracked worse than 2, docs/benchmarks.md).
+VIEW_AZIMUTHS_DEG = (0.0, -90.0, -135.0, -45.0, 45.0, 180.0, 90.0, 135.0)
 
 
 def check_seed(seed: int) -> int:

@@ -348,7 +348,7 @@ def test_multi_view_cameras_surround_the_arm() -> None:
         uv, _ = cam.project(target)  # each looks at the arm's region
         assert np.linalg.norm(uv - [319.5, 239.5]) < 30
         azimuths.append(np.degrees(np.arctan2(rel[1], rel[0])) + 90.0)
-    offsets = np.array(azimuths) - azimuths[0] - [0, -90, 90, 180, -45, 45, -135, 135]
+    offsets = np.array(azimuths) - azimuths[0] - [0, -90, -135, -45, 45, 180, 90, 135]
     assert np.all(np.abs((offsets + 180.0) % 360.0 - 180.0) < 10.5), offsets
     for bad in (0, synth.MAX_VIEWS + 1, 2.0, True):
         with pytest.raises(ValueError, match="views"):
