@@ -126,16 +126,37 @@ class Task:
     stop: int
     repeat: int
     seed: int = 0
+    views: tuple[str, ...] = ()  # the views tracked (empty: all of the clip's)
+
+    @property
+    def clip_id(self) -> str:
+        """The clip as the tables name it: its path, with the view count when views are picked."""
+        return clip_id(self.clip, self.views)
 
     @property
     def key(self) -> tuple:
-        return (self.clip, self.preset, self.algorithm, self.particles)
+        return (self.clip_id, self.preset, self.algorithm, self.particles)
 
     def label(self) -> str:
         return (
-            f"{Path(self.clip).name} {self.preset} {ALGORITHM_NAMES[self.algorithm]} "
+            f"{Path(self.clip_id).name} {self.preset} {ALGORITHM_NAMES[self.algorithm]} "
             f"N={self.particles} repeat {self.repeat + 1}"
         )
+
+
+def clip_id(path: str, views: Sequence[str] = ()) -> str:
+    """``path``, or ``path [k views: C1,C2]`` when ``views`` picks some of its views."""
+    if not views:
+        return str(path)
+    return f"{path} [{len(views)} view{'s' * (len(views) > 1)}: {','.join(views)}]"
+
+
+def _split_clip_id(text: str) -> tuple[str, str]:
+    """``(path, suffix)`` of a :func:`clip_id`; the suffix is ``""`` or ``"-2views"``."""
+    path, sep, rest = text.partition(" [")
+    if not sep:
+        return text, ""
+    return path, f"-{rest.split(' ', 1)[0]}views"
 
 
 def schedule(tasks: Sequence[Task]) -> list[Task]:
@@ -210,6 +231,8 @@ def run_task(task: Task) -> Measurement:
     from jcmm_viz.pipeline import run
 
     clip = load_clip(task.clip, task.sidecar)
+    if task.views:
+        clip = clip.with_views(task.views)
     config = preset(task.preset, particles=task.particles, algorithm=task.algorithm, seed=task.seed)
     run(clip, config, start=task.start, stop=min(task.start + 2, task.stop))  # warm-up
     cpu0 = time.process_time()
@@ -332,7 +355,7 @@ def collect(measurements: Iterable[Measurement], tracked: dict[str, int]) -> lis
         setting = groups.get(t.key)
         if setting is None:
             setting = groups[t.key] = Setting(
-                t.clip, t.preset, t.algorithm, t.particles, tracked[t.clip], t.start, t.stop
+                t.clip_id, t.preset, t.algorithm, t.particles, tracked[t.clip_id], t.start, t.stop
             )
         setting.measurements.append(m)
     for setting in groups.values():
@@ -396,8 +419,12 @@ def clip_labels(paths: Sequence[str]) -> dict[str, str]:
     """Short unique names: the file stem, with parent folders while stems collide."""
     labels: dict[str, str] = {}
     depth = 1
+    split = {p: _split_clip_id(p) for p in paths}
     while True:
-        labels = {p: "-".join(Path(p).with_suffix("").parts[-depth:]) for p in paths}
+        labels = {
+            p: "-".join(Path(path).with_suffix("").parts[-depth:]) + views
+            for p, (path, views) in split.items()
+        }
         if len(set(labels.values())) == len(labels) or depth > 8:
             return labels
         depth += 1
@@ -435,23 +462,30 @@ def make_blocks(
                 label=labels[path],
             )
         )
-    if pool and len(blocks) > 1:
-        same = len({(b.joint, b.tracked_joints) for b in blocks}) == 1
-        if same:
-            blocks.append(
-                ClipBlock(
-                    title=f"All {len(blocks)} clips pooled (every scored frame of every clip)",
-                    joint=blocks[0].joint,
-                    tracked_joints=blocks[0].tracked_joints,
-                    frames="of each clip above",
-                    spf_frames="pooled" if any(b.spf_frames for b in blocks) else None,
-                    spf_stop=None,
-                    jcmm={},
-                    spf={},
-                    label="pooled",
-                    pooled=list(blocks),
-                )
+    # One pool per view count (clips tracked with k of their views pool with each other only).
+    groups: dict[str, list[ClipBlock]] = {}
+    for block in blocks:
+        groups.setdefault(_split_clip_id(block.clip)[1], []).append(block)
+    for suffix, group in groups.items():
+        if not pool or len(group) < 2:
+            continue
+        if len({(b.joint, b.tracked_joints) for b in group}) != 1:
+            continue
+        views = f" with {suffix[1:-5]} views" if suffix else ""
+        blocks.append(
+            ClipBlock(
+                title=f"All {len(group)} clips{views} pooled (every scored frame of every clip)",
+                joint=group[0].joint,
+                tracked_joints=group[0].tracked_joints,
+                frames="of each clip above",
+                spf_frames="pooled" if any(b.spf_frames for b in group) else None,
+                spf_stop=None,
+                jcmm={},
+                spf={},
+                label="pooled" + suffix,
+                pooled=list(group),
             )
+        )
     return blocks, by_clip
 
 
@@ -560,9 +594,35 @@ def render_tables(preset: str, blocks: list[ClipBlock], particles: list[int], no
     ns = sorted(particles, reverse=True)  # the paper's order: N = 200, 150, 100, 50
     out = [f"# Benchmark: preset `{preset}`", ""]
     out += notes + [""]
+    out += _views_summary(blocks, ns)
     for block in blocks:
         out += _render_block(block, ns)
     return "\n".join(out).rstrip() + "\n"
+
+
+def _views_summary(blocks: list[ClipBlock], ns: list[int]) -> list[str]:
+    """With ``--views``: one table of what each camera adds, JCMMPF per clip and view count
+    (the focus joint's 3D mean error, lost frames, ms per frame); nothing otherwise."""
+    if not any(_split_clip_id(b.clip or "")[1] or b.label.startswith("pooled-") for b in blocks):
+        return []
+    out = [
+        "## What each camera adds (JCMMPF)",
+        "",
+        "| clip | N | 3D mean (mm) | lost (%) | ms per frame |",
+        "|---|---|---|---|---|",
+    ]
+    for block in blocks:
+        name = block.title if block.pooled is not None else f"`{block.clip}`"
+        for n in ns:
+            metrics, times = block_metrics(block, "jcmm", n), block_times(block, "jcmm", n)
+            if metrics is None:
+                continue
+            ms = _f(times["tracking"]) if times else "–"
+            out.append(
+                f"| {name} | {n} | {metrics.mean_3d:.1f} | {100 * metrics.lost_fraction:.1f} "
+                f"| {ms} |"
+            )
+    return out + [""]
 
 
 def _render_block(block: ClipBlock, ns: list[int]) -> list[str]:

@@ -621,3 +621,45 @@ if __name__ == "__main__":  # print the fingerprints of the pinned runs (to re-p
         backend = sys.argv[1] if len(sys.argv) > 1 else "auto"
         for case in PINNED:
             print(f"{case} {_fingerprint(_events(clip, pinned_config(case), backend))}")
+
+
+# ----------------------------------------------------------------------------- --views
+
+
+@pytest.fixture(scope="module")
+def three_views(tmp_path_factory):
+    """A 10-frame frontal clip filmed by 3 cameras (jcmm-clip/2)."""
+    _, sidecar = write_clip(
+        tmp_path_factory.mktemp("views"), frames=10, seed=0, motion="frontal", views=3
+    )
+    return sidecar
+
+
+def test_bench_views_reports_each_view_count(three_views, tmp_path) -> None:
+    out = tmp_path / "o"
+    args = ["bench", str(three_views), "--views", "1,3", "-n", "8", "--algorithms", "jcmm"]
+    args += ["--presets", "robust", "--repeats", "1", "--out", str(out)]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    tables = (out / "robust" / "tables.md").read_text()
+    assert "## What each camera adds (JCMMPF)" in tables
+    one, three = f"`{three_views} [1 view: C1]`", f"`{three_views} [3 views: C1,C2,C3]`"
+    rows = [
+        line
+        for line in tables.splitlines()
+        if line.startswith(f"| {one}") or line.startswith(f"| {three}")
+    ]
+    assert len(rows) == 2 and all("| 8 |" in row for row in rows)
+    assert f"## Clip {one}" in tables and f"## Clip {three}" in tables
+    document = json.loads((out / "robust" / "results.json").read_text())
+    labels = sorted(c["label"] for c in document["clips"])
+    assert labels == ["clip-1views", "clip-3views"]
+    assert (out / "robust" / "bench_error_clip-3views.png").exists()
+
+
+def test_bench_views_past_the_clips_views_is_refused(three_views, tmp_path) -> None:
+    args = ["bench", str(three_views), "--views", "2,4", "--out", str(tmp_path / "o")]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 2
+    assert "has 3 views, fewer than 4" in result.output
+    assert not (tmp_path / "o").exists()

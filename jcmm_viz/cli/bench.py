@@ -28,6 +28,9 @@ DEFAULT_PARTICLES = "50,100,150,200"
 
 
 def _int_list(ctx, param, value):
+    if value is None:
+        return None
+    what = "view count" if param.name == "view_counts" else "particle count"
     items = [v.strip() for v in str(value).split(",")]
     try:
         numbers = [int(v) for v in items]
@@ -36,9 +39,9 @@ def _int_list(ctx, param, value):
             f"{value!r} is not a comma-separated list of integers (e.g. 50,100,150,200)"
         ) from None
     if not numbers or any(n < 1 for n in numbers):
-        raise click.BadParameter(f"{value!r}: every particle count must be at least 1")
+        raise click.BadParameter(f"{value!r}: every {what} must be at least 1")
     if len(set(numbers)) != len(numbers):
-        raise click.BadParameter(f"{value!r} lists a particle count twice")
+        raise click.BadParameter(f"{value!r} lists a {what} twice")
     return numbers
 
 
@@ -71,6 +74,7 @@ Examples:
   jcmm-viz bench recordings/sample.avi a/clip.avi b/clip.avi --repeats 3 --spf-frames 50
   jcmm-viz bench clip.avi --particles 50,100 --algorithms jcmm --presets robust
   jcmm-viz bench clip.avi --frames 0:100 --jobs 2 --out bench-out/
+  jcmm-viz bench out/clip.json --views 1,2,3 --algorithms jcmm --presets robust -n 100
 
 \b
 Writes DIR/<preset>/tables.md (printed too), results.json, bench_time.png and
@@ -146,6 +150,14 @@ repeat a fresh worker process; with --jobs > 1 the runs share the cores, so use
     metavar="M",
     help="Track SPF on the first M frames of the range only (N^K combinations per frame).",
 )
+@click.option(
+    "--views",
+    "view_counts",
+    metavar="K,K,...",
+    callback=_int_list,
+    help="Track each (multi-view) clip with its first K views, for each K: the tables per view "
+    "count show what each camera adds. Default: every view of each clip.",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="Tracker seed.")
 @click.option(
     "--plots",
@@ -166,6 +178,7 @@ def bench(
     frame_range,
     spf_frames,
     seed,
+    view_counts,
     plots,
 ) -> None:
     """Track every CLIP with every preset, algorithm and N, REPEATS times, and write the
@@ -181,12 +194,23 @@ def bench(
     infos: dict[str, dict] = {}
     tracked: dict[str, int] = {}
     inputs: list[Path] = []
+    picks: dict[str, tuple[str, tuple[str, ...]]] = {}  # clip id -> (path, views)
     for path in clips:
         clip = load_clip_or_fail(path, None)
-        inputs += [path, Path(clip.video_path), Path(clip.sidecar_path)]
-        key = str(path)
-        if key in infos:
+        inputs += [path, *(Path(v.video_path) for v in clip.views), Path(clip.sidecar_path)]
+        if str(path) in {p for p, _ in picks.values()}:
             raise click.BadParameter(f"{path} is given twice", param_hint="CLIP")
+        names = tuple(v.name for v in clip.views)
+        if view_counts and max(view_counts) > len(names):
+            raise click.BadParameter(
+                f"{path} has {len(names)} view{'s' * (len(names) > 1)}, fewer than "
+                f"{max(view_counts)}",
+                param_hint="--views",
+            )
+        chosen = [names[:k] for k in view_counts] if view_counts else [()]
+        for views in chosen:
+            picks[lib.clip_id(str(path), views)] = (str(path), views)
+        key = lib.clip_id(str(path), chosen[0])
         start, stop = frame_bounds(frame_range, clip.frame_count, path)
         if clip.ground_truth_at(start) is None:
             raise click.ClickException(f"{path}: frame {start} has no ground truth to start from")
@@ -196,17 +220,20 @@ def bench(
             for preset_name, n in itertools.product(presets, particles):
                 check_spf(preset(preset_name, particles=n, algorithm="spf"), clip.skeleton, path)
         spf_stop = min(stop, start + spf_frames) if spf_frames else stop
-        infos[key] = dict(
-            joint=lib.focus_joint(clip.skeleton.joints, parents),
-            tracked=k,
-            start=start,
-            stop=stop,
-            spf_stop=spf_stop,
-        )
-        tracked[key] = k
+        for views in chosen:
+            key = lib.clip_id(str(path), views)
+            infos[key] = dict(
+                joint=lib.focus_joint(clip.skeleton.joints, parents),
+                tracked=k,
+                start=start,
+                stop=stop,
+                spf_stop=spf_stop,
+            )
+            tracked[key] = k
+    labels = list(lib.clip_labels(list(infos)).values())
+    pools = {"pooled" + lib._split_clip_id(key)[1] for key in infos}
     names = ["tables.md", "results.json", "bench_time.png"] + [
-        f"bench_error_{label}.png"
-        for label in [*lib.clip_labels([str(p) for p in clips]).values(), "pooled"]
+        f"bench_error_{label}.png" for label in [*labels, *pools]
     ]
     check_outputs(
         inputs=inputs,
@@ -218,7 +245,7 @@ def bench(
     )
     tasks = lib.schedule(
         lib.Task(
-            key,
+            picks[key][0],
             None,
             preset_name,
             algorithm,
@@ -227,6 +254,7 @@ def bench(
             info["spf_stop"] if algorithm == "spf" else info["stop"],
             repeat,
             seed,
+            picks[key][1],
         )
         for repeat in range(repeats)
         for key, info in infos.items()
