@@ -1093,6 +1093,8 @@ def load_clip(
     *,
     views: Sequence[str] | None = None,
     camera: str | os.PathLike | Camera | None = None,
+    keep_first_frames: bool = False,
+    joint_map: str | os.PathLike | dict | None = None,
 ) -> Clip:
     """Load and check a clip bundle.
 
@@ -1110,6 +1112,11 @@ def load_clip(
     frame decodes at its camera's ``image_size``, that the videos share one frame rate, that
     every view has clip frame 0, and that the ground truth is not longer than the clip.
     Raises :class:`ClipError` for any problem.
+
+    A HumanEva-I trial video without a sidecar (``S2/Image_Data/Gestures_1_(C1).avi``), or
+    one given with its ``.c3d`` as the sidecar, is read in place by
+    :func:`jcmm_viz.humaneva.load_trial` (``views`` are then camera names; only there do
+    ``keep_first_frames`` and ``joint_map`` apply). See docs/humaneva.md.
     """
     video_path = None if video is None else Path(os.fspath(video))
     sidecar_path = None if sidecar is None else Path(os.fspath(sidecar))
@@ -1117,6 +1124,26 @@ def load_clip(
         if sidecar_path is not None:
             raise _fail(video_path, "expected a video, got a .json file (the sidecar is given too)")
         video_path, sidecar_path = None, video_path
+
+    # HumanEva-I read in place: jcmm_viz/humaneva.py reads the trial's camera, sync and
+    # motion capture from its tree and builds the Clip. Imported here (it imports this module).
+    from jcmm_viz import humaneva
+
+    if humaneva.is_trial(video_path, sidecar_path):
+        return humaneva.load_trial(
+            video_path,
+            sidecar_path,
+            views=views,
+            camera=camera,
+            keep_first_frames=keep_first_frames,
+            joint_map=joint_map,
+        )
+    if keep_first_frames or joint_map is not None:
+        raise _fail(
+            video_path if video_path is not None else sidecar_path,
+            "keep_first_frames and joint_map (--keep-first-frames, --joint-map) apply only to "
+            "a HumanEva-I trial read in place (a video in S<n>/Image_Data without a sidecar)",
+        )
     if sidecar_path is None:
         if video_path is None:
             raise ValueError("load_clip needs a video or a sidecar path")
