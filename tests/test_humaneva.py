@@ -17,10 +17,12 @@ import c3d
 import cv2
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from test_synth import _colour_seen, _hue_of, _hue_sat
 
 from jcmm_viz import humaneva, synth
 from jcmm_viz.camera import Camera
+from jcmm_viz.cli.main import cli
 from jcmm_viz.clip import load_clip
 from jcmm_viz.config import preset
 from jcmm_viz.errors import ClipError
@@ -507,3 +509,41 @@ def test_tracking_in_place_equals_tracking_the_sidecar(tree: Tree, views) -> Non
     # ... and it tracks: the wrist within 60 mm on average.
     error = [np.linalg.norm(e.estimate[2] - e.ground_truth[2]) for e, _ in a[1:]]
     assert np.mean(error) < 60, error
+
+
+# ---------------------------------------------------------------------------------------------
+# The command line
+
+
+def test_track_reads_a_trial_in_place(tree: Tree, tmp_path: Path) -> None:
+    runner = CliRunner()
+    args = ["track", str(tree.video()), "--views", "C1,C2,C3", "-n", "20", "--frames", "0:4"]
+    result = runner.invoke(cli, args)
+    assert result.exit_code == 0, result.output + result.stderr
+    notes = [line for line in result.stderr.splitlines() if line.startswith("note: HumanEva-I")]
+    assert len(notes) == 3 * 3 + 1  # per view its video, .cal and .ofs; the .c3d
+    assert f"note: HumanEva-I in place: {tree.c3d} (ground truth" in result.stderr
+    assert "frames=4" in result.stdout
+    result = runner.invoke(cli, [*args, "--keep-first-frames"])
+    assert result.exit_code == 0, result.stderr
+    assert "clip frame 0 is video frame 4; the first frames kept" in result.stderr
+    mapping = tmp_path / "map.json"
+    mapping.write_text(json.dumps({"right_wrist": "NOPE"}))
+    result = runner.invoke(cli, [*args, "--joint-map", str(mapping)])
+    assert result.exit_code == 1
+    assert f"Error: {tree.c3d}: no point 'NOPE' (right_wrist, from map.json)" in result.stderr
+    result = runner.invoke(cli, [*args, "--joint-map", str(tmp_path / "none.json")])
+    assert result.exit_code == 2 and "joint mapping file not found" in result.stderr
+
+
+def test_record_a_trial_in_place(tree: Tree, tmp_path: Path) -> None:
+    out = tmp_path / "run.rrd"
+    result = CliRunner().invoke(
+        cli, [str(tree.video()), "-o", str(out), "--no-video", "-n", "20", "--frames", "0:3"]
+    )
+    assert result.exit_code == 0, result.output + result.stderr
+    assert out.is_file()
+    # The recording stores the .c3d as the clip's sidecar: replay reads the trial in place.
+    result = CliRunner().invoke(cli, ["replay", str(out)])
+    assert result.exit_code == 0, result.output + result.stderr
+    assert result.stdout.strip() == "identical"

@@ -67,6 +67,15 @@ def _cal_file(ctx, param, value):
     return value
 
 
+def _json_file(ctx, param, value):
+    """``--joint-map FILE.json``: read by the clip loader (which reports what is in it)."""
+    if value is None:
+        return None
+    if not value.is_file():
+        raise click.BadParameter(f"{value}: joint mapping file not found")
+    return value
+
+
 def _checked(declared: Knob):
     """A click callback that refuses what ``declared`` does not allow, in its words."""
 
@@ -132,19 +141,21 @@ TRACKER_KEYS = tuple(KNOBS)
 
 
 def tracker_options(func):
-    """Add ``--sidecar``, ``--views``, ``--camera``, ``--frames`` and one option per declared
-    knob (config.KNOBS)."""
+    """Add ``--sidecar``, ``--views``, ``--camera``, ``--keep-first-frames``, ``--joint-map``,
+    ``--frames`` and one option per declared knob (config.KNOBS)."""
     decorators = [
         click.option(
             "--sidecar",
             type=click.Path(dir_okay=False, path_type=Path),
-            help="The JSON sidecar (default: CLIP with .json).",
+            help="The JSON sidecar (default: CLIP with .json; a HumanEva-I trial video without "
+            "one is read in place).",
         ),
         click.option(
             "--views",
             callback=_view_names,
             metavar="NAME,...",
-            help="Use these views of a multi-view clip, in this order (default: every view).",
+            help="Use these views of a multi-view clip, in this order (default: every view; "
+            "HumanEva-I in place: cameras of the trial, e.g. C1,C2,C3).",
         ),
         click.option(
             "--camera",
@@ -152,6 +163,20 @@ def tracker_options(func):
             callback=_cal_file,
             metavar="FILE.cal",
             help="Replace the camera of a one-view clip with this HumanEva-I .cal file.",
+        ),
+        click.option(
+            "--keep-first-frames",
+            is_flag=True,
+            help="HumanEva-I read in place: keep the first 5 video frames (skipped by default: "
+            "the dataset's XVID bug).",
+        ),
+        click.option(
+            "--joint-map",
+            type=click.Path(dir_okay=False, path_type=Path),
+            callback=_json_file,
+            metavar="FILE.json",
+            help="HumanEva-I read in place: the C3D points of the joints, as JSON {joint: label "
+            "or [labels to average]} (default RCLO, RHUO, RRAO; docs/humaneva.md).",
         ),
         click.option(
             "--frames",
@@ -192,14 +217,28 @@ def check_spf(config: TrackerConfig, skeleton, where: Path | str | None = None) 
 
 
 def load_clip_or_fail(
-    clip_path: Path, sidecar: Path | None, *, views=None, camera: Path | None = None
+    clip_path: Path,
+    sidecar: Path | None,
+    *,
+    views=None,
+    camera: Path | None = None,
+    keep_first_frames: bool = False,
+    joint_map: Path | None = None,
 ):
     """:func:`jcmm_viz.clip.load_clip`, its error as one line (exit 1); the clip's notes
-    (the views' lengths differ, ...) are printed once to stderr."""
+    (the views' lengths differ, the files a HumanEva-I trial was read from, ...) are printed
+    once to stderr."""
     from jcmm_viz.clip import load_clip
 
     try:
-        clip = load_clip(clip_path, sidecar, views=views, camera=camera)
+        clip = load_clip(
+            clip_path,
+            sidecar,
+            views=views,
+            camera=camera,
+            keep_first_frames=keep_first_frames,
+            joint_map=joint_map,
+        )
     except JcmmError as exc:
         raise click.ClickException(str(exc)) from None
     for note in clip.notes:

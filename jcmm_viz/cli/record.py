@@ -103,6 +103,8 @@ def record(
     sidecar,
     views,
     camera,
+    keep_first_frames,
+    joint_map,
     frame_range,
     output,
     no_video,
@@ -127,7 +129,14 @@ def record(
         raise click.UsageError("--compare runs both algorithms; leave out --algorithm")
     if compare and trajectory is not None:
         raise click.UsageError("--trajectory writes one tracker's rows; leave out --compare")
-    bundle = load_clip_or_fail(clip, sidecar, views=views, camera=camera)
+    bundle = load_clip_or_fail(
+        clip,
+        sidecar,
+        views=views,
+        camera=camera,
+        keep_first_frames=keep_first_frames,
+        joint_map=joint_map,
+    )
     start, stop = frame_bounds(frame_range, bundle.frame_count, clip)
     target = _target(clip, output, bundle)
     if compare:

@@ -90,6 +90,7 @@ Examples:
   jcmm-viz track clip.avi --algorithm spf -n 30 --frames 0:100
   jcmm-viz track trial.json --views C2,C1       # a jcmm-clip/2 sidecar
   jcmm-viz track clip.avi --camera C1.cal       # HumanEva-I calibration
+  jcmm-viz track "S2/Image_Data/Gestures_1_(C1).avi" --views C1,C2,C3   # HumanEva-I in place
   jcmm-viz track clip.avi --trajectory run.csv --fail-on-lost
 """
 )
@@ -108,6 +109,8 @@ def track(
     sidecar,
     views,
     camera,
+    keep_first_frames,
+    joint_map,
     frame_range,
     metrics_path,
     trajectory,
@@ -120,7 +123,14 @@ def track(
     from jcmm_viz.pipeline import run
 
     config = config_from_options(options)
-    bundle = load_clip_or_fail(clip, sidecar, views=views, camera=camera)
+    bundle = load_clip_or_fail(
+        clip,
+        sidecar,
+        views=views,
+        camera=camera,
+        keep_first_frames=keep_first_frames,
+        joint_map=joint_map,
+    )
     check_spf(config, bundle.skeleton)
     start, stop = frame_bounds(frame_range, bundle.frame_count, clip)
     lost = LostDetector(config)
