@@ -102,6 +102,8 @@ def record(
     sidecar,
     views,
     camera,
+    keep_first_frames,
+    joint_map,
     frame_range,
     output,
     no_video,
@@ -125,19 +127,26 @@ def record(
     with DeferredStop() as stop:
         _record(
             stop, clip, sidecar, views, camera, frame_range, output, no_video, spawn, connect,
-            compare, redact, trajectory, fail_on_lost, config,
+            compare, redact, trajectory, fail_on_lost, keep_first_frames, joint_map, config,
         )  # fmt: skip
 
 
 def _record(
     stop, clip, sidecar, views, camera, frame_range, output, no_video, spawn, connect, compare,
-    redact, trajectory, fail_on_lost, config,
+    redact, trajectory, fail_on_lost, keep_first_frames, joint_map, config,
 ):  # fmt: skip
     from jcmm_viz.lost import LostDetector
     from jcmm_viz.pipeline import run
     from jcmm_viz.recording import Recorder, Recording, make_blueprint
 
-    bundle = load_clip_or_fail(clip, sidecar, views=views, camera=camera)
+    bundle = load_clip_or_fail(
+        clip,
+        sidecar,
+        views=views,
+        camera=camera,
+        keep_first_frames=keep_first_frames,
+        joint_map=joint_map,
+    )
     start, stop_frame = frame_bounds(frame_range, bundle.frame_count, clip)
     target = output if output is not None else clip.with_suffix(".rrd")
     videos = [view.video_path for view in bundle.views]
