@@ -24,9 +24,10 @@ import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -35,9 +36,11 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from jcmm_viz import __version__
+from jcmm_viz.camera import Camera
 from jcmm_viz.config import TrackerConfig
 from jcmm_viz.errors import JcmmError
 from jcmm_viz.events import FrameEvent
+from jcmm_viz.likelihood import rect_corners
 from jcmm_viz.lost import LostDetector, format_lost_markdown
 from jcmm_viz.metrics import LOST_THRESHOLD_MM, format_joint_table_markdown, format_value
 from jcmm_viz.rrd import (
@@ -53,6 +56,9 @@ __all__ = [
     "Recording",
     "Recorder",
     "RecordingError",
+    "CameraView",
+    "camera_views",
+    "view_pixels",
     "make_blueprint",
     "summary_markdown",
     "versions",
@@ -158,6 +164,49 @@ def _root_label(root: str) -> str:
 
 
 # ---------------------------------------------------------------------------------------------
+# The camera entities, one per view
+
+
+#: The camera entity of a one-view clip (and of every recording before multi-view clips).
+ONE_CAMERA = "world/camera"
+#: The parent of the camera entities of a multi-view clip: ``world/cameras/<view name>``.
+CAMERAS = "world/cameras"
+
+
+@dataclass(frozen=True)
+class CameraView:
+    """Where one view of the clip is logged.
+
+    ``path`` holds the view's extrinsics (``Transform3D``), ``image`` = ``path/image`` its
+    pinhole, its video frames and its 2D overlays. ``index`` is the view's place in
+    ``clip.views`` (0: the view the events' pixels are in).
+    """
+
+    index: int
+    name: str
+    camera: Camera | None
+    path: str
+
+    @property
+    def image(self) -> str:
+        return f"{self.path}/image"
+
+
+def camera_views(clip=None) -> list[CameraView]:
+    """The camera entity of each view of ``clip``, in view order: ``world/camera`` for a clip
+    with one view (or ``clip=None``), ``world/cameras/<name>`` for each view of a multi-view
+    clip (the name escaped as an entity path part)."""
+    views = tuple(getattr(clip, "views", ()) or ())
+    if len(views) <= 1:
+        name = views[0].name if views else "camera"
+        return [CameraView(0, name, getattr(clip, "camera", None), ONE_CAMERA)]
+    return [
+        CameraView(i, v.name, v.camera, f"{CAMERAS}/{rr.escape_entity_path_part(v.name)}")
+        for i, v in enumerate(views)
+    ]
+
+
+# ---------------------------------------------------------------------------------------------
 # Blueprint
 
 
@@ -180,24 +229,38 @@ def _eye(clip) -> rrb.EyeControls3D | None:
 def make_blueprint(
     clip=None, roots: Sequence[str] = ("",), *, fps: float | None = None
 ) -> rrb.Blueprint:
-    """The default layout: 3D view(s), the camera view, error and ESS series, the summary.
+    """The default layout: 3D view(s), the camera view(s), error and ESS series, the summary.
 
     With one root ``""`` the classic layout; with several roots (``--compare``) one 3D view per
-    root side by side. Timeline ``frame``, paused (at the first frame).
+    root side by side. A multi-view clip shows a grid of its views (one 2D view per
+    ``world/cameras/<name>``) beside the 3D view. Timeline ``frame``, paused (at the first
+    frame).
     """
     roots = [_norm_root(r) for r in roots]
     eye = _eye(clip) if clip is not None else None
-    # Side by side, the camera view shows both trackers' particles and estimates; their
-    # rectangles would hide each other, so they start hidden (tick them in the blueprint panel).
-    hidden_2d = [f"- /world/camera/image/{r}rects/**" for r in roots] if len(roots) > 1 else []
+    cameras = camera_views(clip)
 
     def view3d(root: str) -> rrb.Spatial3DView:
         name = f"3D {_root_label(root)}" if root else "3D"
         contents = ["/world/**"] + ([f"/{root}world/**"] if root else [])
         contents += [
-            f"- /world/camera/image/{other}**" for other in roots if other and other != root
+            f"- /{cam.image}/{other}**"
+            for cam in cameras
+            for other in roots
+            if other and other != root
         ]
         return rrb.Spatial3DView(name=name, origin="/world", contents=contents, eye_controls=eye)
+
+    def view2d(cam: CameraView) -> rrb.Spatial2DView:
+        # Side by side, a camera view shows both trackers' particles and estimates; their
+        # rectangles would hide each other, so they start hidden (tick them in the blueprint
+        # panel).
+        hidden = [f"- /{cam.image}/{r}rects/**" for r in roots] if len(roots) > 1 else []
+        return rrb.Spatial2DView(
+            name="Camera" if len(cameras) == 1 else cam.name,
+            origin=f"/{cam.image}",
+            contents=[f"/{cam.image}/**", *hidden],
+        )
 
     def series(kind: str, title: str) -> list[rrb.TimeSeriesView]:
         return [
@@ -222,13 +285,13 @@ def make_blueprint(
             for r in roots
         ]
 
-    camera = rrb.Spatial2DView(
-        name="Camera",
-        origin="/world/camera/image",
-        contents=["/world/camera/image/**", *hidden_2d],
-    )
+    if len(cameras) == 1:
+        camera: rrb.Spatial2DView | rrb.Grid = view2d(cameras[0])
+    else:
+        camera = rrb.Grid(*[view2d(cam) for cam in cameras], name="Cameras")
     if len(roots) == 1:
-        top = rrb.Horizontal(view3d(roots[0]), camera, column_shares=[3, 2])
+        shares = [3, 2] if len(cameras) == 1 else [1, 1]
+        top = rrb.Horizontal(view3d(roots[0]), camera, column_shares=shares)
         bottom = rrb.Horizontal(
             *series("error", "Error (mm)"),
             rrb.Tabs(
@@ -486,9 +549,10 @@ class Recorder:
         sk = clip.skeleton
         self.joints = sk.joints
         r = self.root
+        #: The camera entity of each view (``world/camera`` for one view).
+        self._views = camera_views(clip)
         self._paths = {
             "estimate": f"{r}world/estimate",
-            "estimate_px": f"world/camera/image/{r}estimate",
             "flags": f"{r}metrics/flags",
             "log": f"{r}log",
             "lost": f"{r}lost",
@@ -497,8 +561,8 @@ class Recorder:
         }
         self._p3d = [f"{r}world/particles/{j}" for j in sk.joints]
         self._sphere = [f"{r}world/constraints/{j}" for j in sk.joints]
-        self._p2d = [f"world/camera/image/{r}particles/{j}" for j in sk.joints]
-        self._rects = [f"world/camera/image/{r}rects/{j}" for j in sk.joints]
+        #: Per view: this root's 2D overlays under the view's image.
+        self._overlays = [_Overlays(view.image, r, sk.joints) for view in self._views]
         self._error = [f"{r}metrics/error/{j}" for j in sk.joints]
         self._ess = [f"{r}metrics/ess/{j}" for j in sk.joints]
         self._lost = [f"{r}metrics/lost/{j}" for j in sk.joints]
@@ -534,34 +598,11 @@ class Recorder:
             rec.log(f"{self.root}world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, context, static=True)
         if self.shared:
             rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, context, static=True)
-            rec.log(
-                "world/camera",
-                rr.Transform3D(
-                    translation=cam.t, mat3x3=cam.R, relation=rr.TransformRelation.ChildFromParent
-                ),
-                static=True,
-            )
-            gt0 = clip.ground_truth_at(0)
-            distance = 1000.0
-            if gt0 is not None:
-                depth = cam.world_to_camera(np.nan_to_num(gt0))[:, 2]
-                distance = float(max(100.0, 0.3 * np.median(depth)))
-            rec.log(
-                "world/camera/image",
-                rr.Pinhole(
-                    image_from_camera=cam.K,
-                    resolution=list(cam.image_size),
-                    camera_xyz=rr.ViewCoordinates.RDF,
-                    image_plane_distance=distance,
-                ),
-                rr.DynamicArchetype(
-                    "Camera", components={"distortion": np.asarray(cam.dist, dtype=np.float64)}
-                ),
-                static=True,
-            )
+            for view in self._views:
+                self._log_camera(view)
             for path, radius in (
                 ("world/ground_truth", 12.0),
-                ("world/camera/image/ground_truth", -4.0),
+                *((f"{view.image}/ground_truth", -4.0) for view in self._views),
             ):
                 kind = rr.Points3D if path == "world/ground_truth" else rr.Points2D
                 rec.log(
@@ -613,13 +654,14 @@ class Recorder:
             ),
             static=True,
         )
-        rec.log(
-            self._paths["estimate_px"],
-            rr.Points2D.from_fields(
-                class_ids=cls, keypoint_ids=keypoint_ids, radii=[-5.0], show_labels=False
-            ),
-            static=True,
-        )
+        for overlays in self._overlays:
+            rec.log(
+                overlays.estimate,
+                rr.Points2D.from_fields(
+                    class_ids=cls, keypoint_ids=keypoint_ids, radii=[-5.0], show_labels=False
+                ),
+                static=True,
+            )
         for k, j in enumerate(sk.joints):
             colour = JOINT_COLOURS[k % len(JOINT_COLOURS)]
             names = [f"{j} x", f"{j} y", f"{j} z", f"{j} 3D"]
@@ -639,6 +681,36 @@ class Recorder:
                 names=[f"lost: 3D error over {LOST_THRESHOLD_MM:g} mm"],
                 colors=[(150, 150, 150)],
                 widths=[1.0],
+            ),
+            static=True,
+        )
+
+    def _log_camera(self, view: CameraView) -> None:
+        """A view's camera: its extrinsics on ``view.path``, its intrinsics (and distortion,
+        for reference) on ``view.image``; the image plane a third of the way to the arm."""
+        cam = view.camera
+        self.rec.log(
+            view.path,
+            rr.Transform3D(
+                translation=cam.t, mat3x3=cam.R, relation=rr.TransformRelation.ChildFromParent
+            ),
+            static=True,
+        )
+        gt0 = self.clip.ground_truth_at(0)
+        distance = 1000.0
+        if gt0 is not None:
+            depth = cam.world_to_camera(np.nan_to_num(gt0))[:, 2]
+            distance = float(max(100.0, 0.3 * np.median(depth)))
+        self.rec.log(
+            view.image,
+            rr.Pinhole(
+                image_from_camera=cam.K,
+                resolution=list(cam.image_size),
+                camera_xyz=rr.ViewCoordinates.RDF,
+                image_plane_distance=distance,
+            ),
+            rr.DynamicArchetype(
+                "Camera", components={"distortion": np.asarray(cam.dist, dtype=np.float64)}
             ),
             static=True,
         )
@@ -669,8 +741,13 @@ class Recorder:
                 ),
                 static=True,
             )
-            rec.log(self._p2d[j], rr.Points2D.from_fields(radii=[RADIUS_2D_PX]), static=True)
-            rec.log(self._rects[j], rr.LineStrips2D.from_fields(radii=[-0.75]), static=True)
+            for overlays in self._overlays:
+                rec.log(
+                    overlays.particles[j],
+                    rr.Points2D.from_fields(radii=[RADIUS_2D_PX]),
+                    static=True,
+                )
+                rec.log(overlays.rects[j], rr.LineStrips2D.from_fields(radii=[-0.75]), static=True)
             if event.joints[j].parent >= 0:  # a tracked root has no constraint sphere
                 rec.log(
                     self._sphere[j],
@@ -697,7 +774,8 @@ class Recorder:
             )
 
     # -- per frame ---------------------------------------------------------------------------
-    def __call__(self, event: FrameEvent, image: np.ndarray | None) -> None:
+    def __call__(self, event: FrameEvent, image: np.ndarray | Sequence[np.ndarray] | None) -> None:
+        """Keep one frame: ``image`` is its BGR frame, or one per view (a multi-view clip)."""
         if self.recording.closed:
             raise RecordingError("the recording is closed")
         if self._kept and (
@@ -708,7 +786,8 @@ class Recorder:
             self._log_tracked_static(event)
         jpeg = None
         if self._encoder is not None and image is not None:
-            jpeg = self._encoder.submit(_encode_jpeg, image, self.jpeg_params)
+            images = tuple(image) if isinstance(image, (tuple, list)) else (image,)
+            jpeg = self._encoder.submit(_encode_jpegs, images, self.jpeg_params)
         verdict = self.lost(event)
         if event.any_fallback or verdict.any_lost:
             self.rec.set_time("frame", sequence=event.frame)
@@ -742,60 +821,28 @@ class Recorder:
         if not kept or self.recording.closed:
             return
         send = self.rec.send_columns
-
-        def index(rows: list[_Frame]) -> list[rr.TimeColumn]:
-            return [
-                rr.TimeColumn("frame", sequence=[r.event.frame for r in rows]),
-                rr.TimeColumn("time", duration=[r.event.time for r in rows]),
-            ]
-
+        index = _index
         every = index(kept)
+        k = len(self.joints)
         if self.shared:
-            with_image = [r for r in kept if r.jpeg is not None]
-            if with_image:
-                blobs = [r.jpeg.result() for r in with_image]
-                keep = [b is not None for b in blobs]
-                rows = [r for r, k in zip(with_image, keep, strict=True) if k]
-                if rows:
-                    send(
-                        "world/camera/image",
-                        index(rows),
-                        rr.EncodedImage.columns(
-                            blob=[b for b in blobs if b is not None],
-                            media_type=[rr.MediaType.JPEG] * len(rows),
-                        ),
-                    )
             with_gt = [r for r in kept if r.event.ground_truth is not None]
             if with_gt:
-                k = len(self.joints)
                 gt = np.concatenate([r.event.ground_truth for r in with_gt])
-                gt_px = np.concatenate([r.event.ground_truth_px for r in with_gt])
                 send(
                     "world/ground_truth",
                     index(with_gt),
                     rr.Points3D.columns(positions=gt).partition([k] * len(with_gt)),
                 )
-                send(
-                    "world/camera/image/ground_truth",
-                    index(with_gt),
-                    rr.Points2D.columns(positions=gt_px).partition([k] * len(with_gt)),
-                )
-        k = len(self.joints)
         est = np.concatenate([r.event.estimate for r in kept])
-        est_px = np.concatenate([r.event.estimate_px for r in kept])
         send(
             self._paths["estimate"],
             every,
             rr.Points3D.columns(positions=est).partition([k] * len(kept)),
         )
-        send(
-            self._paths["estimate_px"],
-            every,
-            rr.Points2D.columns(positions=est_px).partition([k] * len(kept)),
-        )
         self._send_lossless(est, every, len(kept))
-        for j in self._tracked or ():
-            self._send_joint(j, kept, every)
+        styles = {j: self._send_joint(j, kept, every) for j in self._tracked or ()}
+        for view, overlays in zip(self._views, self._overlays, strict=True):
+            self._send_view(view, overlays, kept, every, styles)
         if self._tracked:
             flags = np.array(
                 [
@@ -843,12 +890,14 @@ class Recorder:
             self._paths["estimate"], every, lossless.partition([est.size // frames] * frames)
         )
 
-    def _send_joint(self, j: int, kept: list[_Frame], every: list[rr.TimeColumn]) -> None:
+    def _send_joint(self, j: int, kept: list[_Frame], every: list[rr.TimeColumn]) -> _Style | None:
+        """Joint j's 3D entities (particles, sphere) and ESS; returns the colours its 2D
+        overlays take in every view (None: no particles)."""
         send = self.rec.send_columns
         steps = [r.event.joints[j] for r in kept]
         counts = [s.n_particles for s in steps]
         if not sum(counts):
-            return
+            return None
         w = np.concatenate([s.weights for s in steps])
         starts = np.cumsum([0, *counts[:-1]])
         top = np.repeat(np.maximum.reduceat(w, starts), counts)
@@ -873,24 +922,9 @@ class Recorder:
             },
         )
         send(self._p3d[j], every, [*points.partition(counts), *extra.partition(counts)])
-        send(
-            self._p2d[j],
-            every,
-            rr.Points2D.columns(
-                positions=np.concatenate([s.projected for s in steps]), colors=colours
-            ).partition(counts),
-        )
         strip_colours = np.empty((len(w), 4), np.uint8)
         strip_colours[:, :3] = JOINT_COLOURS[j % len(JOINT_COLOURS)]
         strip_colours[:, 3] = (25.0 + 200.0 * rel).astype(np.uint8)
-        rects = np.concatenate([s.rects for s in steps])
-        send(
-            self._rects[j],
-            every,
-            rr.LineStrips2D.columns(strips=_closed_strips(rects), colors=strip_colours).partition(
-                counts
-            ),
-        )
         ess = np.array([s.ess for s in steps], dtype=np.float64)
         send(self._ess[j], every, rr.Scalars.columns(scalars=ess))
         spheres = [i for i, s in enumerate(steps) if np.isfinite(s.sphere_radius)]
@@ -907,6 +941,71 @@ class Recorder:
                     centers=np.stack([steps[i].sphere_centre for i in spheres]),
                     half_sizes=np.repeat(radius[:, None], 3, axis=1),
                 ),
+            )
+        return _Style(counts, colours, strip_colours)
+
+    def _send_view(
+        self,
+        view: CameraView,
+        overlays: _Overlays,
+        kept: list[_Frame],
+        every: list[rr.TimeColumn],
+        styles: dict[int, _Style | None],
+    ) -> None:
+        """One view's 2D overlays of the kept frames: each tracked joint's particles (coloured
+        as in 3D) and N rectangles, the estimate; with the shared things, the view's video
+        frames and ground truth. Pixels from :func:`view_pixels`."""
+        send = self.rec.send_columns
+        k = len(self.joints)
+        pixels = [view_pixels(r.event, view, self.config.arm_height) for r in kept]
+        if self.shared:
+            blobs = [_view_blob(r.jpeg, view.index) for r in kept]
+            rows = [r for r, b in zip(kept, blobs, strict=True) if b is not None]
+            if rows:
+                send(
+                    view.image,
+                    _index(rows),
+                    rr.EncodedImage.columns(
+                        blob=[b for b in blobs if b is not None],
+                        media_type=[rr.MediaType.JPEG] * len(rows),
+                    ),
+                )
+            with_gt = [
+                (r, p) for r, p in zip(kept, pixels, strict=True) if p.ground_truth is not None
+            ]
+            if with_gt:
+                send(
+                    f"{view.image}/ground_truth",
+                    _index([r for r, _ in with_gt]),
+                    rr.Points2D.columns(
+                        positions=np.concatenate([p.ground_truth for _, p in with_gt])
+                    ).partition([k] * len(with_gt)),
+                )
+        send(
+            overlays.estimate,
+            every,
+            rr.Points2D.columns(positions=np.concatenate([p.estimate for p in pixels])).partition(
+                [k] * len(kept)
+            ),
+        )
+        for j, style in styles.items():
+            if style is None:
+                continue
+            send(
+                overlays.particles[j],
+                every,
+                rr.Points2D.columns(
+                    positions=np.concatenate([p.particles[j] for p in pixels]),
+                    colors=style.colours,
+                ).partition(style.counts),
+            )
+            rects = np.concatenate([p.rects[j] for p in pixels])
+            send(
+                overlays.rects[j],
+                every,
+                rr.LineStrips2D.columns(
+                    strips=_closed_strips(rects), colors=style.strip_colours
+                ).partition(style.counts),
             )
 
     # -- the end -----------------------------------------------------------------------------
@@ -1012,6 +1111,102 @@ class _Frame:
 def _encode_jpeg(image: np.ndarray, params: list[int]) -> bytes | None:
     ok, data = cv2.imencode(".jpg", image, params)
     return data.tobytes() if ok else None
+
+
+def _encode_jpegs(images: tuple[np.ndarray, ...], params: list[int]) -> tuple[bytes | None, ...]:
+    """One frame's JPEGs, one per view (in view order), encoded on the recorder's worker."""
+    return tuple(None if image is None else _encode_jpeg(image, params) for image in images)
+
+
+def _view_blob(jpeg: Future | None, view: int) -> bytes | None:
+    """View ``view``'s JPEG of a kept frame (None: no video, no frame of that view, or it
+    could not be encoded)."""
+    if jpeg is None:
+        return None
+    blobs = jpeg.result()
+    return blobs[view] if view < len(blobs) else None
+
+
+def _index(rows: list[_Frame]) -> list[rr.TimeColumn]:
+    """The ``frame`` and ``time`` columns of the kept frames ``rows``."""
+    return [
+        rr.TimeColumn("frame", sequence=[r.event.frame for r in rows]),
+        rr.TimeColumn("time", duration=[r.event.time for r in rows]),
+    ]
+
+
+class _Overlays:
+    """One root's 2D entities under a view's image: the estimate, per joint the particles and
+    the rectangles."""
+
+    __slots__ = ("estimate", "particles", "rects")
+
+    def __init__(self, image: str, root: str, joints: Sequence[str]) -> None:
+        self.estimate = f"{image}/{root}estimate"
+        self.particles = [f"{image}/{root}particles/{j}" for j in joints]
+        self.rects = [f"{image}/{root}rects/{j}" for j in joints]
+
+
+class _Style(NamedTuple):
+    """A joint's particle colours of the kept frames (its counts per frame): the points',
+    the same in 3D and in every view, and the rectangles'."""
+
+    counts: list[int]
+    colours: np.ndarray
+    strip_colours: np.ndarray
+
+
+class ViewPixels(NamedTuple):
+    """One frame's 2D overlays in one view: the estimate ``(K, 2)``, the ground truth
+    ``(K, 2)`` (NaN where unknown; None without), per joint the particles' pixels ``(N, 2)``
+    and rectangles ``(N, 4, 2)``."""
+
+    estimate: np.ndarray
+    ground_truth: np.ndarray | None
+    particles: tuple[np.ndarray, ...]
+    rects: tuple[np.ndarray, ...]
+
+
+def view_pixels(event: FrameEvent, view: CameraView, arm_height: float) -> ViewPixels:
+    """The 2D overlays of ``event`` in ``view``.
+
+    The first view's (``view.index == 0``) are the event's own: ``estimate_px``,
+    ``ground_truth_px``, each joint's ``projected`` and ``rects`` (what the tracker scored).
+    Any other view's are the event's 3D data projected with the view's camera (NaN behind
+    it): the estimate, the ground truth, each joint's ``particles``, and the rectangles from
+    the parent's projected estimate to each particle's pixel,
+    ``rect_corners(parent_px, particle_px, arm_height)``; a root's are the square patches
+    ``rect_corners(uv - (h, 0), uv + (h, 0), 2h)`` with ``h = arm_height``.
+    """
+    if view.index == 0:
+        return ViewPixels(
+            event.estimate_px,
+            event.ground_truth_px,
+            tuple(s.projected for s in event.joints),
+            tuple(s.rects for s in event.joints),
+        )
+    camera = view.camera
+    estimate = camera.project(event.estimate)[0]
+    ground_truth = None
+    if event.ground_truth is not None:
+        gt = event.ground_truth
+        ground_truth = camera.project(np.nan_to_num(gt, nan=0.0))[0]
+        ground_truth[~np.isfinite(gt).all(axis=1)] = np.nan
+    h = float(arm_height)
+    particles, rects = [], []
+    for s in event.joints:
+        if not s.n_particles:
+            particles.append(np.zeros((0, 2)))
+            rects.append(np.zeros((0, 4, 2)))
+            continue
+        uv = camera.project(s.particles)[0]
+        if s.parent < 0:
+            corners = rect_corners(uv - (h, 0.0), uv + (h, 0.0), 2.0 * h)
+        else:
+            corners = rect_corners(np.broadcast_to(estimate[s.parent], uv.shape), uv, h)
+        particles.append(uv)
+        rects.append(corners)
+    return ViewPixels(estimate, ground_truth, tuple(particles), tuple(rects))
 
 
 _STRIP_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
