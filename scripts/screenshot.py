@@ -3,6 +3,7 @@
     python scripts/screenshot.py                          # docs/images/recording.png
     python scripts/screenshot.py run.rrd -o shot.png --frame 40
     python scripts/screenshot.py --compare -o docs/images/compare.png
+    python scripts/screenshot.py --views 3 -o docs/images/recording_views.png
 
 Without a recording, a synthetic clip is rendered (``jcmm_viz.synth.write_clip``) and recorded
 with ``jcmm-viz CLIP`` into a temporary directory first.
@@ -60,16 +61,18 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def make_recording(out_dir: Path, frames: int, particles: int, compare: bool) -> Path:
+def make_recording(
+    out_dir: Path, frames: int, particles: int, compare: bool, views: int = 1
+) -> Path:
     from jcmm_viz.synth import write_clip
 
-    video, _ = write_clip(out_dir, frames=frames, seed=0, name="clip")
+    video, sidecar = write_clip(out_dir, frames=frames, seed=0, name="clip", views=views)
     rrd = out_dir / "clip.rrd"
     cmd = [
         sys.executable,
         "-m",
         "jcmm_viz.cli.main",
-        str(video),
+        str(video if views == 1 else sidecar),
         "-o",
         str(rrd),
         "-n",
@@ -155,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
         "--compare", action="store_true", help="Record the synthetic clip with --compare."
     )
     parser.add_argument(
+        "--views", type=int, default=1, help="Cameras of the synthetic clip (default 1)."
+    )
+    parser.add_argument(
         "--install", action="store_true", help="apt-get install mesa-vulkan-drivers if missing."
     )
     args = parser.parse_args(argv)
@@ -163,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="jcmm_screenshot_") as tmp:
         rrd = args.recording
         if rrd is None:
-            rrd = make_recording(Path(tmp), args.frames, args.particles, args.compare)
+            rrd = make_recording(Path(tmp), args.frames, args.particles, args.compare, args.views)
         screenshot(rrd, args.out, frame=args.frame, size=args.size, settle=args.settle)
     if not args.out.exists():
         print(f"no screenshot was written to {args.out}", file=sys.stderr)
