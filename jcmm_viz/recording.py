@@ -821,8 +821,7 @@ class Recorder:
         if not kept or self.recording.closed:
             return
         send = self.rec.send_columns
-        index = _index
-        every = index(kept)
+        every = _index(kept)
         k = len(self.joints)
         if self.shared:
             with_gt = [r for r in kept if r.event.ground_truth is not None]
@@ -830,7 +829,7 @@ class Recorder:
                 gt = np.concatenate([r.event.ground_truth for r in with_gt])
                 send(
                     "world/ground_truth",
-                    index(with_gt),
+                    _index(with_gt),
                     rr.Points3D.columns(positions=gt).partition([k] * len(with_gt)),
                 )
         est = np.concatenate([r.event.estimate for r in kept])
@@ -866,7 +865,7 @@ class Recorder:
             known = np.isfinite(errors).all(axis=2)
             send(
                 self._paths["threshold"],
-                index(with_gt),
+                _index(with_gt),
                 rr.Scalars.columns(scalars=np.full(len(with_gt), LOST_THRESHOLD_MM)),
             )
             for j in range(k):
@@ -874,7 +873,7 @@ class Recorder:
                 if rows:
                     send(
                         self._error[j],
-                        index(rows),
+                        _index(rows),
                         rr.Scalars.columns(scalars=errors[known[:, j], j]),
                     )
         self._kept = []
