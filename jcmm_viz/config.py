@@ -213,6 +213,9 @@ class TrackerConfig:
     child_lookahead: float = knob(
         0.0, "Weight of the children's predicted limbs in a joint's score.", valid="[0, inf)"
     )
+    multi_view_lookahead: float = knob(
+        1.0, "The same weight when several views are tracked.", valid="[0, inf)"
+    )
     refine_layers: int = knob(
         0, "Annealing-style refinement layers per joint and frame.", valid="[0, 100]"
     )
@@ -268,6 +271,7 @@ _PAPER = TrackerConfig(
     depth_branch=False,
     estimate_on_sphere=False,
     refine_layers=0,
+    multi_view_lookahead=0.0,
 )
 _ROBUST = TrackerConfig(preset="robust")
 

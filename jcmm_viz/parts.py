@@ -320,8 +320,13 @@ def compose(
 
     ``camera``: the clip's camera, or every view's in view order. With several views depth is
     seen, so there is no depth branch to keep: the robust estimator is the mean put back on
-    the sphere (mirroring particles along one view's rays would move them in the others)."""
+    the sphere (mirroring particles along one view's rays would move them in the others), and
+    the children's look-ahead weighs ``multi_view_lookahead`` instead of ``child_lookahead``."""
     cameras = (camera,) if isinstance(camera, Camera) else tuple(camera)
+    # With several views the children's limbs pin down their parent (measured: 3 views, elbow
+    # 26.7 -> 17.8 mm on a rendered frontal clip); with one it measured no gain for 17% more
+    # time (docs/tracker.md).
+    lookahead = config.child_lookahead if len(cameras) == 1 else config.multi_view_lookahead
     std = float(np.sqrt(config.sigma))
     if config.speed_model == "lsq":
         new_speed_model = functools.partial(LeastSquaresSpeed, config.speed_window)
@@ -343,7 +348,7 @@ def compose(
         constrain_root=Unconstrained(),
         likelihood=likelihood,
         weigh=BayesWeighting(),
-        lookahead=ChildLookahead(config.child_lookahead) if config.child_lookahead > 0 else None,
+        lookahead=ChildLookahead(lookahead) if lookahead > 0 else None,
         refine=(
             AnnealedRefinement(config.refine_layers, config.refine_shrink, std)
             if config.refine_layers > 0

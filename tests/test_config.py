@@ -17,6 +17,7 @@ EXPECTED_SWITCHES = {
     "speed_model",
     "depth_branch",
     "estimate_on_sphere",
+    "multi_view_lookahead",
 }
 
 
