@@ -150,3 +150,15 @@ def test_the_driver_tracks_a_multi_view_clip(clip) -> None:
     assert wrist.mean() < 150.0
     again = np.array([e.estimate for e, _ in track(_TwoViewClip(clip), config)])
     assert again.tobytes() == estimates.tobytes()
+
+
+def test_several_views_compose_the_childrens_lookahead(clip) -> None:
+    from jcmm_viz.parts import ChildLookahead
+
+    two = [clip.camera, _behind(clip.camera)]
+    assert compose(preset("robust"), clip.camera, None).lookahead is None
+    assert compose(preset("robust"), two, None).lookahead == ChildLookahead(1.0)
+    assert compose(preset("paper"), two, None).lookahead is None
+    custom = preset("robust", child_lookahead=0.5, multi_view_lookahead=2.0)
+    assert compose(custom, clip.camera, None).lookahead == ChildLookahead(0.5)
+    assert compose(custom, two, None).lookahead == ChildLookahead(2.0)
