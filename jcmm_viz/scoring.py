@@ -11,6 +11,7 @@ camera views, is another ``Likelihood``; the filters do not change.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -112,6 +113,7 @@ class MultiViewLikelihood:
         if len(views) < 2:
             raise ValueError("a multi-view likelihood needs at least two views")
         self.views = tuple(views)
+        self._pool = ThreadPoolExecutor(len(views) - 1, thread_name_prefix="jcmm-viz-view")
 
     def observe(self, images) -> tuple:
         if len(images) != len(self.views):
@@ -119,13 +121,19 @@ class MultiViewLikelihood:
         return tuple(view.observe(image) for view, image in zip(self.views, images, strict=True))
 
     def score(self, observation, joint, points, parent) -> JointScores:
-        first = None
+        # The views score in parallel (the histogram kernel releases the GIL), the calling
+        # thread taking the first; the sum is taken in view order, so the bits do not depend
+        # on which thread finished first.
+        pending = [
+            self._pool.submit(view.score, obs, joint, points, parent)
+            for view, obs in zip(self.views[1:], observation[1:], strict=True)
+        ]
+        every = [self.views[0].score(observation[0], joint, points, parent)]
+        every += [future.result() for future in pending]
+        first = every[0]
         total = np.zeros(len(points))
         seen = np.zeros(len(points), bool)
-        for view, obs in zip(self.views, observation, strict=True):
-            scores = view.score(obs, joint, points, parent)
-            if first is None:
-                first = scores
+        for scores in every:
             ll = scores.log_likelihoods
             counted = scores.visible & np.isfinite(ll)
             total += np.where(counted, ll, 0.0)
