@@ -56,6 +56,7 @@ __all__ = [
     "parse_frame_range",
     "split_frame_range",
     "bound_frame_range",
+    "file_sha256",
 ]
 
 #: The one-view sidecar schema.
@@ -955,10 +956,13 @@ class Clip:
     def sha256(self) -> dict:
         """SHA-256 hex digests of the first view's video and of the sidecar, read in 1 MiB
         blocks; with several views, also ``"views"``: each view's name -> its video's."""
-        digests: dict = {"video": _sha256(self.video_path), "sidecar": _sha256(self.sidecar_path)}
+        digests: dict = {
+            "video": file_sha256(self.video_path),
+            "sidecar": file_sha256(self.sidecar_path),
+        }
         if len(self.views) > 1:
             digests["views"] = {
-                view.name: digests["video"] if i == 0 else _sha256(view.video_path)
+                view.name: digests["video"] if i == 0 else file_sha256(view.video_path)
                 for i, view in enumerate(self.views)
             }
         return digests
@@ -978,7 +982,8 @@ def _together(streams: list) -> Iterator[tuple[int, tuple[np.ndarray, ...]]]:
             stream.close()
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """The SHA-256 hex digest of a file, read in blocks; ClipError naming an unreadable one."""
     digest = hashlib.sha256()
     try:
         with open(path, "rb") as stream:

@@ -1028,11 +1028,15 @@ def write_clip(
     trajectory: np.ndarray | None = None,
     fps: float = 25.0,
     views: int = 1,
+    source: dict | None = None,
 ) -> tuple[Path, Path]:
     """Render and write ``out_dir/<name>.avi`` and ``out_dir/<name>.json``; create ``out_dir``.
 
     With ``trajectory`` (``(F, 3, 3)`` world mm, e.g. from motion capture) that motion is
-    rendered instead of :func:`arm_trajectory` and ``frames``/``motion`` are ignored.
+    rendered instead of :func:`arm_trajectory` and ``frames``/``motion`` are ignored;
+    ``source`` (e.g. ``{"file": "cmu_02_05.bvh", "sha256": ..., "start_s": 0.0}``) says where
+    it came from and is kept in the sidecar's ``synth`` block as ``bvh``, so that a recording
+    of the clip can say how to render it again.
 
     With ``views`` N > 1 (at most :data:`MAX_VIEWS`) the same motion is filmed by the N
     cameras of :func:`multi_view_cameras`: ``<name>_C1.avi`` .. ``<name>_CN.avi`` and one
@@ -1058,6 +1062,8 @@ def write_clip(
     else:
         traj = _check_trajectory(trajectory)
         synth["motion"] = "external"
+        if source is not None:
+            synth["bvh"] = dict(source)
         info = {"peak_wrist_speed_m_s": _peak_speed(traj, fps)}
     if views > 1:
         check_views(traj, cameras)

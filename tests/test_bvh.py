@@ -421,6 +421,18 @@ def test_cli_renders_a_clip_from_the_punch(tmp_path: Path) -> None:
     assert data["synth"]["motion"] == "external" and data["synth"]["seed"] == 2
     expected = bvh.camera_arm(_path("02_05"), seed=2, start_s=1.5, frames=10)
     np.testing.assert_allclose(data["ground_truth"], expected, atol=1e-9)
+    # Where the motion came from travels with the clip, and so with its recordings.
+    import hashlib
+
+    source = data["synth"]["bvh"]
+    assert source["file"] == _path("02_05").name and source["start_s"] == 1.5
+    assert source["sha256"] == hashlib.sha256(_path("02_05").read_bytes()).hexdigest()
+    from jcmm_viz.cli.main import cli
+
+    out = tmp_path / "run.rrd"
+    assert CliRunner().invoke(cli, [str(video), "-n", "5", "-o", str(out)]).exit_code == 0
+    shown = CliRunner().invoke(cli, ["inspect", str(out)]).output
+    assert f"--bvh {_path('02_05').name} --bvh-start 1.5" in shown
 
 
 @needs_mocap

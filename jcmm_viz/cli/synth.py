@@ -209,11 +209,19 @@ def _write(out_dir, frames, seed, noise, motion, name, views, bvh, bvh_start) ->
             )
         else:
             from jcmm_viz.bvh import camera_arm
+            from jcmm_viz.clip import file_sha256
 
             trajectory = camera_arm(bvh, seed=seed, start_s=bvh_start or 0.0, frames=frames)
+            source = {
+                "file": Path(bvh.path).name,
+                "sha256": file_sha256(Path(bvh.path)),
+                "start_s": float(bvh_start or 0.0),
+                "frames": frames,
+            }
             video, sidecar = write_clip(
-                out_dir, trajectory=trajectory, seed=seed, noise=noise, name=name, views=views
-            )
+                out_dir, trajectory=trajectory, seed=seed, noise=noise, name=name, views=views,
+                source=source,
+            )  # fmt: skip
     except OSError as exc:
         reason = exc.strerror or str(exc)
         where = exc.filename or out_dir
