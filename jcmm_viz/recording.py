@@ -15,6 +15,7 @@ connected). Several recorders can share one recording under different roots (``j
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
@@ -55,8 +56,10 @@ from jcmm_viz.outputs import (
 )
 from jcmm_viz.rrd import (
     APPLICATION_ID,
+    CLIP_PROPERTY,
     ESTIMATE_ARCHETYPE,
     ESTIMATE_F64,
+    HUMANEVA_SCHEMA,
     result_property,
     tracker_property,
 )
@@ -559,6 +562,9 @@ class Recorder:
         spawn, connect: see :class:`Recording` (only when ``sink`` is a path).
         lost: the run's :class:`~jcmm_viz.lost.LostDetector` (share it with
             ``pipeline.run(..., lost=)``); by default the recorder feeds its own.
+        clip_options: how the clip was loaded, as ``load_clip``'s keywords (``views``,
+            ``camera``, ``keep_first_frames``, ``joint_map``), stored so that ``jcmm-viz
+            replay`` loads the same clip (see :data:`jcmm_viz.rrd.CLIP_PROPERTY`).
     """
 
     def __init__(
@@ -578,8 +584,10 @@ class Recorder:
         spawn: bool = False,
         connect: str | None = None,
         lost: LostDetector | None = None,
+        clip_options: dict | None = None,
     ) -> None:
         self.clip = clip
+        self.clip_options = dict(clip_options or {})
         self.config = config
         self.lost = LostDetector(config) if lost is None else lost
         self.video = bool(video)
@@ -649,7 +657,7 @@ class Recorder:
 
     # -- static things, once ---------------------------------------------------------------
     def _log_static(self) -> None:
-        rec, clip, cam, sk = self.rec, self.clip, self.clip.camera, self.clip.skeleton
+        rec, sk = self.rec, self.clip.skeleton
         keypoint_ids = np.arange(len(sk.joints), dtype=np.uint16)
         keypoints = [rr.AnnotationInfo(id=i, label=n) for i, n in enumerate(sk.joints)]
         bones = [(int(p), int(c)) for p, c in sk.bones]
@@ -684,26 +692,8 @@ class Recorder:
                     ),
                     static=True,
                 )
-            digests = self.digests
-            video, sidecar = Path(clip.video_path), Path(clip.sidecar_path)
-            rec.send_property(
-                "clip",
-                rr.AnyValues(
-                    video=video.name,
-                    sidecar=sidecar.name,
-                    # Where replay looks first (then beside the recording); names only with
-                    # redact.
-                    video_path=video.name if self.redact else str(video),
-                    sidecar_path=sidecar.name if self.redact else str(sidecar),
-                    frame_count=int(clip.frame_count),
-                    fps=float(clip.fps),
-                    video_sha256=digests["video"],
-                    sidecar_sha256=digests["sidecar"],
-                    joints=list(sk.joints),
-                    image_size=list(cam.image_size),
-                ),
-            )
-            synth = _synth_block(clip.sidecar_path)
+            rec.send_property(CLIP_PROPERTY, self._clip_values())
+            synth = _synth_block(self.clip.sidecar_path)
             if synth is not None:
                 rec.send_property("synth", _synth_values(synth))
             rec.send_property("software", rr.AnyValues(**versions()))
@@ -753,6 +743,47 @@ class Recorder:
             ),
             static=True,
         )
+
+    def _clip_values(self) -> rr.AnyValues:
+        """The ``clip`` property: the files, their digests, every view and what chose them
+        (the fields are described at :data:`jcmm_viz.rrd.CLIP_PROPERTY`)."""
+        clip, digests = self.clip, self.digests
+
+        def where(path) -> str:
+            # Where replay looks first (then beside the recording); names only with redact.
+            path = Path(path)
+            return path.name if self.redact else str(path)
+
+        video, sidecar = Path(clip.video_path), Path(clip.sidecar_path)
+        views = clip.views
+        by_view = digests.get("views") or {views[0].name: digests["video"]}
+        values = dict(
+            video=video.name,
+            sidecar=sidecar.name,
+            video_path=where(video),
+            sidecar_path=where(sidecar),
+            schema=_clip_schema(sidecar),
+            frame_count=int(clip.frame_count),
+            fps=float(clip.fps),
+            video_sha256=digests["video"],
+            sidecar_sha256=digests["sidecar"],
+            view_names=[view.name for view in views],
+            view_videos=[Path(view.video_path).name for view in views],
+            view_video_paths=[where(view.video_path) for view in views],
+            view_sha256=[by_view[view.name] for view in views],
+            joints=list(clip.skeleton.joints),
+            image_size=list(clip.camera.image_size),
+        )
+        options = self.clip_options
+        if options.get("views") is not None:
+            values["views_chosen"] = list(options["views"])
+        values["keep_first_frames"] = bool(options.get("keep_first_frames"))
+        for key, name in (("camera", "camera_cal"), ("joint_map", "joint_map")):
+            path = options.get(key)
+            if isinstance(path, (str, os.PathLike)):
+                values[name] = where(path)
+                values[f"{name}_sha256"] = _file_sha256(Path(path))
+        return rr.AnyValues(**values)
 
     def _log_camera(self, view: CameraView) -> None:
         """A view's camera: its extrinsics on ``view.path``, its intrinsics (and distortion,
@@ -1152,6 +1183,26 @@ def _synth_block(sidecar: Path) -> dict | None:
     except (OSError, ValueError, AttributeError):
         return None
     return block if isinstance(block, dict) else None
+
+
+def _clip_schema(sidecar: Path) -> str:
+    """``jcmm-clip/1`` or ``jcmm-clip/2`` (the sidecar's ``schema``), or ``humaneva-i`` for a
+    HumanEva-I trial read in place (its "sidecar" is the ``.c3d``)."""
+    if Path(sidecar).suffix.lower() == ".c3d":
+        return HUMANEVA_SCHEMA
+    try:
+        schema = json.loads(Path(sidecar).read_text(encoding="utf-8-sig")).get("schema")
+    except (OSError, ValueError, AttributeError):
+        schema = None
+    return schema if isinstance(schema, str) else "jcmm-clip/1"
+
+
+def _file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        while block := stream.read(1 << 20):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def _synth_values(block: dict) -> rr.AnyValues:

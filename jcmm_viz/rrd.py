@@ -28,8 +28,11 @@ from jcmm_viz.errors import JcmmError
 
 __all__ = [
     "APPLICATION_ID",
+    "CLIP_PROPERTY",
+    "RecordedView",
     "ESTIMATE_ARCHETYPE",
     "ESTIMATE_F64",
+    "HUMANEVA_SCHEMA",
     "LIST_FIELDS",
     "RecordingReadError",
     "RecordedFile",
@@ -49,7 +52,34 @@ ESTIMATE_ARCHETYPE = "Estimate"
 ESTIMATE_F64 = "xyz_f64"
 #: Property fields that are lists even with one element (the others are stored as
 #: one-element lists by ``rr.AnyValues`` and read back as scalars).
-LIST_FIELDS = frozenset({"joints", "image_size", "hs_bins"})
+LIST_FIELDS = frozenset(
+    {
+        "joints",
+        "image_size",
+        "hs_bins",
+        "view_names",
+        "view_videos",
+        "view_video_paths",
+        "view_sha256",
+        "views_chosen",
+    }
+)
+
+#: The property describing the clip and how it was loaded. Its fields:
+#:
+#: - ``video``, ``sidecar`` (file names), ``video_path``, ``sidecar_path`` (as given, or the
+#:   names with ``--redact``), ``video_sha256``, ``sidecar_sha256``: the first view's video
+#:   and the sidecar (a HumanEva-I trial read in place: its ``.c3d``);
+#: - ``schema``: ``jcmm-clip/1``, ``jcmm-clip/2`` or ``humaneva-i`` (read in place);
+#: - ``view_names``, ``view_videos``, ``view_video_paths``, ``view_sha256``: every view, in
+#:   the clip's order (one list entry per view, one-view clips included);
+#: - what chose the views and frames: ``views_chosen`` (``--views``, absent without it),
+#:   ``keep_first_frames``, ``camera_cal``/``camera_cal_sha256`` (``--camera``),
+#:   ``joint_map``/``joint_map_sha256`` (``--joint-map``), each absent when not given;
+#: - ``frame_count``, ``fps``, ``joints``, ``image_size``.
+CLIP_PROPERTY = "clip"
+#: ``schema`` of a HumanEva-I trial read in place (the others are the sidecar's schema).
+HUMANEVA_SCHEMA = "humaneva-i"
 
 
 class RecordingReadError(JcmmError):
@@ -76,6 +106,16 @@ def _unwrap(key: str, value: Any) -> Any:
     if isinstance(value, list) and key not in LIST_FIELDS and len(value) == 1:
         return value[0]
     return value
+
+
+@dataclass(frozen=True)
+class RecordedView:
+    """One view of the recorded clip: its name, video (file name and path) and digest."""
+
+    name: str
+    video: str
+    video_path: str
+    sha256: str
 
 
 @dataclass
@@ -125,6 +165,35 @@ class RecordedFile:
     @property
     def start_time_ns(self) -> int | None:
         return (self.prop("RecordingInfo") or {}).get("start_time")
+
+    @property
+    def clip(self) -> dict[str, Any]:
+        """The ``clip`` property (empty when not recorded)."""
+        return self.prop(CLIP_PROPERTY) or {}
+
+    @property
+    def views(self) -> list[RecordedView]:
+        """Every view of the recorded clip, in order. A recording made before the views were
+        stored gives its one video as one view named ``camera``."""
+        clip = self.clip
+        names = clip.get("view_names")
+        if names is None:
+            if "video" not in clip:
+                return []
+            return [
+                RecordedView(
+                    "camera",
+                    clip["video"],
+                    clip.get("video_path", clip["video"]),
+                    clip.get("video_sha256", ""),
+                )
+            ]
+        videos = clip.get("view_videos") or []
+        paths = clip.get("view_video_paths") or videos
+        digests = clip.get("view_sha256") or []
+        return [
+            RecordedView(*fields) for fields in zip(names, videos, paths, digests, strict=False)
+        ]
 
     @property
     def synth(self) -> dict[str, Any] | None:

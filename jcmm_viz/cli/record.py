@@ -187,6 +187,12 @@ def _record(
                 command=["jcmm-viz", *sys.argv[1:]],  # as typed, not python -m ...
                 redact=redact,
                 lost=detectors[i],
+                clip_options=dict(
+                    views=views,
+                    camera=camera,
+                    keep_first_frames=keep_first_frames,
+                    joint_map=joint_map,
+                ),
             ) as recorder:
                 label = f"recording {root or cfg.algorithm}"
                 progress = _progress(stop_frame - start, label)

@@ -23,7 +23,16 @@ import numpy as np
 
 from jcmm_viz.cli.inspect import CannotRead, open_or_fail
 
-__all__ = ["replay", "config_from_recording", "Difference", "find_clip", "compare_run"]
+__all__ = [
+    "replay",
+    "config_from_recording",
+    "Difference",
+    "find_clip",
+    "check_digests",
+    "check_views",
+    "load_options",
+    "compare_run",
+]
 
 #: Versions that can change the tracker's numbers (a replay under others may differ).
 _NUMERIC = ("jcmm_viz", "numpy", "numba", "opencv", "python")
@@ -82,14 +91,39 @@ def _candidates(stored: str | None, name: str | None, rec_dir: Path, cwd: str | 
     return unique
 
 
-def find_clip(recorded, clip: Path | None, sidecar: Path | None) -> tuple[Path, Path]:
-    """The video and sidecar to replay: as given, else where the recording says."""
-    stored = recorded.prop("clip") or {}
+def _locate(recorded, path: str | None, name: str | None, what: str) -> Path:
+    """A file the recording names (a view's video, the .cal, the joint map): where it was
+    recorded, else beside the recording."""
+    cwd = (recorded.prop("command") or {}).get("cwd")
+    tried = _candidates(path, name, recorded.path.parent, cwd)
+    found = [p for p in tried if p.is_file()]
+    if not found:
+        where = ", ".join(map(str, tried)) or f"(the recording names no {what})"
+        raise CannotRead(
+            f"cannot find the clip's {what} (tried {where}); it must travel with the recording"
+        )
+    return found[0]
+
+
+def find_clip(recorded, clip: Path | None, sidecar: Path | None) -> tuple[Path | None, Path]:
+    """The video and sidecar to replay: as given, else where the recording says. A
+    ``jcmm-clip/2`` clip is its sidecar alone (video None): the sidecar names every view's
+    video."""
+    from jcmm_viz.clip import SCHEMA_2
+
+    stored = recorded.clip
     cwd = (recorded.prop("command") or {}).get("cwd")
     rec_dir = recorded.path.parent
-    if clip is not None:
-        if clip.suffix.lower() == ".json" and sidecar is None:
+    multi = stored.get("schema") == SCHEMA_2
+    if clip is not None and clip.suffix.lower() == ".json" and sidecar is None:
+        if not multi:
             raise CannotRead(f"{clip}: give the video (its sidecar is found beside it)")
+        if not clip.is_file():
+            raise CannotRead(f"{clip}: sidecar not found")
+        return None, clip
+    if multi and clip is None and sidecar is None:
+        return None, _locate(recorded, stored.get("sidecar_path"), stored.get("sidecar"), "sidecar")
+    if clip is not None:
         video = clip
         if not video.is_file():
             raise CannotRead(f"{video}: video not found")
@@ -106,7 +140,7 @@ def find_clip(recorded, clip: Path | None, sidecar: Path | None) -> tuple[Path, 
     if sidecar is not None:
         if not sidecar.is_file():
             raise CannotRead(f"{sidecar}: sidecar not found")
-        return video, sidecar
+        return (None if multi else video), sidecar
     tried = [video.with_suffix(".json")]
     if stored.get("sidecar"):
         tried.append(video.parent / stored["sidecar"])
@@ -117,7 +151,7 @@ def find_clip(recorded, clip: Path | None, sidecar: Path | None) -> tuple[Path, 
         raise CannotRead(
             f"cannot find the clip's sidecar (tried {', '.join(map(str, tried))}); give --sidecar"
         )
-    return video, found[0]
+    return (None if multi else video), found[0]
 
 
 def _sha256(path: Path) -> str:
@@ -131,21 +165,87 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def check_digests(recorded, video: Path, sidecar: Path) -> None:
-    """Refuse a clip whose files are not the recorded ones, naming which differs."""
-    stored = recorded.prop("clip") or {}
+def _differs(what: str, path: Path, got: str, want: str) -> str:
+    return f"{what} {path} (SHA-256 {got[:12]}…, recorded {want[:12]}…)"
+
+
+def _refuse(wrong: list[str]) -> None:
+    if wrong:
+        raise CannotRead(
+            f"not the recorded clip: {' and '.join(wrong)} differs; refusing to replay"
+        )
+
+
+def check_digests(recorded, video: Path | None, sidecar: Path) -> None:
+    """Refuse a clip whose files are not the recorded ones, naming which differs (before
+    loading it: the sidecar, and the video given or found; the other views' videos are
+    checked by :func:`check_views` once the clip names them)."""
+    stored = recorded.clip
     wrong = []
     for kind, path in (("video", video), ("sidecar", sidecar)):
+        if path is None:
+            continue
         want = stored.get(f"{kind}_sha256")
         if want is None:
             raise CannotRead(f"{recorded.path}: records no SHA-256 of the clip's {kind}")
         got = _sha256(path)
         if got != want:
-            wrong.append(f"the {kind} {path} (SHA-256 {got[:12]}…, recorded {want[:12]}…)")
-    if wrong:
+            wrong.append(_differs(f"the {kind}", path, got, want))
+    _refuse(wrong)
+
+
+def check_views(recorded, bundle) -> None:
+    """Refuse a loaded clip whose views are not the recorded ones (names, order, each
+    view's video digest), naming the view and its video."""
+    views = recorded.views
+    if recorded.clip.get("view_names") is None:
+        return  # recorded before the views were stored: the video's digest was checked
+    names = [view.name for view in bundle.views]
+    if names != [view.name for view in views]:
         raise CannotRead(
-            f"not the recorded clip: {' and '.join(wrong)} differs; refusing to replay"
+            f"the clip's views are {', '.join(names)}, the recording's "
+            f"{', '.join(v.name for v in views)}; refusing to replay"
         )
+    wrong = []
+    for want, view in zip(views, bundle.views, strict=True):
+        got = _sha256(Path(view.video_path))
+        if got != want.sha256:
+            wrong.append(
+                _differs(f"view {view.name}'s video", Path(view.video_path), got, want.sha256)
+            )
+    _refuse(wrong)
+
+
+def load_options(recorded) -> dict:
+    """``load_clip``'s keywords as the recording stored them (``views``, ``camera``,
+    ``keep_first_frames``, ``joint_map``); the ``.cal`` and the joint map are found where
+    they were recorded (else beside the recording) and must have the recorded digests."""
+    from jcmm_viz.clip import SCHEMA
+
+    stored = recorded.clip
+    views = stored.get("views_chosen")
+    if views is None and stored.get("schema", SCHEMA) != SCHEMA:
+        views = stored.get("view_names")  # the clip's views, in its order
+    options = {
+        "views": None if views is None else tuple(views),
+        "keep_first_frames": bool(stored.get("keep_first_frames", False)),
+        "camera": None,
+        "joint_map": None,
+    }
+    wrong = []
+    for key, name, what in (
+        ("camera", "camera_cal", "camera (--camera)"),
+        ("joint_map", "joint_map", "joint mapping (--joint-map)"),
+    ):
+        if not stored.get(name):
+            continue
+        path = _locate(recorded, stored[name], Path(stored[name]).name, what)
+        got, want = _sha256(path), stored.get(f"{name}_sha256")
+        if want is not None and got != want:
+            wrong.append(_differs(f"the {what}", path, got, want))
+        options[key] = path
+    _refuse(wrong)
+    return options
 
 
 @dataclass(frozen=True)
@@ -274,10 +374,12 @@ def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
     configs = [(run, config_from_recording(run.tracker)) for run in recorded.runs]
     video, sidecar_path = find_clip(recorded, clip, sidecar)
     check_digests(recorded, video, sidecar_path)
+    options = load_options(recorded)
     try:
-        bundle = load_clip_or_fail(video, sidecar_path)
+        bundle = load_clip_or_fail(video, sidecar_path, **options)
     except click.ClickException as exc:
         raise CannotRead(exc.message) from None
+    check_views(recorded, bundle)
     for run, config in configs:
         try:
             check_spf(config, bundle.skeleton)
@@ -285,7 +387,8 @@ def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
             raise CannotRead(f"{run.label}: {exc.message}") from None
     for warning in _version_warnings(recorded):
         click.echo(f"warning: {warning}", err=True)
-    click.echo(f"replaying {video} ({len(configs)} run(s)) from {recording}", err=True)
+    shown = video if video is not None else sidecar_path
+    click.echo(f"replaying {shown} ({len(configs)} run(s)) from {recording}", err=True)
     differ = False
     for run, config in configs:
         try:
