@@ -9,6 +9,7 @@ not imported. See docs/bug-reports.md.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shlex
@@ -62,11 +63,17 @@ def _bvh(synth: dict | None) -> dict | None:
     return None
 
 
-def _regenerate(synth: dict | None, video: str | None) -> str | None:
-    """The ``jcmm-viz synth`` command line that renders the clip again, if it is known."""
+def _regenerate(synth: dict | None, video: str | None, sidecar: str | None = None) -> str | None:
+    """The ``jcmm-viz synth`` command line that renders the clip again, if it is known (a
+    multi-view clip: ``--views N`` and the sidecar's name, which its videos are named by)."""
     if not synth or not {"seed", "noise", "frames"} <= synth.keys():
         return None
-    name = Path(video).stem if video else "clip"
+    rendered_views = synth.get("views")
+    count = len(rendered_views) if isinstance(rendered_views, list) else 1
+    if count > 1:
+        name = Path(sidecar).stem if sidecar else "clip"
+    else:
+        name = Path(video).stem if video else "clip"
     args = ["jcmm-viz", "synth", "OUT_DIR", "--frames", str(synth["frames"])]
     args += ["--seed", str(synth["seed"]), "--noise", f"{synth['noise']:g}"]
     motion = synth.get("motion")
@@ -79,8 +86,27 @@ def _regenerate(synth: dict | None, video: str | None) -> str | None:
             args += ["--bvh-start", f"{bvh['start_s']:g}"]
     elif motion:
         args += ["--motion", str(motion)]
+    if count > 1:
+        args += ["--views", str(count)]
     args += ["--name", name]
     return shlex.join(args)
+
+
+def _loaded_with(clip: dict) -> list[str] | None:
+    """The options that chose the clip's views and frames, as command-line options (None:
+    recorded before they were stored)."""
+    if "view_names" not in clip:
+        return None
+    out = []
+    if clip.get("views_chosen"):
+        out += ["--views", ",".join(clip["views_chosen"])]
+    if clip.get("camera_cal"):
+        out += ["--camera", clip["camera_cal"]]
+    if clip.get("keep_first_frames"):
+        out += ["--keep-first-frames"]
+    if clip.get("joint_map"):
+        out += ["--joint-map", clip["joint_map"]]
+    return out
 
 
 def _lost_by_error(recorded, root: str, joints: list[str]) -> dict[str, list[int]]:
@@ -155,9 +181,11 @@ def describe(recorded) -> dict[str, Any]:
             },
             "command": command,
             "clip": clip or None,
+            "views": [dataclasses.asdict(view) for view in recorded.views],
+            "loaded_with": _loaded_with(clip),
             "synth": synth,
             "bvh": _bvh(synth),
-            "regenerate": _regenerate(synth, clip.get("video")),
+            "regenerate": _regenerate(synth, clip.get("video"), clip.get("sidecar")),
             "software": recorded.prop("software"),
             "runs": runs,
         }
@@ -217,6 +245,22 @@ def format_text(info: dict[str, Any], summaries: dict[str, str | None]) -> str:
         where = f"  (path {path})" if path and path != clip.get(kind) else ""
         lines.append(f"  {kind:<8} {clip.get(kind, '?')}{where}")
         lines.append(f"  {'':<8} sha256 {clip.get(f'{kind}_sha256', '?')}")
+    views = info.get("views") or []
+    if len(views) > 1 or any(v["name"] != "camera" for v in views):
+        lines.append(f"  views    {len(views)}, in this order:")
+        width = max(len(v["name"]) for v in views)
+        for view in views:
+            where = f"  (path {view['video_path']})" if view["video_path"] != view["video"] else ""
+            lines.append(f"    {view['name']:<{width}}  {view['video']}{where}")
+            lines.append(f"    {'':<{width}}  sha256 {view['sha256']}")
+    for key, name in (("camera_cal", "camera"), ("joint_map", "joint map")):
+        if clip.get(key):
+            lines.append(f"  {name:<8} {clip[key]}")
+            lines.append(f"  {'':<8} sha256 {clip.get(f'{key}_sha256', '?')}")
+    loaded_with = info.get("loaded_with")
+    if loaded_with is not None:
+        shown = shlex.join(loaded_with) if loaded_with else "(no view or frame options)"
+        lines.append(f"  loaded with {shown}")
     if clip:
         size = "x".join(map(str, clip.get("image_size", [])))
         joints = ", ".join(clip.get("joints", []))
