@@ -175,3 +175,12 @@ def dark_clip(tmp_path_factory) -> Path:
     writer.release()
     tmp.replace(video)
     return video
+
+
+@pytest.fixture(scope="module")
+def tree(tmp_path_factory):
+    """A miniature HumanEva-I tree (three .cal cameras, .ofs, a C3D, rendered videos with
+    junk first frames): :func:`test_humaneva.make_tree`."""
+    from test_humaneva import make_tree
+
+    return make_tree(tmp_path_factory.mktemp("humaneva"))

@@ -148,9 +148,9 @@ def expected_gt(motion: np.ndarray, first: float, frames: int) -> np.ndarray:
     return out
 
 
-@pytest.fixture(scope="module")
-def tree(tmp_path_factory) -> Tree:
-    root = tmp_path_factory.mktemp("humaneva")
+def make_tree(root: Path) -> Tree:
+    """Write the miniature HumanEva-I tree under ``root`` (the ``tree`` fixture of
+    conftest.py, shared with the replay tests)."""
     subject = root / "S2"
     for folder in ("Calibration_Data", "Image_Data", "Sync_Data", "Mocap_Data", "Background"):
         (subject / folder).mkdir(parents=True)

@@ -351,3 +351,154 @@ def test_replay_refuses_a_recording_without_lossless_estimates(bundle, tmp_path)
     assert result.exit_code == 2, result.output
     (line,) = result.output.splitlines()
     assert "no lossless estimates" in line
+
+
+# ---------------------------------------------------------------------------------------------
+# Every kind of recording: a multi-view clip (jcmm-clip/2), a HumanEva-I trial read in place
+
+VIEWS = ("C1", "C2", "C3")
+
+
+@pytest.fixture(scope="module")
+def rendered_views(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("rendered_views")
+    write_clip(out, frames=FRAMES, seed=0, motion="frontal", views=len(VIEWS))
+    return out
+
+
+@pytest.fixture
+def multi(rendered_views, tmp_path) -> Path:
+    """A private copy of the 3-view clip: ``tmp_path/clip.json`` and ``clip_C1.avi`` ..."""
+    for path in rendered_views.iterdir():
+        shutil.copyfile(path, tmp_path / path.name)
+    return tmp_path / "clip.json"
+
+
+def record_views(sidecar: Path, *extra: str, name: str = "views.rrd") -> Path:
+    target = sidecar.parent / name
+    result = invoke(sidecar, "-n", N, "--seed", SEED, "--no-video", "-o", target, *extra)
+    assert result.exit_code == 0, result.output
+    return target
+
+
+def test_a_multi_view_recording_replays_identical(multi):
+    path = record_views(multi)
+    clip = open_recording(path).clip
+    assert clip["schema"] == "jcmm-clip/2"
+    assert clip["view_names"] == list(VIEWS)
+    assert clip["view_videos"] == [f"clip_{v}.avi" for v in VIEWS]
+    assert clip["view_video_paths"] == [str(multi.parent / f"clip_{v}.avi") for v in VIEWS]
+    assert "views_chosen" not in clip and clip["keep_first_frames"] is False
+    result = invoke("replay", path)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["identical"]
+    # The clip given as its sidecar, and the files moved beside the recording.
+    assert invoke("replay", path, multi).stdout.splitlines() == ["identical"]
+    moved = multi.parent / "attached"
+    moved.mkdir()
+    for name in ("clip.json", *(f"clip_{v}.avi" for v in VIEWS), path.name):
+        shutil.move(multi.parent / name, moved / name)
+    result = invoke("replay", moved / path.name)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["identical"]
+
+
+def test_a_recording_of_some_views_replays_them_in_that_order(multi, monkeypatch):
+    path = record_views(multi, "--views", "C3,C1")
+    clip = open_recording(path).clip
+    assert clip["views_chosen"] == ["C3", "C1"] and clip["view_names"] == ["C3", "C1"]
+    assert clip["video"] == "clip_C3.avi"
+    from jcmm_viz.cli import options
+
+    loaded = []
+    original = options.load_clip_or_fail
+
+    def spy(*args, **kwargs):
+        loaded.append(original(*args, **kwargs))
+        return loaded[-1]
+
+    monkeypatch.setattr(options, "load_clip_or_fail", spy)
+    result = invoke("replay", path)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["identical"]
+    assert [view.name for view in loaded[0].views] == ["C3", "C1"]
+
+
+def test_a_changed_view_is_refused_naming_its_video(multi, tmp_path):
+    path = record_views(multi)
+    other = tmp_path / "other"
+    write_clip(other, frames=FRAMES, seed=1, motion="frontal", views=len(VIEWS))
+    shutil.copyfile(other / "clip_C2.avi", multi.parent / "clip_C2.avi")
+    result = invoke("replay", path)
+    assert result.exit_code == 2, result.output
+    (line,) = result.output.splitlines()
+    assert f"view C2's video {multi.parent / 'clip_C2.avi'}" in line
+    assert "C1" not in line and "C3" not in line and "refusing to replay" in line
+
+
+def test_inspect_lists_the_views_and_how_to_render_them_again(multi):
+    path = record_views(multi)
+    digests = load_clip(multi).sha256()
+    info = json.loads(invoke("inspect", path, "--json").output)
+    assert [(v["name"], v["video"], v["sha256"]) for v in info["views"]] == [
+        (v, f"clip_{v}.avi", digests["views"][v]) for v in VIEWS
+    ]
+    expected = (
+        f"jcmm-viz synth OUT_DIR --frames {FRAMES} --seed 0 --noise 2 --motion frontal "
+        f"--views {len(VIEWS)} --name clip"
+    )
+    assert info["regenerate"] == expected
+    out = invoke("inspect", path).output
+    assert f"regenerate: {expected}" in out
+    for v in VIEWS:
+        assert f"clip_{v}.avi" in out and digests["views"][v] in out
+    assert "views    3, in this order:" in out
+
+
+def test_a_one_view_recording_stores_its_view(bundle, recorded):
+    clip = open_recording(recorded).clip
+    assert clip["schema"] == "jcmm-clip/1" and clip["view_names"] == ["camera"]
+    assert clip["view_sha256"] == [load_clip(bundle).sha256()["video"]]
+
+
+def test_a_humaneva_trial_recorded_in_place_replays_identical(tree, tmp_path):
+    trial = tree.copy(tmp_path)
+    mapping = tmp_path / "map.json"
+    mapping.write_text(
+        json.dumps({"right_shoulder": "RCLO", "right_elbow": ["RHUO"], "right_wrist": "RRAO"})
+    )
+    out = tmp_path / "trial.rrd"
+    result = invoke(
+        trial.video(), "-n", N, "--seed", SEED, "--no-video", "-o", out, "--frames", "0:4",
+        "--views", "C2,C3", "--keep-first-frames", "--joint-map", mapping,
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    clip = open_recording(out).clip
+    assert clip["schema"] == "humaneva-i" and clip["sidecar"] == "Gestures_1.c3d"
+    assert clip["view_names"] == ["C2", "C3"] and clip["keep_first_frames"] is True
+    assert clip["joint_map"] == str(mapping)
+    result = invoke("replay", out)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["identical"]
+    # A changed joint mapping is refused, naming it.
+    mapping.write_text(mapping.read_text() + "\n")
+    result = invoke("replay", out)
+    assert result.exit_code == 2, result.output
+    assert f"joint mapping (--joint-map) {mapping}" in result.output
+
+
+def test_a_trial_with_its_camera_given_replays_identical(tree, tmp_path):
+    trial = tree.copy(tmp_path)
+    cal = tmp_path / "C1.cal"
+    shutil.copyfile(trial.subject / "Calibration_Data" / "C1.cal", cal)
+    out = tmp_path / "trial.rrd"
+    result = invoke(
+        trial.video(), "-n", N, "--seed", SEED, "--no-video", "-o", out, "--frames", "0:3",
+        "--camera", cal,
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert open_recording(out).clip["camera_cal"] == str(cal)
+    assert "--camera" in invoke("inspect", out).output
+    result = invoke("replay", out)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["identical"]
