@@ -480,9 +480,16 @@ def test_a_humaneva_trial_recorded_in_place_replays_identical(tree, tmp_path):
     result = invoke("replay", out)
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines() == ["identical"]
+    # The tree moved elsewhere: CLIP is any of its videos (the trial's .c3d is found in it).
+    moved = tmp_path / "moved"
+    shutil.move(trial.root, moved)
+    video = moved / "S2" / "Image_Data" / "Gestures_1_(C1).avi"
+    result = invoke("replay", out, video)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["identical"]
     # A changed joint mapping is refused, naming it.
     mapping.write_text(mapping.read_text() + "\n")
-    result = invoke("replay", out)
+    result = invoke("replay", out, video)
     assert result.exit_code == 2, result.output
     assert f"joint mapping (--joint-map) {mapping}" in result.output
 

@@ -22,6 +22,7 @@ import click
 import numpy as np
 
 from jcmm_viz.cli.inspect import CannotRead, open_or_fail
+from jcmm_viz.rrd import HUMANEVA_SCHEMA
 
 __all__ = [
     "replay",
@@ -142,6 +143,12 @@ def find_clip(recorded, clip: Path | None, sidecar: Path | None) -> tuple[Path |
             raise CannotRead(f"{sidecar}: sidecar not found")
         return (None if multi else video), sidecar
     tried = [video.with_suffix(".json")]
+    if stored.get("schema") == HUMANEVA_SCHEMA:
+        from jcmm_viz.humaneva import parse_trial_path
+
+        trial = parse_trial_path(video)
+        if trial is not None:
+            tried.append(trial.c3d)  # the trial's own .c3d, in its tree
     if stored.get("sidecar"):
         tried.append(video.parent / stored["sidecar"])
     if clip is None:
@@ -362,6 +369,7 @@ def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
     cannot be replayed.
     """
     from jcmm_viz.cli.options import check_spf, load_clip_or_fail
+    from jcmm_viz.clip import SCHEMA
     from jcmm_viz.rrd import RecordingReadError
 
     recorded = open_or_fail(recording)
@@ -373,7 +381,10 @@ def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
             )
     configs = [(run, config_from_recording(run.tracker)) for run in recorded.runs]
     video, sidecar_path = find_clip(recorded, clip, sidecar)
-    check_digests(recorded, video, sidecar_path)
+    # A one-view clip's video is checked before loading; the views of a multi-view clip or
+    # a HumanEva-I trial (CLIP may then be any view's video) once the clip names them.
+    one_view = recorded.clip.get("schema", SCHEMA) == SCHEMA
+    check_digests(recorded, video if one_view else None, sidecar_path)
     options = load_options(recorded)
     try:
         bundle = load_clip_or_fail(video, sidecar_path, **options)
