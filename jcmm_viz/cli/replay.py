@@ -2,8 +2,10 @@
 
 The recording's own tracker configuration (seed included) and frames are used; the clip
 (default: the path stored in the recording, then the same path and the file name under the
-recording's folder) must have the recorded SHA-256 digests, or it is refused naming the file
-that differs. Every frame's estimate is compared bit for bit with the recording's lossless
+recording's folder; a multi-view clip: its sidecar, which names every view's video) is loaded
+as recorded (the same views in the same order, ``--keep-first-frames``, ``--joint-map``,
+``--camera``) and must have the recorded SHA-256 digests (every view's video, the sidecar,
+the .cal and the joint map), or it is refused naming the file that differs. Every frame's estimate is compared bit for bit with the recording's lossless
 float64 copy (``<root>world/estimate:Estimate:xyz_f64``). Prints ``identical`` (exit 0), or the
 first frame and joint that differ (exit 1); a recording or clip that cannot be replayed is one
 line with exit status 2. A ``--compare`` recording replays both roots. See
@@ -349,6 +351,7 @@ Examples:
   jcmm-viz replay bug.rrd                 # the clip where the recording says, or beside it
   jcmm-viz replay bug.rrd clip.avi        # this clip (its digests must match)
   jcmm-viz replay bug.rrd clip.avi --sidecar calib.json
+  jcmm-viz replay bug.rrd trial.json      # a multi-view clip: its sidecar
 """
 )
 @click.argument("recording", type=click.Path(path_type=Path))
@@ -362,8 +365,10 @@ def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
     """Track CLIP again with RECORDING's configuration and seed; check every frame.
 
     CLIP defaults to the clip path stored in the recording (then that path, and the file
-    name, under the recording's folder). A clip whose SHA-256 differs from the recorded one
-    is refused, naming the video or the sidecar. Prints `identical` and exits 0 when every
+    name, under the recording's folder; a multi-view clip: its sidecar). The clip is loaded
+    with the recorded views, in order, and the recorded --keep-first-frames, --joint-map and
+    --camera. A clip whose SHA-256 differs from the recorded one is refused, naming the view's
+    video or the sidecar. Prints `identical` and exits 0 when every
     estimate of every recorded frame is bit for bit the recorded one; otherwise prints the
     first frame and joint that differ and exits 1. Exit status 2: the recording or the clip
     cannot be replayed.
