@@ -2,8 +2,10 @@
 
 The recording's own tracker configuration (seed included) and frames are used; the clip
 (default: the path stored in the recording, then the same path and the file name under the
-recording's folder) must have the recorded SHA-256 digests, or it is refused naming the file
-that differs. Every frame's estimate is compared bit for bit with the recording's lossless
+recording's folder; a multi-view clip: its sidecar, which names every view's video) is loaded
+as recorded (the same views in the same order, ``--keep-first-frames``, ``--joint-map``,
+``--camera``) and must have the recorded SHA-256 digests (every view's video, the sidecar,
+the .cal and the joint map), or it is refused naming the file that differs. Every frame's estimate is compared bit for bit with the recording's lossless
 float64 copy (``<root>world/estimate:Estimate:xyz_f64``). Prints ``identical`` (exit 0), or the
 first frame and joint that differ (exit 1); a recording or clip that cannot be replayed is one
 line with exit status 2. A ``--compare`` recording replays both roots. See
@@ -22,8 +24,18 @@ import click
 import numpy as np
 
 from jcmm_viz.cli.inspect import CannotRead, open_or_fail
+from jcmm_viz.rrd import HUMANEVA_SCHEMA
 
-__all__ = ["replay", "config_from_recording", "Difference", "find_clip", "compare_run"]
+__all__ = [
+    "replay",
+    "config_from_recording",
+    "Difference",
+    "find_clip",
+    "check_digests",
+    "check_views",
+    "load_options",
+    "compare_run",
+]
 
 #: Versions that can change the tracker's numbers (a replay under others may differ).
 _NUMERIC = ("jcmm_viz", "numpy", "numba", "opencv", "python")
@@ -82,14 +94,39 @@ def _candidates(stored: str | None, name: str | None, rec_dir: Path, cwd: str | 
     return unique
 
 
-def find_clip(recorded, clip: Path | None, sidecar: Path | None) -> tuple[Path, Path]:
-    """The video and sidecar to replay: as given, else where the recording says."""
-    stored = recorded.prop("clip") or {}
+def _locate(recorded, path: str | None, name: str | None, what: str) -> Path:
+    """A file the recording names (a view's video, the .cal, the joint map): where it was
+    recorded, else beside the recording."""
+    cwd = (recorded.prop("command") or {}).get("cwd")
+    tried = _candidates(path, name, recorded.path.parent, cwd)
+    found = [p for p in tried if p.is_file()]
+    if not found:
+        where = ", ".join(map(str, tried)) or f"(the recording names no {what})"
+        raise CannotRead(
+            f"cannot find the clip's {what} (tried {where}); it must travel with the recording"
+        )
+    return found[0]
+
+
+def find_clip(recorded, clip: Path | None, sidecar: Path | None) -> tuple[Path | None, Path]:
+    """The video and sidecar to replay: as given, else where the recording says. A
+    ``jcmm-clip/2`` clip is its sidecar alone (video None): the sidecar names every view's
+    video."""
+    from jcmm_viz.clip import SCHEMA_2
+
+    stored = recorded.clip
     cwd = (recorded.prop("command") or {}).get("cwd")
     rec_dir = recorded.path.parent
-    if clip is not None:
-        if clip.suffix.lower() == ".json" and sidecar is None:
+    multi = stored.get("schema") == SCHEMA_2
+    if clip is not None and clip.suffix.lower() == ".json" and sidecar is None:
+        if not multi:
             raise CannotRead(f"{clip}: give the video (its sidecar is found beside it)")
+        if not clip.is_file():
+            raise CannotRead(f"{clip}: sidecar not found")
+        return None, clip
+    if multi and clip is None and sidecar is None:
+        return None, _locate(recorded, stored.get("sidecar_path"), stored.get("sidecar"), "sidecar")
+    if clip is not None:
         video = clip
         if not video.is_file():
             raise CannotRead(f"{video}: video not found")
@@ -106,8 +143,14 @@ def find_clip(recorded, clip: Path | None, sidecar: Path | None) -> tuple[Path, 
     if sidecar is not None:
         if not sidecar.is_file():
             raise CannotRead(f"{sidecar}: sidecar not found")
-        return video, sidecar
+        return (None if multi else video), sidecar
     tried = [video.with_suffix(".json")]
+    if stored.get("schema") == HUMANEVA_SCHEMA:
+        from jcmm_viz.humaneva import parse_trial_path
+
+        trial = parse_trial_path(video)
+        if trial is not None:
+            tried.append(trial.c3d)  # the trial's own .c3d, in its tree
     if stored.get("sidecar"):
         tried.append(video.parent / stored["sidecar"])
     if clip is None:
@@ -117,7 +160,7 @@ def find_clip(recorded, clip: Path | None, sidecar: Path | None) -> tuple[Path, 
         raise CannotRead(
             f"cannot find the clip's sidecar (tried {', '.join(map(str, tried))}); give --sidecar"
         )
-    return video, found[0]
+    return (None if multi else video), found[0]
 
 
 def _sha256(path: Path) -> str:
@@ -131,21 +174,87 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def check_digests(recorded, video: Path, sidecar: Path) -> None:
-    """Refuse a clip whose files are not the recorded ones, naming which differs."""
-    stored = recorded.prop("clip") or {}
+def _differs(what: str, path: Path, got: str, want: str) -> str:
+    return f"{what} {path} (SHA-256 {got[:12]}…, recorded {want[:12]}…)"
+
+
+def _refuse(wrong: list[str]) -> None:
+    if wrong:
+        raise CannotRead(
+            f"not the recorded clip: {' and '.join(wrong)} differs; refusing to replay"
+        )
+
+
+def check_digests(recorded, video: Path | None, sidecar: Path) -> None:
+    """Refuse a clip whose files are not the recorded ones, naming which differs (before
+    loading it: the sidecar, and the video given or found; the other views' videos are
+    checked by :func:`check_views` once the clip names them)."""
+    stored = recorded.clip
     wrong = []
     for kind, path in (("video", video), ("sidecar", sidecar)):
+        if path is None:
+            continue
         want = stored.get(f"{kind}_sha256")
         if want is None:
             raise CannotRead(f"{recorded.path}: records no SHA-256 of the clip's {kind}")
         got = _sha256(path)
         if got != want:
-            wrong.append(f"the {kind} {path} (SHA-256 {got[:12]}…, recorded {want[:12]}…)")
-    if wrong:
+            wrong.append(_differs(f"the {kind}", path, got, want))
+    _refuse(wrong)
+
+
+def check_views(recorded, bundle) -> None:
+    """Refuse a loaded clip whose views are not the recorded ones (names, order, each
+    view's video digest), naming the view and its video."""
+    views = recorded.views
+    if recorded.clip.get("view_names") is None:
+        return  # recorded before the views were stored: the video's digest was checked
+    names = [view.name for view in bundle.views]
+    if names != [view.name for view in views]:
         raise CannotRead(
-            f"not the recorded clip: {' and '.join(wrong)} differs; refusing to replay"
+            f"the clip's views are {', '.join(names)}, the recording's "
+            f"{', '.join(v.name for v in views)}; refusing to replay"
         )
+    wrong = []
+    for want, view in zip(views, bundle.views, strict=True):
+        got = _sha256(Path(view.video_path))
+        if got != want.sha256:
+            wrong.append(
+                _differs(f"view {view.name}'s video", Path(view.video_path), got, want.sha256)
+            )
+    _refuse(wrong)
+
+
+def load_options(recorded) -> dict:
+    """``load_clip``'s keywords as the recording stored them (``views``, ``camera``,
+    ``keep_first_frames``, ``joint_map``); the ``.cal`` and the joint map are found where
+    they were recorded (else beside the recording) and must have the recorded digests."""
+    from jcmm_viz.clip import SCHEMA
+
+    stored = recorded.clip
+    views = stored.get("views_chosen")
+    if views is None and stored.get("schema", SCHEMA) != SCHEMA:
+        views = stored.get("view_names")  # the clip's views, in its order
+    options = {
+        "views": None if views is None else tuple(views),
+        "keep_first_frames": bool(stored.get("keep_first_frames", False)),
+        "camera": None,
+        "joint_map": None,
+    }
+    wrong = []
+    for key, name, what in (
+        ("camera", "camera_cal", "camera (--camera)"),
+        ("joint_map", "joint_map", "joint mapping (--joint-map)"),
+    ):
+        if not stored.get(name):
+            continue
+        path = _locate(recorded, stored[name], Path(stored[name]).name, what)
+        got, want = _sha256(path), stored.get(f"{name}_sha256")
+        if want is not None and got != want:
+            wrong.append(_differs(f"the {what}", path, got, want))
+        options[key] = path
+    _refuse(wrong)
+    return options
 
 
 @dataclass(frozen=True)
@@ -242,6 +351,7 @@ Examples:
   jcmm-viz replay bug.rrd                 # the clip where the recording says, or beside it
   jcmm-viz replay bug.rrd clip.avi        # this clip (its digests must match)
   jcmm-viz replay bug.rrd clip.avi --sidecar calib.json
+  jcmm-viz replay bug.rrd trial.json      # a multi-view clip: its sidecar
 """
 )
 @click.argument("recording", type=click.Path(path_type=Path))
@@ -255,13 +365,16 @@ def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
     """Track CLIP again with RECORDING's configuration and seed; check every frame.
 
     CLIP defaults to the clip path stored in the recording (then that path, and the file
-    name, under the recording's folder). A clip whose SHA-256 differs from the recorded one
-    is refused, naming the video or the sidecar. Prints `identical` and exits 0 when every
+    name, under the recording's folder; a multi-view clip: its sidecar). The clip is loaded
+    with the recorded views, in order, and the recorded --keep-first-frames, --joint-map and
+    --camera. A clip whose SHA-256 differs from the recorded one is refused, naming the view's
+    video or the sidecar. Prints `identical` and exits 0 when every
     estimate of every recorded frame is bit for bit the recorded one; otherwise prints the
     first frame and joint that differ and exits 1. Exit status 2: the recording or the clip
     cannot be replayed.
     """
     from jcmm_viz.cli.options import check_spf, load_clip_or_fail
+    from jcmm_viz.clip import SCHEMA
     from jcmm_viz.rrd import RecordingReadError
 
     recorded = open_or_fail(recording)
@@ -273,11 +386,16 @@ def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
             )
     configs = [(run, config_from_recording(run.tracker)) for run in recorded.runs]
     video, sidecar_path = find_clip(recorded, clip, sidecar)
-    check_digests(recorded, video, sidecar_path)
+    # A one-view clip's video is checked before loading; the views of a multi-view clip or
+    # a HumanEva-I trial (CLIP may then be any view's video) once the clip names them.
+    one_view = recorded.clip.get("schema", SCHEMA) == SCHEMA
+    check_digests(recorded, video if one_view else None, sidecar_path)
+    options = load_options(recorded)
     try:
-        bundle = load_clip_or_fail(video, sidecar_path)
+        bundle = load_clip_or_fail(video, sidecar_path, **options)
     except click.ClickException as exc:
         raise CannotRead(exc.message) from None
+    check_views(recorded, bundle)
     for run, config in configs:
         try:
             check_spf(config, bundle.skeleton)
@@ -285,7 +403,8 @@ def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
             raise CannotRead(f"{run.label}: {exc.message}") from None
     for warning in _version_warnings(recorded):
         click.echo(f"warning: {warning}", err=True)
-    click.echo(f"replaying {video} ({len(configs)} run(s)) from {recording}", err=True)
+    shown = video if video is not None else sidecar_path
+    click.echo(f"replaying {shown} ({len(configs)} run(s)) from {recording}", err=True)
     differ = False
     for run, config in configs:
         try:
