@@ -33,7 +33,12 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Camera", "MIN_DEPTH_MM", "ROTATION_TOLERANCE"]
+__all__ = ["Camera", "MIN_DEPTH_MM", "MIN_FOCAL_PX", "ROTATION_TOLERANCE"]
+
+#: The shortest focal length (fx, fy) a camera may have, in pixels: below one pixel the
+#: whole half-space in front of the camera projects into a pixel or two (a field of view of
+#: about 180 degrees), which no real calibration gives.
+MIN_FOCAL_PX = 1.0
 
 #: Points closer to the image plane than this (in mm) count as behind the camera.
 MIN_DEPTH_MM = 1.0
@@ -92,6 +97,11 @@ def _check_intrinsics(K: np.ndarray) -> None:
             raise ValueError(
                 f"K[{r}][{c}] ({role}, the focal length in pixels) must be > 0, "
                 f"got {_number(K[r, c])}"
+            )
+        if K[r, c] < MIN_FOCAL_PX:
+            raise ValueError(
+                f"K[{r}][{c}] ({role}, the focal length in pixels) must be at least "
+                f"{MIN_FOCAL_PX:g} pixel (a real lens is tens to thousands), got {_number(K[r, c])}"
             )
     for r, c in ((1, 0), (2, 0), (2, 1)):
         if K[r, c] != 0:

@@ -66,6 +66,9 @@ SCHEMA_2 = "jcmm-clip/2"
 SCHEMAS = (SCHEMA, SCHEMA_2)
 
 #: Suffixes tried, in this order, for ``<stem>.<suffix>`` beside a sidecar without "video".
+#: The highest frame rate a sidecar may give (a high-speed camera's; beyond it ``fps`` is a
+#: mistake, and the recording's time line, frame / fps, would be meaningless).
+MAX_FPS = 100_000.0
 VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".wmv")
 
 _REQUIRED_KEYS = ("schema", "fps", "units", "camera", "joints", "parents", "ground_truth")
@@ -276,6 +279,11 @@ class _Validator:
         fps = self.number(value, "fps")
         if fps <= 0:
             raise self.fail(f"fps must be > 0, got {_json_number(value)}")
+        if fps > MAX_FPS:
+            raise self.fail(
+                f"fps must be at most {MAX_FPS:g} (frames per second of the video), "
+                f"got {_json_number(value)}"
+            )
         return fps
 
     # The camera and the joint tree check their own rules; the reader turns the JSON into
@@ -447,24 +455,32 @@ class _Validator:
 
     def in_front(
         self,
-        gt0: np.ndarray,
+        gt: np.ndarray,
         camera: Camera,
         skeleton: Skeleton,
         which: str = "the camera",
         check: str = "camera.R and camera.t",
     ) -> None:
-        """Every frame-0 joint in front of ``camera`` (``which`` names it in the message,
-        ``check`` says where its extrinsics are written)."""
-        not_in_front = np.flatnonzero(~camera.in_front(gt0))
-        if not_in_front.size:
-            j = int(not_in_front[0])
-            z = camera.world_to_camera(gt0[j])[2]
-            side = "behind" if z <= 0 else "too close to"
-            raise self.fail(
-                f"ground_truth[0][{j}] ({skeleton.joints[j]}) is {side} {which}: "
-                f"depth {z:.6g} mm, but frame 0 joints must be at least {MIN_DEPTH_MM:g} mm "
-                f"in front of it (check {check}, world -> camera)"
-            )
+        """Every known ground-truth joint in front of ``camera`` (``which`` names it in the
+        message, ``check`` says where its extrinsics are written). ``gt`` is ``(F, K, 3)``
+        (or frame 0 alone, ``(K, 3)``); the first joint that is not, frame by frame, is
+        refused with its frame: a pose behind the camera can be neither seen nor scored."""
+        gt = np.asarray(gt, dtype=np.float64)
+        if gt.ndim == 2:
+            gt = gt[None]
+        known = np.isfinite(gt).all(axis=-1)
+        not_in_front = np.argwhere(known & ~camera.in_front(np.where(known[..., None], gt, 0.0)))
+        if not not_in_front.size:
+            return
+        f, j = (int(v) for v in not_in_front[0])
+        z = camera.world_to_camera(gt[f, j])[2]
+        side = "behind" if z <= 0 else "too close to"
+        rule = "frame 0 joints" if f == 0 else "ground-truth joints (of every frame)"
+        raise self.fail(
+            f"ground_truth[{f}][{j}] ({skeleton.joints[j]}) is {side} {which}: "
+            f"depth {z:.6g} mm, but {rule} must be at least {MIN_DEPTH_MM:g} mm "
+            f"in front of it (check {check}, world -> camera)"
+        )
 
     def bones(self, gt0: np.ndarray, skeleton: Skeleton) -> None:
         try:
@@ -472,13 +488,13 @@ class _Validator:
         except ValueError as exc:
             raise self.fail(f"ground_truth[0]: {exc}") from None
 
-    def frame_zero(self, gt0: np.ndarray, views: tuple[ViewSpec, ...], skeleton: Skeleton) -> None:
-        """The frame-0 rule for every camera known without its video (a ``.cal`` camera is
-        checked by :func:`load_clip`, once read), then the bones."""
+    def frame_zero(self, gt: np.ndarray, views: tuple[ViewSpec, ...], skeleton: Skeleton) -> None:
+        """The in-front rule (every frame) for every camera known without its video (a
+        ``.cal`` camera is checked by :func:`load_clip`, once read), then frame 0's bones."""
         for view in views:
             if isinstance(view.camera, Camera):
-                self.in_front(gt0, view.camera, skeleton, *_camera_words(view))
-        self.bones(gt0, skeleton)
+                self.in_front(gt, view.camera, skeleton, *_camera_words(view))
+        self.bones(gt[0], skeleton)
 
 
 def _camera_words(view: ViewSpec, cal: Path | None = None) -> tuple[str, str]:
@@ -515,7 +531,7 @@ def _parse_sidecar(data: Any, path: str | os.PathLike, *, frame_zero: bool = Tru
     skeleton = check.skeleton(data["joints"], data["parents"])
     gt = check.ground_truth(data["ground_truth"], skeleton)
     if frame_zero:
-        check.frame_zero(gt[0], views, skeleton)
+        check.frame_zero(gt, views, skeleton)
     else:  # the cameras are replaced by the caller's, which checks them
         check.bones(gt[0], skeleton)
     gt.setflags(write=False)
@@ -545,6 +561,22 @@ class _DuplicateKey(Exception):
     pass
 
 
+class _HugeInteger(Exception):
+    pass
+
+
+#: The most digits an integer in a sidecar may have (Python refuses to convert more than
+#: 4300 by default; a float64 holds at most 309 before the point).
+MAX_INT_DIGITS = 400
+
+
+def _parse_int(text: str) -> int:
+    digits = len(text.lstrip("-"))
+    if digits > MAX_INT_DIGITS:
+        raise _HugeInteger(digits)
+    return int(text)
+
+
 def read_sidecar(path: str | os.PathLike) -> Sidecar:
     """Read, decode and validate a sidecar file (see :func:`parse_sidecar`)."""
     return _read_sidecar(path)
@@ -569,7 +601,13 @@ def _read_sidecar(path: str | os.PathLike, *, frame_zero: bool = True) -> Sideca
     if not text.strip():
         raise _fail(path, "sidecar is empty; expected a JSON object")
     try:
-        data = json.loads(text, object_pairs_hook=_reject_duplicates)
+        data = json.loads(text, object_pairs_hook=_reject_duplicates, parse_int=_parse_int)
+    except _HugeInteger as exc:
+        raise _fail(
+            path,
+            f"not valid JSON for a sidecar: an integer of {exc.args[0]} digits "
+            f"(at most {MAX_INT_DIGITS}); no number in a sidecar is that large",
+        ) from None
     except json.JSONDecodeError as exc:
         raise _fail(
             path, f"not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}"
@@ -1063,7 +1101,7 @@ def _open_view(
     finally:
         cap.release()
     if words is not None:
-        _Validator(sidecar).in_front(parsed.ground_truth[0], camera, parsed.skeleton, *words)
+        _Validator(sidecar).in_front(parsed.ground_truth, camera, parsed.skeleton, *words)
     view = View(spec.name, video_path, camera, spec.frame_offset, frame_count)
     return view, fps if math.isfinite(fps) and fps > 0 else 0.0
 
@@ -1148,6 +1186,8 @@ def load_clip(
         if video_path is None:
             raise ValueError("load_clip needs a video or a sidecar path")
         sidecar_path = video_path.with_suffix(".json")
+        if not sidecar_path.exists() and not video_path.exists():
+            raise _fail(video_path, "video not found (and no sidecar beside it either)")
         if not sidecar_path.exists():
             raise _fail(
                 sidecar_path,

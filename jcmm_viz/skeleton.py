@@ -1,6 +1,6 @@
 """The joint tree: names, parents, a top-down order, bone lengths, and what makes a tree valid.
 
-Every rule about joints and parents lives here (names non-empty and unique, one parent per
+Every rule about joints and parents lives here (names non-empty, unique and without '/', one parent per
 joint, parents that exist, no joint its own parent, a root, no cycle), and so does the rule
 about bones (:data:`MIN_BONE_MM`). A ValueError's message starts with the offending
 parameter (``joints[2] ...``, ``parents[1] (elbow) ...``), so a reader whose file uses the
@@ -28,6 +28,11 @@ def _check_names(joints: tuple) -> None:
     for i, name in enumerate(joints):
         if not isinstance(name, str) or not name.strip():
             raise ValueError(f"joints[{i}] must be a non-empty string (a joint name), got {name!r}")
+        if "/" in name:
+            raise ValueError(
+                f"joints[{i}] {name!r} contains '/', which separates the parts of a recording's "
+                f"entity paths (world/particles/<joint>); use another character, e.g. '_'"
+            )
         if name in seen:
             raise ValueError(
                 f"joints[{i}] {name!r} repeats joints[{seen[name]}]; joint names must be unique"
