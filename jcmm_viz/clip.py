@@ -1267,6 +1267,8 @@ def load_clip(
 # --------------------------------------------------------------------------------------------
 # Frame ranges
 
+#: Frame numbers longer than this are past any video (and Python's int conversion limit).
+_MAX_FRAME_DIGITS = 30
 _RANGE = re.compile(r"^\s*(-?\d*)\s*:\s*(-?\d*)\s*$")
 
 
@@ -1292,6 +1294,12 @@ def split_frame_range(text: str) -> tuple[int, int | None]:
             f"frame range {text!r} must look like A:B, A: or :B with frame numbers A < B"
         )
     a, b = match.groups()
+    longest = max(len(a.lstrip("-")), len(b.lstrip("-")))
+    if longest > _MAX_FRAME_DIGITS:
+        raise ValueError(
+            f"frame range {_short(text.strip(), 40)!r} has a frame number of {longest} digits, "
+            f"past the end of any video"
+        )
     if a.startswith("-") or b.startswith("-"):
         raise ValueError(f"frame range {text!r}: negative frame numbers are not allowed")
     start = int(a) if a else 0

@@ -13,6 +13,7 @@ import click
 from jcmm_viz.cli.options import (
     DeferredStop,
     _frame_range,
+    check_memory,
     check_spf,
     exit_code_of,
     frame_bounds,
@@ -219,6 +220,9 @@ def bench(
         if "spf" in algorithms:
             for preset_name, n in itertools.product(presets, particles):
                 check_spf(preset(preset_name, particles=n, algorithm="spf"), clip.skeleton, path)
+        for algorithm, preset_name, n in itertools.product(algorithms, presets, particles):
+            cfg = preset(preset_name, particles=n, algorithm=algorithm)
+            check_memory(cfg, clip.skeleton, path)
         spf_stop = min(stop, start + spf_frames) if spf_frames else stop
         for views in chosen:
             key = lib.clip_id(str(path), views)

@@ -31,6 +31,9 @@ __all__ = [
     "load_clip_or_fail",
     "TRACKER_KEYS",
     "check_spf",
+    "check_memory",
+    "check_start",
+    "memory_needed",
     "knob_option",
     "report_errors",
 ]
@@ -220,6 +223,75 @@ def check_spf(config: TrackerConfig, skeleton, where: Path | str | None = None) 
     except TrackingError as exc:
         message = f"{where}: {exc}" if where is not None else str(exc)
         raise click.BadParameter(message, param_hint="--particles") from None
+
+
+#: Bytes the tracker allocates per particle and tracked joint (measured: ``track`` peaks at
+#: about 500 B, the Rerun recording of the default command at about 1.2 KiB, with the
+#: per-frame event arrays, projections and rectangles); a little above, for headroom.
+BYTES_PER_PARTICLE = {"track": 640, "record": 1400}
+#: Bytes per SPF combination (its log-likelihood, weight and index arrays, float64).
+BYTES_PER_COMBINATION = 64
+
+
+def memory_needed(config: TrackerConfig, skeleton, command: str = "track") -> int:
+    """About how many bytes a run of ``config`` on ``skeleton`` needs: K tracked joints x N
+    particles x :data:`BYTES_PER_PARTICLE`, plus SPF's N^K combinations."""
+    from jcmm_viz.parts import tracked_joints
+
+    k = len(tracked_joints(skeleton, config.track_root))
+    n = config.particles
+    total = k * n * BYTES_PER_PARTICLE[command]
+    if config.algorithm == "spf":
+        total += n**k * BYTES_PER_COMBINATION
+    return total
+
+
+def machine_memory() -> int | None:
+    """The machine's physical memory in bytes (None where the system does not say)."""
+    import os
+
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_memory(
+    config: TrackerConfig, skeleton, where: Path | str | None = None, command: str = "track"
+) -> None:
+    """Refuse ``--particles`` that cannot fit in the machine's memory (exit 2), with the
+    estimate, before anything is read or written: a run that would be killed by the kernel
+    part-way (or swap for hours) is a usage error another N fixes."""
+    have = machine_memory()
+    need = memory_needed(config, skeleton, command)
+    if have is None or need <= have:
+        return
+    k = "N^K combinations" if config.algorithm == "spf" else "K joints x N particles"
+    message = (
+        f"{config.particles} particles per joint ({config.algorithm}, {k}) needs about "
+        f"{need / 2**30:.1f} GiB, the machine has {have / 2**30:.1f} GiB; use fewer particles"
+    )
+    if where is not None:
+        message = f"{where}: {message}"
+    raise click.BadParameter(message, param_hint="--particles")
+
+
+def check_start(clip, start: int, where: Path | str) -> None:
+    """The first tracked frame must have complete ground truth (the track starts from it):
+    a usage error on ``--frames`` (exit 2) naming the frames that have, before anything is
+    written."""
+    import numpy as np
+
+    pose = clip.ground_truth_at(start)
+    if pose is not None and np.isfinite(pose).all():
+        return
+    complete = np.flatnonzero(np.isfinite(clip.ground_truth).all(axis=(1, 2)))
+    shown = ", ".join(str(int(f)) for f in complete[:5]) + (", ..." if complete.size > 5 else "")
+    raise click.BadParameter(
+        f"{where}: frame {start} has no complete ground truth to start the track from; the "
+        f"frames with every joint known are {shown} (start --frames at one of them)",
+        param_hint="--frames",
+    )
 
 
 def load_clip_or_fail(

@@ -19,7 +19,9 @@ from jcmm_viz.cli import exits
 from jcmm_viz.cli.options import (
     LOST_EXIT,
     DeferredStop,
+    check_memory,
     check_spf,
+    check_start,
     config_from_options,
     exit_code_of,
     frame_bounds,
@@ -148,6 +150,7 @@ def _record(
         joint_map=joint_map,
     )
     start, stop_frame = frame_bounds(frame_range, bundle.frame_count, clip)
+    check_start(bundle, start, clip)
     target = output if output is not None else clip.with_suffix(".rrd")
     videos = [view.video_path for view in bundle.views]
     check_outputs(
@@ -163,6 +166,7 @@ def _record(
         configs = [("", config)]
     for _, cfg in configs:
         check_spf(cfg, bundle.skeleton)
+        check_memory(cfg, bundle.skeleton, clip, command="record")
     detectors = [LostDetector(cfg) for _, cfg in configs]
     writer = open_trajectory(trajectory, detectors[0])
 

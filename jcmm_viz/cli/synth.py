@@ -17,9 +17,20 @@ MOTION_CHOICES = ("mixed", "frontal", "depth", "across", "fast")
 MAX_VIEWS = 8
 
 
+#: The most frames synth renders: 100 000 frames are 66 minutes at 25 fps and about 3 GB of
+#: video per view; the motion is computed whole before rendering (several arrays of
+#: frames x 4 float64), so a billion would need tens of GiB before the first frame.
+MAX_FRAMES = 100_000
+
+
 def _frames(ctx: click.Context, param: click.Parameter, value: int) -> int:
     if value < 3:
         raise click.BadParameter(f"must be at least 3, got {value}")
+    if value > MAX_FRAMES:
+        raise click.BadParameter(
+            f"must be at most {MAX_FRAMES} ({MAX_FRAMES / 25 / 60:.0f} minutes at 25 fps, about "
+            f"3 GB of video per view), got {value}"
+        )
     return value
 
 
@@ -88,7 +99,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
     default=150,
     show_default=True,
     callback=_frames,
-    help="Number of frames (>= 3) at 25 fps.",
+    help=f"Number of frames (3 to {MAX_FRAMES}) at 25 fps.",
 )
 @click.option(
     "--seed",

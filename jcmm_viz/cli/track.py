@@ -11,7 +11,9 @@ import click
 from jcmm_viz.cli.options import (
     LOST_EXIT,
     DeferredStop,
+    check_memory,
     check_spf,
+    check_start,
     config_from_options,
     exit_code_of,
     frame_bounds,
@@ -139,7 +141,9 @@ def track(
             joint_map=joint_map,
         )
         check_spf(config, bundle.skeleton)
+        check_memory(config, bundle.skeleton, clip)
         start, stop_frame = frame_bounds(frame_range, bundle.frame_count, clip)
+        check_start(bundle, start, clip)
         videos = [view.video_path for view in bundle.views]
         check_outputs(inputs=[clip, sidecar, *videos, bundle.video_path, bundle.sidecar_path])
         writer = open_trajectory(trajectory, lost)
