@@ -87,7 +87,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
 \b
   jcmm-viz synth out/
   jcmm-viz synth out/ --frames 100 --seed 3 --motion depth
-  jcmm-viz synth recordings --frames 100 --seed 0 --motion mixed --name sample
+  jcmm-viz synth out/ --frames 100 --seed 0 --motion mixed --name sample
   jcmm-viz synth out/ --bvh ../shared/data/mocap/cmu_02_05_punch_strike.bvh --frames 60
   jcmm-viz synth out/ --views 3 --motion frontal   # out/clip_C1.avi .. clip_C3.avi, clip.json
 """,
