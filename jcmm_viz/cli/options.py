@@ -39,6 +39,26 @@ __all__ = [
 ]
 
 
+class Integer(click.types.IntParamType):
+    """click's integer, but a value of more digits than any count or seed (or Python's
+    int-from-text limit) is refused in a short line rather than echoed whole."""
+
+    #: More digits than this is no count or seed (2^63 has 19).
+    MAX_DIGITS = 30
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, str):
+            digits = len(value.strip().lstrip("+-"))
+            if digits > self.MAX_DIGITS:
+                self.fail(
+                    f"{value.strip()[:12]}... ({digits} digits) is too large a number", param, ctx
+                )
+        return super().convert(value, param, ctx)
+
+
+INTEGER = Integer()
+
+
 def _frame_range(ctx, param, value):
     if value is None:
         return None
@@ -120,7 +140,7 @@ def knob_option(declared: Knob):
     and each preset's value."""
     kinds = {
         "float": dict(type=float),
-        "int": dict(type=int),
+        "int": dict(type=INTEGER),
         "switch": dict(type=click.Choice(["on", "off"])),
         "choice": dict(type=click.Choice(list(declared.choices))),
         "pair": dict(metavar="HxS"),

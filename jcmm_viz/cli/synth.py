@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from jcmm_viz.cli.options import DeferredStop, exit_code_of
+from jcmm_viz.cli.options import INTEGER, DeferredStop, exit_code_of
 from jcmm_viz.cli.outputs import Output, check_outputs, output_folder
 from jcmm_viz.errors import JcmmError
 
@@ -95,7 +95,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
 @click.argument("out_dir", type=click.Path(path_type=Path), callback=output_folder)
 @click.option(
     "--frames",
-    type=int,
+    type=INTEGER,
     default=150,
     show_default=True,
     callback=_frames,
@@ -103,7 +103,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
 )
 @click.option(
     "--seed",
-    type=int,
+    type=INTEGER,
     default=0,
     show_default=True,
     callback=_seed,
@@ -136,7 +136,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
 )
 @click.option(
     "--views",
-    type=int,
+    type=INTEGER,
     default=1,
     show_default=True,
     callback=_views,
