@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from jcmm_viz.cli.options import DeferredStop, exit_code_of
+from jcmm_viz.cli.options import INTEGER, DeferredStop, exit_code_of
 from jcmm_viz.cli.outputs import Output, check_outputs, output_folder
 from jcmm_viz.errors import JcmmError
 
@@ -17,9 +17,20 @@ MOTION_CHOICES = ("mixed", "frontal", "depth", "across", "fast")
 MAX_VIEWS = 8
 
 
+#: The most frames synth renders: 100 000 frames are 66 minutes at 25 fps and about 3 GB of
+#: video per view; the motion is computed whole before rendering (several arrays of
+#: frames x 4 float64), so a billion would need tens of GiB before the first frame.
+MAX_FRAMES = 100_000
+
+
 def _frames(ctx: click.Context, param: click.Parameter, value: int) -> int:
     if value < 3:
         raise click.BadParameter(f"must be at least 3, got {value}")
+    if value > MAX_FRAMES:
+        raise click.BadParameter(
+            f"must be at most {MAX_FRAMES} ({MAX_FRAMES / 25 / 60:.0f} minutes at 25 fps, about "
+            f"3 GB of video per view), got {value}"
+        )
     return value
 
 
@@ -76,7 +87,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
 \b
   jcmm-viz synth out/
   jcmm-viz synth out/ --frames 100 --seed 3 --motion depth
-  jcmm-viz synth recordings --frames 100 --seed 0 --motion mixed --name sample
+  jcmm-viz synth out/ --frames 100 --seed 0 --motion mixed --name sample
   jcmm-viz synth out/ --bvh ../shared/data/mocap/cmu_02_05_punch_strike.bvh --frames 60
   jcmm-viz synth out/ --views 3 --motion frontal   # out/clip_C1.avi .. clip_C3.avi, clip.json
 """,
@@ -84,15 +95,15 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
 @click.argument("out_dir", type=click.Path(path_type=Path), callback=output_folder)
 @click.option(
     "--frames",
-    type=int,
+    type=INTEGER,
     default=150,
     show_default=True,
     callback=_frames,
-    help="Number of frames (>= 3) at 25 fps.",
+    help=f"Number of frames (3 to {MAX_FRAMES}) at 25 fps.",
 )
 @click.option(
     "--seed",
-    type=int,
+    type=INTEGER,
     default=0,
     show_default=True,
     callback=_seed,
@@ -125,7 +136,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
 )
 @click.option(
     "--views",
-    type=int,
+    type=INTEGER,
     default=1,
     show_default=True,
     callback=_views,
