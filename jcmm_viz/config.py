@@ -187,6 +187,9 @@ class TrackerConfig:
     arm_height: float = knob(
         10.0, "ArmHeight, the rectangle's height.", unit="px", valid="(0, inf)"
     )
+    multi_view_arm_height: float = knob(
+        20.0, "ArmHeight when several views are tracked.", unit="px", valid="(0, inf)"
+    )
     colour_space: Literal["rgb", "hsv"] = knob(
         "hsv", "Histogram colours: rgb bins, or hue-saturation plus brightness bins."
     )
@@ -228,6 +231,11 @@ class TrackerConfig:
     def __post_init__(self) -> None:
         for declared in KNOBS.values():
             declared.check(getattr(self, declared.name))
+
+    def arm_height_for(self, views: int) -> float:
+        """ArmHeight for a clip of ``views`` views: ``arm_height`` for one, else
+        ``multi_view_arm_height`` (measured: a wider rectangle helps once depth is seen)."""
+        return self.arm_height if views == 1 else self.multi_view_arm_height
 
     def replace(self, **changes: Any) -> TrackerConfig:
         return dataclasses.replace(self, **changes)
@@ -272,6 +280,7 @@ _PAPER = TrackerConfig(
     estimate_on_sphere=False,
     refine_layers=0,
     multi_view_lookahead=0.0,
+    multi_view_arm_height=10.0,
 )
 _ROBUST = TrackerConfig(preset="robust")
 

@@ -115,7 +115,7 @@ def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: i
         pixels,
         skeleton.parents,
         binner=binner,
-        arm_height=config.arm_height,
+        arm_height=config.arm_height_for(views),
         likelihood_lambda=config.likelihood_lambda,
         end_cap=config.end_cap,
         end_cap_length=config.end_cap_length,

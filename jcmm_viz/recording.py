@@ -1056,7 +1056,8 @@ class Recorder:
         frames and ground truth. Pixels from :func:`view_pixels`."""
         send = self.rec.send_columns
         k = len(self.joints)
-        pixels = [view_pixels(r.event, view, self.config.arm_height) for r in kept]
+        height = self.config.arm_height_for(len(self._views))
+        pixels = [view_pixels(r.event, view, height) for r in kept]
         if self.shared:
             blobs = [_view_blob(r.jpeg, view.index) for r in kept]
             rows = [r for r, b in zip(kept, blobs, strict=True) if b is not None]

@@ -18,6 +18,7 @@ EXPECTED_SWITCHES = {
     "depth_branch",
     "estimate_on_sphere",
     "multi_view_lookahead",
+    "multi_view_arm_height",
 }
 
 

@@ -31,7 +31,8 @@ def _behind(camera: Camera) -> Camera:
 
 
 def _models(clip, cameras, images):
-    config = preset("robust", particles=30)
+    # One ArmHeight whatever the number of views, so that the views' scores compare.
+    config = preset("robust", particles=30, multi_view_arm_height=10.0)
     return ArmModel.build(cameras, clip.skeleton, images, clip.ground_truth_at(0), config), config
 
 
@@ -162,3 +163,14 @@ def test_several_views_compose_the_childrens_lookahead(clip) -> None:
     custom = preset("robust", child_lookahead=0.5, multi_view_lookahead=2.0)
     assert compose(custom, clip.camera, None).lookahead == ChildLookahead(0.5)
     assert compose(custom, two, None).lookahead == ChildLookahead(2.0)
+
+
+def test_several_views_score_rectangles_of_the_multi_view_arm_height(clip) -> None:
+    image = next(clip.frames(0, 1))[1]
+    config = preset("robust", arm_height=10.0, multi_view_arm_height=20.0)
+    pose = clip.ground_truth_at(0)
+    one = ArmModel.build(clip.camera, clip.skeleton, image, pose, config)
+    two = ArmModel.build([clip.camera] * 2, clip.skeleton, [image] * 2, pose, config)
+    assert one.appearance.arm_height == 10.0
+    assert two.appearance.arm_height == 20.0 and two.other_views[0][1].arm_height == 20.0
+    assert config.arm_height_for(1) == 10.0 and config.arm_height_for(3) == 20.0

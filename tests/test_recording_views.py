@@ -96,7 +96,7 @@ def view_index(clip, name: str) -> int:
 def test_overlays_are_projected_into_each_view(recorded, clip):
     _, store, seen, config = recorded
     event = seen[AT][0]
-    h = config.arm_height
+    h = config.arm_height_for(len(clip.views))
     tracked = [s for s in event.joints if s.n_particles]
     assert [s.name for s in tracked] == ["right_elbow", "right_wrist"]
     for i, view in enumerate(clip.views):
@@ -152,7 +152,7 @@ def test_a_root_is_drawn_as_its_patch_in_every_view(clip):
     event = seen[2]
     root = event.joints[0]
     assert root.parent < 0 and root.n_particles == N
-    h = config.arm_height
+    h = config.arm_height_for(len(clip.views))
     for view in camera_views(clip)[1:]:
         px = view_pixels(event, view, h)
         uv = view.camera.project(root.particles)[0]
