@@ -217,7 +217,7 @@ class TrackerConfig:
         0.0, "Weight of the children's predicted limbs in a joint's score.", valid="[0, inf)"
     )
     multi_view_lookahead: float = knob(
-        1.0, "The same weight when several views are tracked.", valid="[0, inf)"
+        2.0, "The same weight when several views are tracked.", valid="[0, inf)"
     )
     refine_layers: int = knob(
         0, "Annealing-style refinement layers per joint and frame.", valid="[0, 100]"
