@@ -324,8 +324,8 @@ def compose(
     the children's look-ahead weighs ``multi_view_lookahead`` instead of ``child_lookahead``."""
     cameras = (camera,) if isinstance(camera, Camera) else tuple(camera)
     # With several views the children's limbs pin down their parent (measured: 3 views, elbow
-    # 26.7 -> 17.8 mm on a rendered frontal clip); with one it measured no gain for 17% more
-    # time (docs/tracker.md).
+    # 26.7 -> 17.8 mm on a rendered frontal clip at weight 1; weight 2 brought the 2-view CMU
+    # punch under 30 mm, docs/benchmarks.md); with one it measured no gain for 17% more time.
     lookahead = config.child_lookahead if len(cameras) == 1 else config.multi_view_lookahead
     std = float(np.sqrt(config.sigma))
     if config.speed_model == "lsq":

@@ -158,7 +158,7 @@ def test_several_views_compose_the_childrens_lookahead(clip) -> None:
 
     two = [clip.camera, _behind(clip.camera)]
     assert compose(preset("robust"), clip.camera, None).lookahead is None
-    assert compose(preset("robust"), two, None).lookahead == ChildLookahead(1.0)
+    assert compose(preset("robust"), two, None).lookahead == ChildLookahead(2.0)
     assert compose(preset("paper"), two, None).lookahead is None
     custom = preset("robust", child_lookahead=0.5, multi_view_lookahead=2.0)
     assert compose(custom, clip.camera, None).lookahead == ChildLookahead(0.5)
