@@ -585,20 +585,7 @@ def read_sidecar(path: str | os.PathLike) -> Sidecar:
 
 def _read_sidecar(path: str | os.PathLike, *, frame_zero: bool = True) -> Sidecar:
     path = Path(path)
-    if not path.exists():
-        raise _fail(path, "sidecar not found")
-    if not path.is_file():
-        raise _fail(path, "sidecar is not a file")
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise _fail(path, f"cannot read the sidecar: {exc.strerror or exc}") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise _fail(
-            path, f"sidecar is not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})"
-        ) from None
+    text = _read_text(path, "sidecar")
     if not text.strip():
         raise _fail(path, "sidecar is empty; expected a JSON object")
     try:
@@ -688,23 +675,31 @@ def read_cal(path: str | os.PathLike, image_size: Any) -> Camera:
     """Read a HumanEva-I ``.cal`` camera file (see :func:`parse_cal`); ``image_size``
     (width, height) is the video's, the file has none. Raises ClipError naming the file."""
     path = Path(path)
+    not_text = "not a .cal text file (byte 0x{byte:02x} at offset {offset} is not UTF-8)"
+    return parse_cal(_read_text(path, "camera file", not_text), path, image_size)
+
+
+def _read_text(
+    path: Path,
+    what: str,
+    not_text: str = "{what} is not UTF-8 text (byte 0x{byte:02x} at offset {offset})",
+) -> str:
+    """The UTF-8 text of the file ``path`` (a BOM allowed); ClipError ``"<path>: <what> not
+    found"``, ``... is not a file``, ``cannot read the <what>``, or ``not_text`` (formatted with
+    ``what``, the first bad ``byte`` and its ``offset``)."""
     if not path.exists():
-        raise _fail(path, "camera file not found")
+        raise _fail(path, f"{what} not found")
     if not path.is_file():
-        raise _fail(path, "camera file is not a file")
+        raise _fail(path, f"{what} is not a file")
     try:
         raw = path.read_bytes()
     except OSError as exc:
-        raise _fail(path, f"cannot read the camera file: {exc.strerror or exc}") from None
+        raise _fail(path, f"cannot read the {what}: {exc.strerror or exc}") from None
     try:
-        text = raw.decode("utf-8-sig")
+        return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise _fail(
-            path,
-            f"not a .cal text file (byte 0x{raw[exc.start]:02x} at offset {exc.start} is "
-            f"not UTF-8)",
-        ) from None
-    return parse_cal(text, path, image_size)
+        message = not_text.format(what=what, byte=raw[exc.start], offset=exc.start)
+        raise _fail(path, message) from None
 
 
 # --------------------------------------------------------------------------------------------

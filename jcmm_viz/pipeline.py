@@ -62,7 +62,7 @@ def track(
     either way.
     """
     stop = clip.frame_count if stop is None else stop
-    views = getattr(clip, "views", ())
+    views = clip.views
     multi = len(views) > 1
     decode = clip.view_frames if multi else clip.frames
     frames = decode(start, stop, read_ahead=read_ahead)
