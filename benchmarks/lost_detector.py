@@ -37,24 +37,6 @@ CONFIGS = {
 }
 
 
-def blacken(video: Path, from_frame: int) -> None:
-    """Rewrite ``video`` with every frame from ``from_frame`` on black (same size and fps)."""
-    import cv2
-
-    from jcmm_viz.clip import load_clip
-
-    clip = load_clip(video)
-    frames = [image.copy() for _, image in clip.frames()]
-    tmp = video.with_name("." + video.name + ".tmp.avi")
-    writer = cv2.VideoWriter(
-        str(tmp), cv2.VideoWriter_fourcc(*"MJPG"), clip.fps, clip.camera.image_size
-    )
-    for i, image in enumerate(frames):
-        writer.write(image if i < from_frame else np.zeros_like(image))
-    writer.release()
-    tmp.replace(video)
-
-
 def score(job: tuple[str, str, str, int]) -> tuple[str, str, Counter]:
     """Track one clip with one configuration; count TP/FP/FN/TN and the reasons."""
     group, path, name, particles = job
@@ -98,7 +80,7 @@ def main(argv=None) -> None:
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args(argv)
 
-    from jcmm_viz.synth import write_clip
+    from jcmm_viz.synth import black_out, write_clip
 
     with tempfile.TemporaryDirectory() as tmp:
         clips: list[tuple[str, str]] = [
@@ -112,7 +94,7 @@ def main(argv=None) -> None:
             clips.append(("mixed", str(video)))
         if args.dark:
             video, _ = write_clip(tmp, frames=40, seed=2, motion="frontal", name="dark")
-            blacken(video, 10)
+            black_out(video, 10)
             clips.append(("dark from frame 10", str(video)))
         jobs = [(g, p, name, args.particles) for g, p in clips for name in CONFIGS]
         with ProcessPoolExecutor(args.jobs) as pool:

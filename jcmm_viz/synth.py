@@ -102,6 +102,7 @@ from jcmm_viz.scene import (
 )
 
 __all__ = [
+    "black_out",
     "JOINTS",
     "PARENTS",
     "MOTIONS",
@@ -1111,3 +1112,24 @@ def write_clip(
             except OSError:
                 pass
     return videos[0], sidecar
+
+
+def black_out(video: str | os.PathLike, from_frame: int) -> None:
+    """Rewrite the MJPG ``video`` with every frame from ``from_frame`` on black, same size and
+    fps (its sidecar, camera and ground truth, is left as it is): a clip on which the arm
+    disappears, for checking that lost frames are found."""
+    from jcmm_viz.clip import load_clip
+
+    video = Path(video)
+    clip = load_clip(video)
+    frames = [image.copy() for _, image in clip.frames()]
+    tmp = video.with_name("." + video.name + ".tmp.avi")
+    writer = cv2.VideoWriter(
+        str(tmp), cv2.VideoWriter_fourcc(*"MJPG"), clip.fps, clip.camera.image_size
+    )
+    try:
+        for i, image in enumerate(frames):
+            writer.write(image if i < from_frame else np.zeros_like(image))
+    finally:
+        writer.release()
+    tmp.replace(video)

@@ -158,22 +158,12 @@ DARK_FROM = 10
 def dark_clip(tmp_path_factory) -> Path:
     """A rendered frontal clip (24 frames, seed 2) whose video is rewritten with every frame
     from 10 on black; the sidecar (camera, ground truth) is kept. Returns the video's path."""
-    from jcmm_viz.clip import load_clip
-    from jcmm_viz.synth import write_clip
+    from jcmm_viz.synth import black_out, write_clip
 
     video, _ = write_clip(
         tmp_path_factory.mktemp("dark"), frames=DARK_FRAMES, seed=2, motion="frontal", name="dark"
     )
-    clip = load_clip(video)
-    frames = [image.copy() for _, image in clip.frames()]
-    tmp = video.with_name("tmp-" + video.name)
-    writer = cv2.VideoWriter(
-        str(tmp), cv2.VideoWriter_fourcc(*"MJPG"), clip.fps, clip.camera.image_size
-    )
-    for i, image in enumerate(frames):
-        writer.write(image if i < DARK_FROM else np.zeros_like(image))
-    writer.release()
-    tmp.replace(video)
+    black_out(video, DARK_FROM)
     return video
 
 
