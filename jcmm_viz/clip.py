@@ -923,6 +923,40 @@ class Clip:
             streams = [ReadAhead(stream, read_ahead) for stream in streams]
         return _together(streams)
 
+    def sampled_frames(self, v: int, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
+        """View ``v``'s frames at the clip frames ``indices`` (ascending, within the clip),
+        the others between them grabbed but not converted. Errors as :meth:`frames`."""
+        indices = sorted(set(operator.index(i) for i in indices))
+        if not indices:
+            return
+        if indices[0] < 0 or indices[-1] >= self.frame_count:
+            raise ValueError(f"frames {indices[0]}..{indices[-1]} are not within the clip")
+        view = self.views[v]
+        path, offset, total = view.video_path, view.frame_offset, view.frame_count
+        where = self._size_source(view)
+        wanted = set(indices)
+        cap = _open_video(path)
+        try:
+            for file_frame in range(indices[-1] + offset + 1):
+                if not cap.grab():
+                    raise _fail(
+                        path, f"frame {file_frame} cannot be read (the video has {total} frames)"
+                    )
+                index = file_frame - offset
+                if index not in wanted:
+                    continue
+                ok, frame = cap.retrieve()
+                if not ok or frame is None:
+                    raise _fail(
+                        path,
+                        f"frame {index + offset} cannot be decoded (the video has {total} frames)",
+                    )
+                frame = _as_bgr(frame, path, index + offset)
+                _check_size(frame, view.camera, path, index + offset, where)
+                yield index, frame
+        finally:
+            cap.release()
+
     def _checked_range(self, start: int, stop: int | None, read_ahead: int) -> tuple[int, int, int]:
         start = operator.index(start)
         stop = self.frame_count if stop is None else operator.index(stop)

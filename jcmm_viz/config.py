@@ -175,12 +175,19 @@ class TrackerConfig:
         "robust", "The preset this configuration came from.", tuning=False
     )
     track_root: bool = knob(False, "Track the root too (Eqn 3) instead of holding it (Eqn 13).")
+    track_moving_root: bool = knob(
+        True, "Track the root when several views see it or its ground truth moves."
+    )
     sigma: float = knob(
         1600.0, "Diagonal of Sigma in Eqn 9, read as a variance.", unit="mm^2", valid="[0, inf)"
     )
     root_sigma: float = knob(
         40.0, "Sigma of a tracked root; a torso barely moves.", unit="mm^2", valid="[0, inf)"
     )
+    moving_root_sigma: float = knob(
+        400.0, "Sigma of a root tracked because it moves (a lunge).", unit="mm^2",
+        valid="[0, inf)",
+    )  # fmt: skip
     root_step_bound: float = knob(
         150.0, "Most a tracked root's estimate moves per frame.", unit="mm", valid="(0, inf)"
     )
@@ -189,6 +196,20 @@ class TrackerConfig:
     )
     multi_view_arm_height: float = knob(
         20.0, "ArmHeight when several views are tracked.", unit="px", valid="(0, inf)"
+    )
+    max_image_side: int = knob(
+        1024, "Score frames at the first halving whose longer side is at most this; 0: full size.",
+        unit="px", valid="[0, inf)",
+    )  # fmt: skip
+    foreground: bool = knob(
+        True, "Give background pixels (a static camera's median frame) a bin of their own."
+    )
+    foreground_threshold: float = knob(
+        25.0, "A pixel is foreground when a channel differs from the background by more.",
+        valid="(0, 255]",
+    )  # fmt: skip
+    background_frames: int = knob(
+        25, "Frames, spread over the clip, whose median is the background.", valid="[1, 10000]"
     )
     colour_space: Literal["rgb", "hsv"] = knob(
         "hsv", "Histogram colours: rgb bins, or hue-saturation plus brightness bins."
@@ -231,6 +252,15 @@ class TrackerConfig:
     def __post_init__(self) -> None:
         for declared in KNOBS.values():
             declared.check(getattr(self, declared.name))
+
+    def for_clip(self, views: int, root_moves: bool) -> TrackerConfig:
+        """This configuration as it applies to a clip of ``views`` views whose ground-truth
+        root ``root_moves``: with ``track_moving_root``, several views or a moving root
+        track the root (``track_root`` on) with ``moving_root_sigma`` as its sigma.
+        Applying it twice changes nothing more."""
+        if not (self.track_moving_root and (views > 1 or root_moves)):
+            return self
+        return self.replace(track_root=True, root_sigma=self.moving_root_sigma)
 
     def arm_height_for(self, views: int) -> float:
         """ArmHeight for a clip of ``views`` views: ``arm_height`` for one, else
@@ -281,6 +311,9 @@ _PAPER = TrackerConfig(
     refine_layers=0,
     multi_view_lookahead=0.0,
     multi_view_arm_height=10.0,
+    track_moving_root=False,
+    max_image_side=0,
+    foreground=False,
 )
 _ROBUST = TrackerConfig(preset="robust")
 

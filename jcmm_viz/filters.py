@@ -12,6 +12,7 @@ Nothing here knows ground truth, observers, or how the events are shown or store
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -19,6 +20,14 @@ import numpy as np
 
 from jcmm_viz.camera import Camera
 from jcmm_viz.config import TrackerConfig
+from jcmm_viz.cues import (
+    Background,
+    ForegroundBinner,
+    downscale,
+    level_size,
+    pyramid_scale,
+    to_level,
+)
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.events import CombinationStep, FrameEvent, JointStep
 from jcmm_viz.likelihood import AppearanceModel, ColourBinner
@@ -57,11 +66,14 @@ class ArmModel:
         reference_pose: np.ndarray,
         config: TrackerConfig,
         start_pose: np.ndarray | None = None,
+        backgrounds: Sequence[Background] | None = None,
     ) -> ArmModel:
         """Bone lengths and appearance from ``reference_image`` with its complete ground
         truth ``reference_pose`` (frame 0); the track starts from ``start_pose`` (default
         the reference pose). For several views, ``camera`` and ``reference_image`` are
-        sequences in view order and each view learns its own appearance from its own image."""
+        sequences in view order and each view learns its own appearance from its own image.
+        ``backgrounds``: one background image per view (full size or at the view's scoring
+        level), for the foreground cue; None without it."""
         cameras = (camera,) if isinstance(camera, Camera) else tuple(camera)
         images = (
             (reference_image,)
@@ -71,10 +83,15 @@ class ArmModel:
         if len(images) != len(cameras) or not cameras:
             raise ValueError(f"{len(cameras)} cameras but {len(images)} reference images")
         reference_pose = np.asarray(reference_pose, dtype=np.float64)
+        if backgrounds is not None and len(backgrounds) != len(cameras):
+            raise ValueError(f"{len(cameras)} cameras but {len(backgrounds)} backgrounds")
         appearances = [
-            _learn_appearance(cam, skeleton, image, reference_pose, config, view, len(cameras))
+            _learn_appearance(
+                cam, skeleton, image, reference_pose, config, view, len(cameras),
+                None if backgrounds is None else backgrounds[view],
+            )
             for view, (cam, image) in enumerate(zip(cameras, images, strict=True))
-        ]
+        ]  # fmt: skip
         lengths = skeleton.bone_lengths(reference_pose)
         start = reference_pose if start_pose is None else np.asarray(start_pose, dtype=np.float64)
         others = tuple(zip(cameras[1:], appearances[1:], strict=True))
@@ -95,8 +112,10 @@ class ArmModel:
         return MultiViewLikelihood((first, *others))
 
 
-def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: int):
-    """One view's frame-0 appearance; every joint must be in front and in the image."""
+def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: int, background):
+    """One view's frame-0 appearance, at the view's scoring level (``max_image_side``) and
+    with the foreground bin when there is a ``background``; every joint must be in front and
+    in the image."""
     where = f"view {view + 1}: " if views > 1 else ""
     pixels, in_front = camera.project(pose)
     if not in_front.all():
@@ -110,17 +129,36 @@ def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: i
     binner = ColourBinner(
         config.colour_space, config.rgb_bins, tuple(config.hs_bins), config.v_bins
     )
-    return AppearanceModel.from_frame(
-        image,
-        pixels,
+    scale = pyramid_scale(camera.image_size, config.max_image_side)
+    if background is not None:
+        background = _at_level(background, camera.image_size, scale, where)
+        binner = ForegroundBinner(binner, background, config.foreground_threshold)
+    model = AppearanceModel.from_frame(
+        downscale(image, scale),
+        to_level(pixels, scale),
         skeleton.parents,
         binner=binner,
-        arm_height=config.arm_height_for(views),
+        arm_height=config.arm_height_for(views) * scale,
         likelihood_lambda=config.likelihood_lambda,
         end_cap=config.end_cap,
         end_cap_length=config.end_cap_length,
         end_cap_weight=config.end_cap_weight,
         score=config.score,
+    )
+    return dataclasses.replace(model, scale=scale) if scale != 1.0 else model
+
+
+def _at_level(background: Background, image_size, scale: float, where: str) -> Background:
+    """A view's background at its scoring level: given at full size (averaged down) or at
+    the level already."""
+    shape = background.image.shape[1::-1]
+    if tuple(shape) == tuple(level_size(image_size, scale)):
+        return background
+    if tuple(shape) == tuple(int(v) for v in image_size):
+        return background.scaled(scale)
+    raise TrackingError(
+        f"{where}the background is {shape[0]}x{shape[1]}, not the camera's "
+        f"{image_size[0]}x{image_size[1]}"
     )
 
 

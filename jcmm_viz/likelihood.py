@@ -38,6 +38,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from jcmm_viz.cues import downscale
 from jcmm_viz.threads import configure_threads
 
 __all__ = [
@@ -537,6 +538,33 @@ if HAVE_NUMBA:
             _one_rectangle(i, args, weights)
         return args.out
 
+    @numba.njit(cache=True, nogil=True)
+    def _stamp_background_numba(buffer, stamp, bgr, background, known, threshold):  # noqa: E501  # pragma: no cover
+        """Every pixel of ``bgr`` within ``threshold`` of ``background`` in each channel,
+        where it is ``known``, gets ``stamp`` (its generation and the background bin)."""
+        height, width = buffer.shape
+        for y in range(height):
+            for x in range(width):
+                near = known[y, x]
+                for c in range(3):
+                    if abs(np.int64(bgr[y, x, c]) - np.int64(background[y, x, c])) > threshold:
+                        near = False
+                        break
+                if near:
+                    buffer[y, x] = stamp
+
+
+def stamp_background(frame, background, known, threshold: int, bin_: int) -> None:
+    """Mark every pixel of ``frame`` (a :class:`FrameBins`) within ``threshold`` of
+    ``background`` (each channel) where it is ``known`` as binned into ``bin_``: the kernel
+    then never bins it by its colour."""
+    stamp = (frame.generation << 32) | bin_
+    if HAVE_NUMBA:
+        _stamp_background_numba(frame.buffer, stamp, frame.bgr, background, known, int(threshold))
+        return
+    diff = np.abs(frame.bgr.astype(np.int16) - background)  # pragma: no cover
+    frame.buffer[known & (diff.max(axis=2) <= threshold)] = stamp  # pragma: no cover
+
 
 #: Fewer rectangles than this are scored in the calling thread. A JCMMPF joint (N <= 1000)
 #: is then scored serially, leaving the second core to the thread that decodes the next
@@ -587,7 +615,7 @@ def rect_histograms(
     if isinstance(bins, FrameBins):
         source = (bins.buffer, bins.generation, bins.bgr, bins.binner.tables)
     else:  # a whole bin image: generation 0, nothing to bin
-        source = (bins.astype(np.int64), 0, _NO_BGR, _PLAIN_TABLES)
+        source = (np.ascontiguousarray(bins, dtype=np.int64), 0, _NO_BGR, _PLAIN_TABLES)
     args = _kernel_args(*source, a, b, h, n_bins)
     # Many rectangles: shared among numba's threads (the same sums, bit for bit). One caller
     # at a time (numba's workqueue threading layer is not re-entrant); another caller
@@ -647,6 +675,9 @@ class AppearanceModel:
     log_odds: dict[int, np.ndarray] | None = None  # joint -> (B,) limb vs image, when used
     score: str = "bhattacharyya"
     end_offsets: dict[int, float] | None = None  # joint -> px the limb colour runs past it
+    #: The pyramid level the model's pixels are at (jcmm_viz.cues): frames are averaged down
+    #: by this before they are binned; 1 is full resolution.
+    scale: float = 1.0
     #: Mutable: the buffers :meth:`frame_bins` fills, this model's alone (a new one for each
     #: model, ``dataclasses.replace`` included); no part of the model's value.
     bin_cache: BinCache = field(default_factory=BinCache, init=False, repr=False)
@@ -708,6 +739,7 @@ class AppearanceModel:
         backend = self.backend
         if backend == "auto":
             backend = "numba" if HAVE_NUMBA else "numpy"
+        bgr = downscale(bgr, self.scale)
         return self.binner.frame(bgr, self.bin_cache) if backend == "numba" else self.binner(bgr)
 
     def log_likelihood(

@@ -13,12 +13,14 @@ from __future__ import annotations
 import itertools
 import time
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from jcmm_viz.camera import Camera
 from jcmm_viz.config import TrackerConfig
+from jcmm_viz.cues import Background, downscale, learn_background, pyramid_scale, sample_indices
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.events import FrameEvent
 from jcmm_viz.filters import ArmModel, make_filter
@@ -44,6 +46,41 @@ def attach_ground_truth(
     return event.with_ground_truth(ground_truth, gt_px)
 
 
+#: A ground-truth root that moves farther than this (mm) from its frame-0 position moves.
+ROOT_MOVES_MM = 50.0
+
+
+def root_moves(clip) -> bool:
+    """Whether the ground truth shows a root of ``clip`` moving more than
+    :data:`ROOT_MOVES_MM` from where it is at frame 0."""
+    gt = clip.ground_truth
+    roots = [j for j, p in enumerate(clip.skeleton.parents) if p < 0]
+    moved = np.linalg.norm(gt[:, roots] - gt[:1, roots], axis=-1)
+    return bool(np.where(np.isfinite(moved), moved, 0.0).max(initial=0.0) > ROOT_MOVES_MM)
+
+
+def clip_config(config: TrackerConfig, clip) -> TrackerConfig:
+    """``config`` as it applies to ``clip`` (:meth:`TrackerConfig.for_clip`)."""
+    return config.for_clip(len(clip.views), root_moves(clip))
+
+
+def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background, ...]:
+    """Each view's background at its scoring level (jcmm_viz.cues): the median of
+    ``config.background_frames`` frames spread over the whole clip. The views are read in
+    parallel threads (OpenCV releases the GIL while it decodes)."""
+    indices = sample_indices(clip.frame_count, config.background_frames)
+
+    def one(v: int) -> np.ndarray:
+        scale = pyramid_scale(clip.views[v].camera.image_size, config.max_image_side)
+        return learn_background(
+            (downscale(image, scale) for _, image in clip.sampled_frames(v, indices)),
+            config.foreground_threshold,
+        )
+
+    with ThreadPoolExecutor(len(clip.views), thread_name_prefix="jcmm-viz-bg") as pool:
+        return tuple(pool.map(one, range(len(clip.views))))
+
+
 def track(
     clip,
     config: TrackerConfig,
@@ -62,6 +99,7 @@ def track(
     either way.
     """
     stop = clip.frame_count if stop is None else stop
+    config = clip_config(config, clip)
     views = clip.views
     multi = len(views) > 1
     decode = clip.view_frames if multi else clip.frames
@@ -83,7 +121,10 @@ def track(
                 f"frame {start} has no complete ground truth to start the track from"
             )
         cameras = tuple(view.camera for view in views) if multi else clip.camera
-        model = ArmModel.build(cameras, clip.skeleton, ref_image, reference, config, start_pose)
+        backgrounds = learn_backgrounds(clip, config) if config.foreground else None
+        model = ArmModel.build(
+            cameras, clip.skeleton, ref_image, reference, config, start_pose, backgrounds
+        )
         tracker = make_filter(model, config)
         for index, image in itertools.chain(pending, frames):
             event = tracker.step(index, image, time=index / clip.fps)

@@ -18,6 +18,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from jcmm_viz.camera import Camera
+from jcmm_viz.cues import to_level
 from jcmm_viz.likelihood import AppearanceModel, rect_corners
 
 __all__ = ["JointScores", "Likelihood", "RectangleLikelihood", "MultiViewLikelihood"]
@@ -61,12 +62,16 @@ class RectangleLikelihood:
     """Section 3.2 on one camera: the weighted colour histogram of the ArmHeight px rectangle
     from the parent's projection to the joint's, against the frame-0 appearance (a square
     patch around a root's projection). A particle that, or whose parent, projects behind the
-    camera or outside the image scores ``-inf``."""
+    camera or outside the image scores ``-inf``.
+
+    The frame is scored at the appearance's pyramid level (``appearance.scale``); what the
+    scores carry for display (pixels, outlines) is at full resolution."""
 
     def __init__(self, camera: Camera, appearance: AppearanceModel):
         self.camera = camera
         self.appearance = appearance
-        self.arm_height = float(appearance.arm_height)
+        self.scale = float(appearance.scale)
+        self.arm_height = float(appearance.arm_height) / self.scale
 
     def observe(self, image: np.ndarray):
         return self.appearance.frame_bins(image)
@@ -79,12 +84,17 @@ class RectangleLikelihood:
     ) -> JointScores:
         uv, in_front = self.camera.project(points)
         visible = self._visible(uv, in_front)
+        level_uv = to_level(uv, self.scale)
         if parent is None:
-            ll = self.appearance.log_likelihood(observation, joint, uv, uv, visible, root=True)
+            ll = self.appearance.log_likelihood(
+                observation, joint, level_uv, level_uv, visible, root=True
+            )
             return JointScores(ll, visible, uv, None)
         parent_uv, parent_front = self.camera.project(parent)
         visible &= self._visible(parent_uv, parent_front)
-        ll = self.appearance.log_likelihood(observation, joint, parent_uv, uv, visible)
+        ll = self.appearance.log_likelihood(
+            observation, joint, to_level(parent_uv, self.scale), level_uv, visible
+        )
         return JointScores(ll, visible, uv, parent_uv)
 
     def outline(self, joint: int, scores: JointScores) -> np.ndarray:

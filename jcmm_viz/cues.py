@@ -1,0 +1,193 @@
+"""What the likelihood sees of a frame besides §3.2's colours: the pyramid level a frame is
+scored at, and the foreground of a static camera.
+
+* **Pyramid level.** A 1080x1920 frame has 16 times the pixels of a 480x270 one, yet its arm
+  is no easier to find: :func:`pyramid_scale` picks the first halving whose longer side is at
+  most ``max_image_side``, :func:`downscale` averages the frame down to it (``INTER_AREA``: a
+  box filter) and :func:`to_level` maps full-resolution pixels onto it, with ``(0, 0)`` the
+  centre of the top-left pixel at both levels: ``u' = (u + 0.5) * s - 0.5``.
+* **Foreground.** A static camera sees the same background in every frame, so the per-pixel
+  median of frames spread over the clip is the background wherever the person moves on
+  (:func:`learn_background`), known where nine in ten of those frames agree with it; a pixel
+  whose colour differs from it by more than ``threshold`` in some channel, or where it is
+  not known, is foreground.
+  :class:`ForegroundBinner` gives every background pixel one extra histogram bin, so the
+  colour model of §3.2 learns at frame 0 that a limb holds almost none of it: skin-coloured
+  furniture behind the arm stops looking like the arm, in the same kernel pass as the colours.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, NamedTuple
+
+import cv2
+import numpy as np
+
+if TYPE_CHECKING:
+    from jcmm_viz.likelihood import ColourBinner
+
+__all__ = [
+    "pyramid_scale",
+    "downscale",
+    "to_level",
+    "learn_background",
+    "Background",
+    "ForegroundBinner",
+    "sample_indices",
+]
+
+
+def pyramid_scale(image_size: tuple[int, int], max_side: int) -> float:
+    """``1 / 2^k`` for the smallest ``k >= 0`` with ``max(image_size) / 2^k <= max_side``;
+    1 when ``max_side`` is 0 (always full resolution)."""
+    if max_side < 0:
+        raise ValueError(f"max_side must be >= 0, got {max_side}")
+    side = max(int(v) for v in image_size)
+    scale = 1.0
+    if max_side == 0:
+        return scale
+    while side * scale > max_side and side * scale >= 2:
+        scale *= 0.5
+    return scale
+
+
+def level_size(image_size: tuple[int, int], scale: float) -> tuple[int, int]:
+    """``(width, height)`` of an image of ``image_size`` at ``scale``."""
+    width, height = (int(v) for v in image_size)
+    return max(1, int(round(width * scale))), max(1, int(round(height * scale)))
+
+
+def downscale(bgr: np.ndarray, scale: float) -> np.ndarray:
+    """``bgr`` ``(H, W, 3)`` averaged down to ``scale`` (itself when ``scale`` is 1)."""
+    if scale == 1.0:
+        return bgr
+    height, width = bgr.shape[:2]
+    return cv2.resize(bgr, level_size((width, height), scale), interpolation=cv2.INTER_AREA)
+
+
+def to_level(uv: np.ndarray, scale: float) -> np.ndarray:
+    """Full-resolution pixels ``(..., 2)`` on the level of ``scale``: ``(uv + 0.5) * s - 0.5``
+    (the pixel centres of both levels at integers); ``uv`` itself when ``scale`` is 1."""
+    if scale == 1.0:
+        return uv
+    return (np.asarray(uv, np.float64) + 0.5) * scale - 0.5
+
+
+def sample_indices(frame_count: int, count: int) -> tuple[int, ...]:
+    """``count`` frame indices spread evenly over ``[0, frame_count)`` (all when fewer)."""
+    if frame_count <= 0 or count <= 0:
+        return ()
+    if frame_count <= count:
+        return tuple(range(frame_count))
+    return tuple(int(i) for i in np.round(np.linspace(0, frame_count - 1, count)).astype(int))
+
+
+#: A pixel is known background when at least this share of the sampled frames agree with
+#: their median there: where the arm rests for most of the clip, the median is the arm.
+STABLE_SHARE = 0.75
+
+
+class Background(NamedTuple):
+    """A static camera's background: ``image`` ``(H, W, 3)`` uint8 BGR and ``known``
+    ``(H, W)`` bool, False where it is not known (no pixel is background there)."""
+
+    image: np.ndarray
+    known: np.ndarray
+
+    @classmethod
+    def of_image(cls, image: np.ndarray) -> Background:
+        """A background image given whole (e.g. HumanEva-I's): known everywhere."""
+        image = np.ascontiguousarray(image)
+        return cls(image, np.ones(image.shape[:2], bool))
+
+    def scaled(self, scale: float) -> Background:
+        """At the pyramid level ``scale``: the image averaged down, known where all of it was."""
+        if scale == 1.0:
+            return self
+        image = downscale(self.image, scale)
+        known = downscale(self.known.astype(np.uint8) * 255, scale) == 255
+        return Background(image, known)
+
+
+def learn_background(frames: Iterable[np.ndarray], threshold: float) -> Background:
+    """The background of a static camera from BGR ``frames`` (all one size): their per-pixel
+    median, known where at least :data:`STABLE_SHARE` of the frames are within ``threshold``
+    of it in every channel (elsewhere the person stayed too long for the median to be the
+    background)."""
+    stack = np.stack([np.asarray(f) for f in frames])
+    if stack.ndim != 4 or stack.shape[-1] != 3 or stack.dtype != np.uint8 or not len(stack):
+        raise ValueError("expected one or more (H, W, 3) uint8 BGR frames of one size")
+    # The lower median of an even count, so the result is one of the frames' values exactly.
+    median = np.ascontiguousarray(np.sort(stack, axis=0)[(len(stack) - 1) // 2])
+    near = np.zeros(median.shape[:2], np.int32)
+    for frame in stack:
+        near += np.abs(frame.astype(np.int16) - median).max(axis=2) <= threshold
+    return Background(median, near >= STABLE_SHARE * len(stack))
+
+
+class ForegroundBinner:
+    """A :class:`~jcmm_viz.likelihood.ColourBinner` whose background pixels share one more
+    bin, the last (``n_bins - 1``): a pixel is background when each of its channels is
+    within ``threshold`` of the ``background`` image's (the median is already free of
+    noise; the frame is averaged down to the scoring level before).
+
+    :meth:`frame` marks the background pixels first and leaves the rest to the kernel's
+    on-demand binning; :meth:`__call__` bins a whole frame (the numpy backend), the same bins.
+    """
+
+    def __init__(self, colour: ColourBinner, background: Background, threshold: float):
+        image, known = (np.ascontiguousarray(a) for a in background)
+        if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+            raise ValueError("the background must be an (H, W, 3) uint8 BGR image")
+        if known.shape != image.shape[:2] or known.dtype != bool:
+            raise ValueError("the background's known mask must be (H, W) bool")
+        if not threshold > 0:
+            raise ValueError(f"the foreground threshold must be > 0, got {threshold}")
+        self.colour = colour
+        self.background = image
+        self.known = known
+        for array in (image, known):
+            array.flags.writeable = False
+        self.threshold = int(threshold)
+
+    @property
+    def n_bins(self) -> int:
+        return self.colour.n_bins + 1
+
+    @property
+    def background_bin(self) -> int:
+        return self.colour.n_bins
+
+    @property
+    def tables(self):
+        return self.colour.tables
+
+    def _check(self, bgr: np.ndarray) -> None:
+        if bgr.shape != self.background.shape:
+            raise ValueError(
+                f"a {bgr.shape[1]}x{bgr.shape[0]} frame against a "
+                f"{self.background.shape[1]}x{self.background.shape[0]} background"
+            )
+
+    def foreground(self, bgr: np.ndarray) -> np.ndarray:
+        """``(H, W)`` bool: the pixels of ``bgr`` that are not the background."""
+        self._check(bgr)
+        diff = np.abs(bgr.astype(np.int16) - self.background.astype(np.int16))
+        return ~self.known | (diff.max(axis=2) > self.threshold)
+
+    def __call__(self, bgr: np.ndarray) -> np.ndarray:
+        """``(H, W, 3)`` uint8 BGR -> ``(H, W)`` int64 bins, background pixels in the last."""
+        bins = self.colour(bgr).astype(np.int64)
+        bins[~self.foreground(bgr)] = self.background_bin
+        return bins
+
+    def frame(self, bgr: np.ndarray, cache=None):
+        """The frame's bins for the kernel: the background marked now, the rest binned on
+        demand (a :class:`~jcmm_viz.likelihood.FrameBins`)."""
+        from jcmm_viz.likelihood import FrameBins, stamp_background
+
+        self._check(bgr)
+        bins = FrameBins(self, bgr, cache)
+        stamp_background(bins, self.background, self.known, self.threshold, self.background_bin)
+        return bins
