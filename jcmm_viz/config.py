@@ -188,6 +188,10 @@ class TrackerConfig:
         400.0, "Sigma of a root tracked because it moves (a lunge).", unit="mm^2",
         valid="[0, inf)",
     )  # fmt: skip
+    root_context: float = knob(
+        1.0, "With several views, weight of the rectangle above a tracked root (its frame-0 look).",
+        valid="[0, inf)",
+    )  # fmt: skip
     root_step_bound: float = knob(
         150.0, "Most a tracked root's estimate moves per frame.", unit="mm", valid="(0, inf)"
     )
@@ -314,6 +318,7 @@ _PAPER = TrackerConfig(
     track_moving_root=False,
     max_image_side=0,
     foreground=False,
+    root_context=0.0,
 )
 _ROBUST = TrackerConfig(preset="robust")
 

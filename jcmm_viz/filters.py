@@ -33,7 +33,12 @@ from jcmm_viz.events import CombinationStep, FrameEvent, JointStep
 from jcmm_viz.likelihood import AppearanceModel, ColourBinner
 from jcmm_viz.motion import effective_sample_size, systematic_resample
 from jcmm_viz.parts import Parts, check_combinations, compose, tracked_joints
-from jcmm_viz.scoring import JointScores, MultiViewLikelihood, RectangleLikelihood
+from jcmm_viz.scoring import (
+    ROOT_CONTEXT_MM,
+    JointScores,
+    MultiViewLikelihood,
+    RectangleLikelihood,
+)
 from jcmm_viz.skeleton import Skeleton
 
 __all__ = ["ArmModel", "JCMMPF", "SPF", "make_filter"]
@@ -56,6 +61,10 @@ class ArmModel:
     #: The other views of a multi-view clip: ``(camera, appearance)`` each, learnt from that
     #: view's own frame-0 image; empty for one view.
     other_views: tuple[tuple[Camera, AppearanceModel], ...] = ()
+    #: The scene's up (unit, world), the mean of the cameras' up directions, and the weight
+    #: of the rectangle above a root (``root_context``) in the root's score.
+    up: np.ndarray | None = None
+    context_weight: float = 0.0
 
     @classmethod
     def build(
@@ -95,7 +104,10 @@ class ArmModel:
         lengths = skeleton.bone_lengths(reference_pose)
         start = reference_pose if start_pose is None else np.asarray(start_pose, dtype=np.float64)
         others = tuple(zip(cameras[1:], appearances[1:], strict=True))
-        return cls(cameras[0], skeleton, lengths, start.copy(), appearances[0], others)
+        return cls(
+            cameras[0], skeleton, lengths, start.copy(), appearances[0], others,
+            scene_up(cameras), config.root_context if len(cameras) > 1 else 0.0,
+        )  # fmt: skip
 
     @property
     def cameras(self) -> tuple[Camera, ...]:
@@ -105,10 +117,13 @@ class ArmModel:
     def likelihood(self) -> RectangleLikelihood | MultiViewLikelihood:
         """Section 3.2 on this model's camera and appearance; summed over the views of a
         multi-view model."""
-        first = RectangleLikelihood(self.camera, self.appearance)
+        first = RectangleLikelihood(self.camera, self.appearance, self.up, self.context_weight)
         if not self.other_views:
             return first
-        others = [RectangleLikelihood(cam, appearance) for cam, appearance in self.other_views]
+        others = [
+            RectangleLikelihood(cam, appearance, self.up, self.context_weight)
+            for cam, appearance in self.other_views
+        ]
         return MultiViewLikelihood((first, *others))
 
 
@@ -145,7 +160,25 @@ def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: i
         end_cap_weight=config.end_cap_weight,
         score=config.score,
     )
-    return dataclasses.replace(model, scale=scale) if scale != 1.0 else model
+    if scale != 1.0:
+        model = dataclasses.replace(model, scale=scale)
+    if config.root_context > 0 and views > 1:
+        up = scene_up((camera,))
+        lo, hi = ROOT_CONTEXT_MM
+        contexts = {}
+        for j, p in enumerate(skeleton.parents):
+            if p < 0:
+                a, b = (camera.project(pose[j] + d * up)[0] for d in (lo, hi))
+                contexts[j] = (to_level(a, scale), to_level(b, scale))
+        model = model.with_context(downscale(image, scale), contexts)
+    return model
+
+
+def scene_up(cameras: Sequence[Camera]) -> np.ndarray:
+    """The scene's up direction (unit, world): the mean of the cameras' image-up
+    directions (cameras stand upright, whatever their tilt)."""
+    up = np.mean([-np.asarray(cam.R)[1] for cam in cameras], axis=0)
+    return up / np.linalg.norm(up)
 
 
 def _at_level(background: Background, image_size, scale: float, where: str) -> Background:

@@ -29,6 +29,7 @@ first shares rectangles among threads.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import threading
@@ -678,6 +679,9 @@ class AppearanceModel:
     #: The pyramid level the model's pixels are at (jcmm_viz.cues): frames are averaged down
     #: by this before they are binned; 1 is full resolution.
     scale: float = 1.0
+    #: Root -> per-bin log-odds of the rectangle just above it at frame 0 (what surrounds a
+    #: shoulder: background, the head's side), against the whole image; None without.
+    context_odds: dict[int, np.ndarray] | None = None
     #: Mutable: the buffers :meth:`frame_bins` fills, this model's alone (a new one for each
     #: model, ``dataclasses.replace`` included); no part of the model's value.
     bin_cache: BinCache = field(default_factory=BinCache, init=False, repr=False)
@@ -732,6 +736,33 @@ class AppearanceModel:
             score,
             offsets,
         )
+
+    def with_context(self, bgr: np.ndarray, contexts: dict[int, tuple[np.ndarray, np.ndarray]]):
+        """This model with the context odds of each root of ``contexts`` (root -> the
+        frame-0 rectangle ``(a, b)`` px above it, at this model's level) learnt from the
+        frame-0 image ``bgr`` (at this model's level)."""
+        bins = self.binner(bgr)
+        nb = self.binner.n_bins
+        background = _smoothed(np.bincount(bins.ravel(), minlength=nb).astype(np.float64))
+        odds = {}
+        for j, (a, b) in contexts.items():
+            hist = rect_histograms(
+                bins, nb, a[None], b[None], self.arm_height, backend=self.backend
+            )
+            if hist.sum() > 0:
+                odds[j] = _log_odds(hist[0], background)
+        return dataclasses.replace(self, context_odds=odds or None)
+
+    def context_log_likelihood(self, bins, joint: int, a: np.ndarray, b: np.ndarray):
+        """``(M,)`` log-odds evidence of the rectangles ``a -> b`` above root ``joint``
+        against its frame-0 context (0 where there is no context or nothing to score)."""
+        if not self.context_odds or joint not in self.context_odds:
+            return np.zeros(len(np.atleast_2d(a)))
+        hist = rect_histograms(
+            bins, self.binner.n_bins, a, b, self.arm_height, backend=self.backend
+        )
+        ll = self.likelihood_lambda * (hist @ self.context_odds[joint]) / self.arm_height
+        return np.where(np.isfinite(ll), ll, 0.0)
 
     def frame_bins(self, bgr: np.ndarray) -> FrameBins | np.ndarray:
         """A frame's bins for :meth:`log_likelihood`: binned on demand with numba, the whole

@@ -21,6 +21,10 @@ from jcmm_viz.camera import Camera
 from jcmm_viz.cues import to_level
 from jcmm_viz.likelihood import AppearanceModel, rect_corners
 
+#: The rectangle above a root whose look at frame 0 it keeps (mm along the scene's up): a
+#: shoulder has background and the side of the head above it, never the chest.
+ROOT_CONTEXT_MM = (40.0, 160.0)
+
 __all__ = ["JointScores", "Likelihood", "RectangleLikelihood", "MultiViewLikelihood"]
 
 
@@ -67,11 +71,19 @@ class RectangleLikelihood:
     The frame is scored at the appearance's pyramid level (``appearance.scale``); what the
     scores carry for display (pixels, outlines) is at full resolution."""
 
-    def __init__(self, camera: Camera, appearance: AppearanceModel):
+    def __init__(
+        self,
+        camera: Camera,
+        appearance: AppearanceModel,
+        up: np.ndarray | None = None,
+        context_weight: float = 0.0,
+    ):
         self.camera = camera
         self.appearance = appearance
         self.scale = float(appearance.scale)
         self.arm_height = float(appearance.arm_height) / self.scale
+        self.up = None if up is None else np.asarray(up, np.float64)
+        self.context_weight = float(context_weight)
 
     def observe(self, image: np.ndarray):
         return self.appearance.frame_bins(image)
@@ -89,6 +101,8 @@ class RectangleLikelihood:
             ll = self.appearance.log_likelihood(
                 observation, joint, level_uv, level_uv, visible, root=True
             )
+            if self.context_weight > 0 and self.up is not None:
+                ll = ll + self.context_weight * self._context(observation, joint, points)
             return JointScores(ll, visible, uv, None)
         parent_uv, parent_front = self.camera.project(parent)
         visible &= self._visible(parent_uv, parent_front)
@@ -96,6 +110,23 @@ class RectangleLikelihood:
             observation, joint, to_level(parent_uv, self.scale), level_uv, visible
         )
         return JointScores(ll, visible, uv, parent_uv)
+
+    def context_rectangle(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Full-resolution pixels ``(M, 2)`` of the ends of the rectangle above each root
+        point (:data:`ROOT_CONTEXT_MM` along ``up``); NaN behind the camera."""
+        lo, hi = ROOT_CONTEXT_MM
+        a, a_front = self.camera.project(points + lo * self.up)
+        b, b_front = self.camera.project(points + hi * self.up)
+        bad = ~(a_front & b_front)
+        a[bad] = np.nan
+        b[bad] = np.nan
+        return a, b
+
+    def _context(self, observation, joint: int, points: np.ndarray) -> np.ndarray:
+        a, b = self.context_rectangle(np.atleast_2d(points))
+        return self.appearance.context_log_likelihood(
+            observation, joint, to_level(a, self.scale), to_level(b, self.scale)
+        )
 
     def outline(self, joint: int, scores: JointScores) -> np.ndarray:
         uv = scores.projected

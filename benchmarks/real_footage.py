@@ -1,0 +1,131 @@
+"""The tracker on real footage: Pose2Sim's demo (four calibrated cameras, a man who lunges
+sideways and swings his right arm; ``../shared/data/real/pose2sim-demo``, its README).
+
+Tracks ``demo.json`` (all four views) and, with ``--single``, each view's own ``cam0N.json``,
+with the robust defaults (or ``--set FIELD=VALUE`` changes), over several seeds, and prints
+per configuration the mean 3D error of shoulder, elbow and wrist against the triangulated
+reference over frames 1-59 (frame 0 is given), the frames whose wrist is off by more than
+100 mm, and the median tracking time per frame. ``--ablate`` also runs the defaults with each
+cue of the robust preset turned off in turn; ``--per-frame FILE.csv`` writes each frame's
+error (the first seed) for the error-over-time plot of docs/real-footage.md.
+
+    python benchmarks/real_footage.py                         # 4 views, seeds 0,1,2
+    python benchmarks/real_footage.py --ablate --seeds 0,1
+    python benchmarks/real_footage.py --single --seeds 0
+    python benchmarks/real_footage.py --set foreground_threshold=30 --set particles=300
+
+Every figure printed was measured by this run; the reference is MediaPipe triangulated over
+four views (a few centimetres of disagreement with a joint centre is nobody's error).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data" / "real" / "pose2sim-demo"
+FRAMES = 60  # the reference covers frames 0-59
+LOST_MM = 100.0
+
+#: The cues of the robust preset, each set to its paper value (off) in an ablation row.
+CUES = {
+    "foreground off": {"foreground": False},
+    "moving root held (Eqn 13)": {"track_moving_root": False},
+    "full resolution": {"max_image_side": 0},
+    "look-ahead off": {"multi_view_lookahead": 0.0},
+}
+
+
+def _value(text: str):
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return {"on": True, "off": False}.get(text, text)
+
+
+def track(sidecar: Path, changes: dict, seed: int, frames: int) -> dict:
+    from jcmm_viz.clip import load_clip
+    from jcmm_viz.config import preset
+    from jcmm_viz.pipeline import run
+
+    clip = load_clip(sidecar)
+    config = preset("robust", **{"particles": 200, **changes, "seed": seed})
+    t0 = time.perf_counter()
+    result = run(clip, config, stop=frames)
+    seconds = time.perf_counter() - t0
+    errors = result.metrics.per_frame_3d()
+    joints = list(result.metrics.joints)
+    summary = result.metrics.summary()
+    wrist = errors[:, joints.index("right_wrist")]
+    return {
+        **{j: summary[j].mean_3d for j in joints},
+        "lost": int(np.sum(wrist > LOST_MM)),
+        "frames": int(np.isfinite(wrist).sum()),
+        "ms": float(np.median(result.tracking_ms)),
+        "total_ms": 1000.0 * seconds / max(result.frames, 1),
+        "errors": errors,
+        "joints": joints,
+    }
+
+
+def report(label: str, runs: list[dict]) -> None:
+    def mean(key):
+        return float(np.mean([r[key] for r in runs]))
+
+    each = " ".join(f"{r['right_wrist']:.1f}" for r in runs)
+    print(
+        f"{label:<34} shoulder {mean('right_shoulder'):6.1f}  elbow {mean('right_elbow'):6.1f}"
+        f"  wrist {mean('right_wrist'):6.1f} ({each})  wrist > 100 mm "
+        f"{sum(r['lost'] for r in runs)}/{sum(r['frames'] for r in runs)}"
+        f"  {mean('ms'):5.1f} ms/frame tracking, {mean('total_ms'):5.1f} in all",
+        flush=True,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", default="0,1,2", help="Tracker seeds (0,1,2).")
+    parser.add_argument("--frames", type=int, default=FRAMES)
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
+    parser.add_argument("--ablate", action="store_true", help="Each cue off in turn, too.")
+    parser.add_argument("--single", action="store_true", help="Each view alone, too.")
+    parser.add_argument("--per-frame", type=Path, metavar="FILE.csv")
+    args = parser.parse_args(argv)
+    if not (DATA / "demo.json").is_file():
+        print(f"skipped: {DATA} is not here (the real footage lives beside the project)")
+        return 0
+    seeds = [int(s) for s in args.seeds.split(",")]
+    base = dict(item.split("=", 1) for item in args.set)
+    base = {k: _value(v) for k, v in base.items()}
+    rows = [("4 views, defaults" + (f" {args.set}" if args.set else ""), base)]
+    if args.ablate:
+        rows += [(f"4 views, {name}", {**base, **change}) for name, change in CUES.items()]
+    first = None
+    for label, changes in rows:
+        runs = [track(DATA / "demo.json", changes, seed, args.frames) for seed in seeds]
+        first = first or runs[0]
+        report(label, runs)
+    if args.single:
+        for cam in ("cam01", "cam02", "cam03", "cam04"):
+            runs = [track(DATA / f"{cam}.json", base, seed, args.frames) for seed in seeds]
+            report(f"{cam} alone", runs)
+    if args.per_frame:
+        with args.per_frame.open("w", newline="") as f:
+            out = csv.writer(f)
+            out.writerow(["frame", *first["joints"]])
+            for frame, row in enumerate(first["errors"], start=1):
+                out.writerow([frame, *(f"{e:.2f}" for e in row)])
+        print(f"wrote {args.per_frame}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
