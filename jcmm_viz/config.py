@@ -205,6 +205,10 @@ class TrackerConfig:
         1024, "Score frames at the first halving whose longer side is at most this; 0: full size.",
         unit="px", valid="[0, inf)",
     )  # fmt: skip
+    min_level_arm_height: float = knob(
+        10.0, "Halve the frames further while ArmHeight stays at least this; 0: never.",
+        unit="px", valid="[0, inf)",
+    )  # fmt: skip
     foreground: bool = knob(
         True, "Give background pixels (a static camera's median frame) a bin of their own."
     )
@@ -317,6 +321,7 @@ _PAPER = TrackerConfig(
     multi_view_arm_height=10.0,
     track_moving_root=False,
     max_image_side=0,
+    min_level_arm_height=0.0,
     foreground=False,
     root_context=0.0,
 )

@@ -29,6 +29,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "pyramid_scale",
+    "scoring_scale",
     "downscale",
     "to_level",
     "learn_background",
@@ -49,6 +50,19 @@ def pyramid_scale(image_size: tuple[int, int], max_side: int) -> float:
         return scale
     while side * scale > max_side and side * scale >= 2:
         scale *= 0.5
+    return scale
+
+
+def scoring_scale(
+    image_size: tuple[int, int], max_side: int, arm_height: float, min_arm_height: float
+) -> float:
+    """The scale a view is scored at: :func:`pyramid_scale` of ``max_side``, halved further
+    while ``arm_height`` px stays at least ``min_arm_height`` px at the level (0: no such
+    halving). A wide rectangle holds as many pixels as it needs at a coarser level."""
+    scale = pyramid_scale(image_size, max_side)
+    if min_arm_height > 0:
+        while arm_height * scale * 0.5 >= min_arm_height:
+            scale *= 0.5
     return scale
 
 

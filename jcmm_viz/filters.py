@@ -25,7 +25,7 @@ from jcmm_viz.cues import (
     ForegroundBinner,
     downscale,
     level_size,
-    pyramid_scale,
+    scoring_scale,
     to_level,
 )
 from jcmm_viz.errors import TrackingError
@@ -144,7 +144,10 @@ def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: i
     binner = ColourBinner(
         config.colour_space, config.rgb_bins, tuple(config.hs_bins), config.v_bins
     )
-    scale = pyramid_scale(camera.image_size, config.max_image_side)
+    arm_height = config.arm_height_for(views)
+    scale = scoring_scale(
+        camera.image_size, config.max_image_side, arm_height, config.min_level_arm_height
+    )
     if background is not None:
         background = _at_level(background, camera.image_size, scale, where)
         binner = ForegroundBinner(binner, background, config.foreground_threshold)
@@ -153,7 +156,7 @@ def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: i
         to_level(pixels, scale),
         skeleton.parents,
         binner=binner,
-        arm_height=config.arm_height_for(views) * scale,
+        arm_height=arm_height * scale,
         likelihood_lambda=config.likelihood_lambda,
         end_cap=config.end_cap,
         end_cap_length=config.end_cap_length,

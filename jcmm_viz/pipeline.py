@@ -20,7 +20,7 @@ import numpy as np
 
 from jcmm_viz.camera import Camera
 from jcmm_viz.config import TrackerConfig
-from jcmm_viz.cues import Background, downscale, learn_background, pyramid_scale, sample_indices
+from jcmm_viz.cues import Background, downscale, learn_background, sample_indices, scoring_scale
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.events import FrameEvent
 from jcmm_viz.filters import ArmModel, make_filter
@@ -71,7 +71,12 @@ def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background, ...]:
     indices = sample_indices(clip.frame_count, config.background_frames)
 
     def one(v: int) -> np.ndarray:
-        scale = pyramid_scale(clip.views[v].camera.image_size, config.max_image_side)
+        scale = scoring_scale(
+            clip.views[v].camera.image_size,
+            config.max_image_side,
+            config.arm_height_for(len(clip.views)),
+            config.min_level_arm_height,
+        )
         return learn_background(
             (downscale(image, scale) for _, image in clip.sampled_frames(v, indices)),
             config.foreground_threshold,
