@@ -32,6 +32,7 @@ __all__ = [
     "downscale",
     "to_level",
     "learn_background",
+    "median_frame",
     "Background",
     "ForegroundBinner",
     "sample_indices",
@@ -110,16 +111,40 @@ class Background(NamedTuple):
         return Background(image, known)
 
 
+def _stack(frames: Iterable[np.ndarray]) -> np.ndarray:
+    arrays = [np.asarray(f) for f in frames]
+    if not arrays:
+        raise ValueError("expected one or more (H, W, 3) uint8 BGR frames of one size, got none")
+    shapes = {a.shape for a in arrays}
+    if len(shapes) > 1:
+        raise ValueError(f"the frames must be of one size, got shapes {sorted(shapes)}")
+    stack = np.stack(arrays)
+    if stack.ndim != 4 or stack.shape[-1] != 3 or stack.dtype != np.uint8:
+        raise ValueError(
+            f"expected (H, W, 3) uint8 BGR frames, got {stack.dtype} frames of shape "
+            f"{stack.shape[1:]}"
+        )
+    return stack
+
+
+def _median(stack: np.ndarray) -> np.ndarray:
+    # The lower median of an even count, so the result is one of the frames' values exactly.
+    return np.ascontiguousarray(np.sort(stack, axis=0)[(len(stack) - 1) // 2])
+
+
+def median_frame(frames: Iterable[np.ndarray]) -> np.ndarray:
+    """The per-pixel, per-channel median of BGR ``frames`` (``(H, W, 3)`` uint8, one size):
+    the lower median of an even count, so every value is one of the frames' own."""
+    return _median(_stack(frames))
+
+
 def learn_background(frames: Iterable[np.ndarray], threshold: float) -> Background:
     """The background of a static camera from BGR ``frames`` (all one size): their per-pixel
-    median, known where at least :data:`STABLE_SHARE` of the frames are within ``threshold``
-    of it in every channel (elsewhere the person stayed too long for the median to be the
-    background)."""
-    stack = np.stack([np.asarray(f) for f in frames])
-    if stack.ndim != 4 or stack.shape[-1] != 3 or stack.dtype != np.uint8 or not len(stack):
-        raise ValueError("expected one or more (H, W, 3) uint8 BGR frames of one size")
-    # The lower median of an even count, so the result is one of the frames' values exactly.
-    median = np.ascontiguousarray(np.sort(stack, axis=0)[(len(stack) - 1) // 2])
+    median (:func:`median_frame`), known where at least :data:`STABLE_SHARE` of the frames
+    are within ``threshold`` of it in every channel (elsewhere the person stayed too long
+    for the median to be the background)."""
+    stack = _stack(frames)
+    median = _median(stack)
     near = np.zeros(median.shape[:2], np.int32)
     for frame in stack:
         near += np.abs(frame.astype(np.int16) - median).max(axis=2) <= threshold
