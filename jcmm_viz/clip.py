@@ -33,6 +33,7 @@ import cv2
 import numpy as np
 
 from jcmm_viz.camera import MIN_DEPTH_MM, Camera
+from jcmm_viz.cues import median_frame, sample_indices
 from jcmm_viz.errors import ClipError
 from jcmm_viz.readahead import ReadAhead
 from jcmm_viz.skeleton import MIN_BONE_MM, Skeleton
@@ -51,6 +52,8 @@ __all__ = [
     "load_clip",
     "read_cal",
     "parse_cal",
+    "read_background",
+    "check_background",
     "read_sidecar",
     "parse_sidecar",
     "parse_frame_range",
@@ -71,6 +74,9 @@ SCHEMAS = (SCHEMA, SCHEMA_2)
 #: mistake, and the recording's time line, frame / fps, would be meaningless).
 MAX_FPS = 100_000.0
 VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".wmv")
+#: A ``background`` file with one of these suffixes is an image (read with ``cv2.imread``);
+#: any other is a video, whose frames' median is the background.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
 
 _REQUIRED_KEYS = ("schema", "fps", "units", "camera", "joints", "parents", "ground_truth")
 _REQUIRED_KEYS_2 = ("schema", "fps", "units", "views", "joints", "parents", "ground_truth")
@@ -165,11 +171,17 @@ class ViewSpec:
     camera: Camera | str
     frame_offset: int = 0
     location: str = ""
+    background: str | None = None  # the background image or video as written, if any
 
     @property
     def camera_location(self) -> str:
         """The JSON location of the camera: ``camera`` or ``views[i].camera``."""
         return f"{self.location}.camera" if self.location else "camera"
+
+    @property
+    def background_location(self) -> str:
+        """The JSON location of the background: ``background`` or ``views[i].background``."""
+        return f"{self.location}.background" if self.location else "background"
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,7 +258,7 @@ class _Validator:
                 f"schema is {shown}, but this reader understands only {SCHEMA!r} and {SCHEMA_2!r}"
             )
         if schema == SCHEMA_2:
-            for key in ("video", "camera"):
+            for key in ("video", "camera", "background"):
                 if key in data:
                     raise self.fail(
                         f"{key} is a {SCHEMA} key; in {SCHEMA_2} each view has its own "
@@ -266,6 +278,17 @@ class _Validator:
                 f"got {_describe(video)}"
             )
         return video
+
+    def background(self, data: dict, location: str = "background") -> str | None:
+        background = data.get("background")
+        if background is None:
+            return None
+        if not isinstance(background, str) or not background.strip():
+            raise self.fail(
+                f"{location} must be the file name of an image or a video (relative to the "
+                f"sidecar's folder), got {_describe(background)}"
+            )
+        return background
 
     def units(self, value: Any) -> str:
         if value != "mm":
@@ -394,7 +417,8 @@ class _Validator:
                 raise self.fail(f"{location}.video must be a file name, got null")
             camera = self.camera(entry["camera"], f"{location}.camera")
             offset = self.frame_offset(entry.get("frame_offset"), f"{location}.frame_offset")
-            out.append(ViewSpec(name, video, camera, offset, location))
+            background = self.background(entry, f"{location}.background")
+            out.append(ViewSpec(name, video, camera, offset, location, background))
         return tuple(out)
 
     def skeleton(self, joints: Any, parents: Any) -> Skeleton:
@@ -526,7 +550,8 @@ def _parse_sidecar(data: Any, path: str | os.PathLike, *, frame_zero: bool = Tru
     fps = check.fps(data["fps"])
     if schema == SCHEMA:
         video = check.video(data)
-        views = (ViewSpec(ONE_VIEW_NAME, video, check.camera(data["camera"])),)
+        camera = check.camera(data["camera"])
+        views = (ViewSpec(ONE_VIEW_NAME, video, camera, background=check.background(data)),)
     else:
         views = check.views(data["views"])
     skeleton = check.skeleton(data["joints"], data["parents"])
@@ -783,6 +808,123 @@ def _count_frames(cap: cv2.VideoCapture, path: Path) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# Background images
+
+
+def _background_file(path: Path, where: str) -> None:
+    if not path.exists():
+        raise _fail(path, f"background not found ({where})")
+    if not path.is_file():
+        raise _fail(path, f"background is not a file ({where})")
+    if not os.access(path, os.R_OK):
+        raise _fail(path, f"cannot read the background: permission denied ({where})")
+
+
+def _is_image(path: Path) -> bool:
+    return path.suffix.lower() in IMAGE_SUFFIXES
+
+
+def _read_image(path: Path, where: str) -> np.ndarray:
+    try:
+        raw = np.fromfile(path, np.uint8)
+    except OSError as exc:
+        raise _fail(path, f"cannot read the background: {exc.strerror or exc} ({where})") from None
+    image = cv2.imdecode(raw, cv2.IMREAD_COLOR) if raw.size else None
+    if image is None:
+        raise _fail(
+            path,
+            f"cannot decode the background as an image (not an image file, damaged, or a "
+            f"format OpenCV cannot read) ({where})",
+        )
+    return _as_bgr(image, path, 0)
+
+
+def _background_size(image: np.ndarray, path: Path, image_size, where: str, frame: str) -> None:
+    height, width = image.shape[:2]
+    w, h = (int(v) for v in image_size)
+    if (width, height) != (w, h):
+        raise _fail(
+            path,
+            f"the background{frame} is {width}x{height} pixels, not the camera's image_size "
+            f"[{w}, {h}] (width, height) ({where})",
+        )
+
+
+def check_background(path: str | os.PathLike, image_size, where: str = "background") -> None:
+    """The background file ``path`` is there and decodes at ``image_size`` ``(width,
+    height)``: an image (a suffix in :data:`IMAGE_SUFFIXES`), or a video whose first frame
+    does. ClipError naming the file, with ``where`` (the sidecar key that names it)."""
+    path = Path(path)
+    _background_file(path, where)
+    if _is_image(path):
+        _background_size(_read_image(path, where), path, image_size, where, "")
+        return
+    cap = _open_background_video(path, where)
+    try:
+        ok, frame = cap.read()
+        if not ok or frame is None:
+            raise _fail(path, f"the background video has no frames that decode ({where})")
+        _background_size(_as_bgr(frame, path, 0), path, image_size, where, " video's frame 0")
+    finally:
+        cap.release()
+
+
+def _open_background_video(path: Path, where: str) -> cv2.VideoCapture:
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        cap.release()
+        raise _fail(
+            path,
+            f"cannot open the background as an image or a video (an image needs one of the "
+            f"suffixes {', '.join(IMAGE_SUFFIXES)}; a video a codec OpenCV has) ({where})",
+        )
+    return cap
+
+
+def read_background(
+    path: str | os.PathLike, image_size, frames: int = 25, where: str = "background"
+) -> np.ndarray:
+    """A view's background image ``(H, W, 3)`` uint8 BGR from the file ``path``: an image
+    as it is, or the per-pixel (lower) median of ``frames`` frames spread evenly over a
+    video (all of them when it has fewer; :func:`jcmm_viz.cues.median_frame`). Checked as
+    :func:`check_background`; a frame that cannot be decoded is named."""
+    path = Path(path)
+    _background_file(path, where)
+    if _is_image(path):
+        image = _read_image(path, where)
+        _background_size(image, path, image_size, where, "")
+        return image
+    cap = _open_background_video(path, where)
+    try:
+        ok, frame = cap.read()
+        if not ok or frame is None:
+            raise _fail(path, f"the background video has no frames that decode ({where})")
+        total = _count_frames(cap, path)
+    finally:
+        cap.release()
+    wanted = set(sample_indices(total, frames))
+    cap = _open_background_video(path, where)
+    images = []
+    try:
+        for index in range(max(wanted) + 1):
+            if not cap.grab():
+                raise _fail(
+                    path, f"frame {index} of the background video cannot be read (it has {total})"
+                )
+            if index not in wanted:
+                continue
+            ok, frame = cap.retrieve()
+            if not ok or frame is None:
+                raise _fail(path, f"frame {index} of the background video cannot be decoded")
+            frame = _as_bgr(frame, path, index)
+            _background_size(frame, path, image_size, where, f" video's frame {index}")
+            images.append(frame)
+    finally:
+        cap.release()
+    return median_frame(images)
+
+
+# --------------------------------------------------------------------------------------------
 # The clip
 
 
@@ -799,6 +941,9 @@ class View:
     camera: Camera
     frame_offset: int = 0
     frame_count: int = 0
+    #: The view's background (an image, or a video whose frames' median it is), when the
+    #: clip gives one: the foreground cue uses it instead of learning one from the clip.
+    background_path: Path | None = None
 
 
 def _common_frames(views: tuple[View, ...], sidecar: Path) -> tuple[int, tuple[str, ...]]:
@@ -1136,7 +1281,12 @@ def _open_view(
         cap.release()
     if words is not None:
         _Validator(sidecar).in_front(parsed.ground_truth, camera, parsed.skeleton, *words)
-    view = View(spec.name, video_path, camera, spec.frame_offset, frame_count)
+    background = None
+    if spec.background is not None:
+        background = _beside(sidecar, spec.background)
+        where = f"{spec.background_location} in {sidecar.name}"
+        check_background(background, camera.image_size, where)
+    view = View(spec.name, video_path, camera, spec.frame_offset, frame_count, background)
     return view, fps if math.isfinite(fps) and fps > 0 else 0.0
 
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from jcmm_viz.camera import Camera
+from jcmm_viz.clip import read_background
 from jcmm_viz.config import TrackerConfig
 from jcmm_viz.cues import Background, downscale, learn_background, pyramid_scale, sample_indices
 from jcmm_viz.errors import TrackingError
@@ -65,13 +66,20 @@ def clip_config(config: TrackerConfig, clip) -> TrackerConfig:
 
 
 def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background, ...]:
-    """Each view's background at its scoring level (jcmm_viz.cues): the median of
-    ``config.background_frames`` frames spread over the whole clip. The views are read in
-    parallel threads (OpenCV releases the GIL while it decodes)."""
+    """Each view's background at its scoring level (jcmm_viz.cues): the view's own
+    background file when the clip gives one (``View.background_path``: an image, known
+    everywhere, or the median of ``config.background_frames`` frames of a video), else the
+    median of ``config.background_frames`` frames spread over the whole clip. The views are
+    read in parallel threads (OpenCV releases the GIL while it decodes)."""
     indices = sample_indices(clip.frame_count, config.background_frames)
 
-    def one(v: int) -> np.ndarray:
-        scale = pyramid_scale(clip.views[v].camera.image_size, config.max_image_side)
+    def one(v: int) -> Background:
+        view = clip.views[v]
+        scale = pyramid_scale(view.camera.image_size, config.max_image_side)
+        given = getattr(view, "background_path", None)
+        if given is not None:
+            image = read_background(given, view.camera.image_size, config.background_frames)
+            return Background.of_image(image).scaled(scale)
         return learn_background(
             (downscale(image, scale) for _, image in clip.sampled_frames(v, indices)),
             config.foreground_threshold,
