@@ -7,6 +7,7 @@ it is read with the files of its subject's folder (see docs/humaneva.md)::
     S2/Calibration_Data/C1.cal              the camera (some copies spell it Calibration_DATA)
     S2/Sync_Data/Gestures_1_(C1).ofs        IM_ST MC_ST MC_SC: video frame -> mocap frame
     S2/Mocap_Data/Gestures_1.c3d            the ground truth: the C3D points RCLO, RHUO, RRAO
+    S2/Background/Background_1_(C1).avi     the empty scene, when there (or Background/ beside S2)
 
 With 1-based indices, mocap frame ``MC_ST + (image frame - IM_ST) * MC_SC``; video frame
 ``v`` (0-based) of the file is image frame ``v + 1``. A fractional mocap frame is
@@ -83,6 +84,9 @@ _FOLDER_NAMES = {
 }
 _FOLDERS = {kind: name.lower() for kind, name in _FOLDER_NAMES.items()}
 _IMAGE_FOLDER = "image_data"
+#: The folder of the background videos: in the subject's folder, or beside it (at the top of
+#: the dataset, where some copies keep the one set every subject shares).
+_BACKGROUND_FOLDER = "background"
 #: ``<Action>_<Trial>_(<Camera>)``: ``Walking_1_(C1)``, ``ThrowCatch_2_(BW3)``.
 _TRIAL_NAME = re.compile(r"^(?P<action>[A-Za-z]\w*?)_(?P<trial>\d+)_\((?P<camera>[A-Za-z0-9]+)\)$")
 #: How far MC_SC may differ between the views' .ofs files (relative).
@@ -144,6 +148,32 @@ class Trial:
     @property
     def c3d(self) -> Path:
         return self.folder("mocap") / f"{self.stem}.c3d"
+
+    def background_of(self, camera: str) -> Path | None:
+        """The background video of ``camera`` (the empty scene), or None:
+        ``Background_<n>_(<camera>).avi`` (the lowest ``n``) in the subject's ``Background``
+        folder, else in a ``Background`` folder beside the subject's, whatever the capitals."""
+        pattern = re.compile(
+            r"^background_(\d+)_\(" + re.escape(camera.lower()) + r"\)\.avi$", re.IGNORECASE
+        )
+        for parent in (self.subject, self.subject.parent):
+            try:
+                folders = sorted(
+                    p
+                    for p in parent.iterdir()
+                    if p.is_dir() and p.name.lower() == _BACKGROUND_FOLDER
+                )
+                found = sorted(
+                    (int(m.group(1)), p.name, p)
+                    for folder in folders
+                    for p in folder.iterdir()
+                    if (m := pattern.match(p.name)) and p.is_file()
+                )
+            except OSError:
+                continue
+            if found:
+                return found[0][2]
+        return None
 
     def cameras(self) -> list[str]:
         """The cameras whose video of this trial is in Image_Data."""
@@ -416,6 +446,7 @@ class _Opened:
     sync: Sync
     fps: float
     frame_count: int
+    background: Path | None = None
 
 
 def load_trial(
@@ -435,7 +466,9 @@ def load_trial(
     ``<camera>.cal`` and ``<trial>_(<camera>).ofs``; ``camera`` replaces the camera of a
     one-view clip; ``keep_first_frames`` keeps the first :data:`SKIPPED_FRAMES` video frames;
     ``joint_map`` (a JSON file, see :func:`read_joint_map`, or a mapping) names the C3D
-    points of the joints. The clip's ``notes`` say which file was used for what.
+    points of the joints. A view's background video (:meth:`Trial.background_of`), when
+    there, is its ``background_path``: the foreground cue's background. The clip's
+    ``notes`` say which file was used for what.
     """
     from jcmm_viz import clip as clips  # here: clip.py calls this module from load_clip
 
@@ -502,8 +535,11 @@ def load_trial(
                 raise _fail(used_cal, f"camera file not found (the calibration of view {name})")
             cam = clips.read_cal(used_cal, size)
         sync = read_ofs(trial.ofs_of(name))
+        background = trial.background_of(name)
+        if background is not None:
+            clips.check_background(background, size, f"the background video of view {name}")
         fps = fps if math.isfinite(fps) and fps > 0 else 0.0
-        opened.append(_Opened(name, path, cam, used_cal, sync, fps, frame_count))
+        opened.append(_Opened(name, path, cam, used_cal, sync, fps, frame_count, background))
 
     # The motion capture and the joints.
     c3d_path = trial.c3d if c3d is None else Path(os.fspath(c3d))
@@ -624,7 +660,11 @@ def load_trial(
         if view.cal is not None:
             used(view.cal, f"camera of view {name}")
         used(view.sync.path, f"sync of view {name}: {view.sync}")
-        loaded.append(clips.View(name, view.video, view.camera, offset, view.frame_count))
+        if view.background is not None:
+            used(view.background, f"background of view {name}: the median of its frames")
+        loaded.append(
+            clips.View(name, view.video, view.camera, offset, view.frame_count, view.background)
+        )
     described = ", ".join(f"{j} = {' + '.join(mapping[j])}" for j in JOINTS)
     if joint_map is not None and not isinstance(joint_map, Mapping):
         used(Path(joint_map), "joint mapping")

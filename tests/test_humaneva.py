@@ -1,6 +1,6 @@
 """HumanEva-I read in place: a miniature HumanEva-I tree (three .cal cameras, an .ofs per
-video, a 120 Hz C3D, 60 Hz rendered videos with 5 junk first frames) read without a
-sidecar, its sync and skip arithmetic frame by frame, the refusals, and tracking it equal,
+video, a 120 Hz C3D, 60 Hz rendered videos with 5 junk first frames, C1's background video)
+read without a sidecar, its sync and skip arithmetic frame by frame, the refusals, and tracking it equal,
 bit for bit, to tracking the jcmm-clip/2 sidecar that describes the same trial."""
 
 from __future__ import annotations
@@ -25,8 +25,9 @@ from jcmm_viz.camera import Camera
 from jcmm_viz.cli.main import cli
 from jcmm_viz.clip import load_clip
 from jcmm_viz.config import preset
+from jcmm_viz.cues import median_frame, sample_indices
 from jcmm_viz.errors import ClipError
-from jcmm_viz.pipeline import track
+from jcmm_viz.pipeline import learn_backgrounds, track
 
 SEED = 3
 #: Clip frames rendered (after each video's junk frames).
@@ -42,6 +43,8 @@ CAMERAS = ("C1", "C2", "C3")
 STEM = "Gestures_1"
 #: The C3D's points: the three joints among others, space-padded.
 LABELS = ("LFHD", "RSHO", "RCLO", "CLAV_MARKER", "RHUO", "RELB", "RRAO", "RWRA")
+#: Frames of C1's background video (the empty scene), the first a junk one.
+BACKGROUND_FRAMES = 6
 
 
 def mocap_motion() -> np.ndarray:
@@ -133,6 +136,9 @@ class Tree:
     def c3d(self) -> Path:
         return self.subject / "Mocap_Data" / f"{STEM}.c3d"
 
+    def background(self, camera: str = "C1") -> Path:
+        return self.subject / "Background" / f"Background_1_({camera}).avi"
+
     def copy(self, to: Path) -> Tree:
         shutil.copytree(self.root, to / "tree")
         return Tree(to / "tree", self.cameras, self.motion, self.rendered)
@@ -176,7 +182,22 @@ def make_tree(root: Path) -> Tree:
         for image in images:
             writer.write(image)
         writer.release()
+    write_background(subject / "Background" / "Background_1_(C1).avi", cameras[0].image_size)
     return Tree(root, cameras, motion, rendered)
+
+
+def write_background(path: Path, size: tuple[int, int], frames: int = BACKGROUND_FRAMES) -> None:
+    """A background video as HumanEva-I ships one per camera: the empty scene (C1's
+    backdrop, no body, no arm) with a little noise per frame, the first frame junk."""
+    rng = np.random.default_rng(11)
+    width, height = size
+    scene = synth._background(SEED, size).astype(np.int16)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 60.0, size)
+    assert writer.isOpened()
+    writer.write(rng.integers(0, 256, (height, width, 3), dtype=np.uint8))
+    for _ in range(frames - 1):
+        writer.write(np.clip(scene + rng.integers(-2, 3, scene.shape), 0, 255).astype(np.uint8))
+    writer.release()
 
 
 def refused(video: Path, **kwargs) -> str:
@@ -212,10 +233,14 @@ def test_a_trial_is_read_in_place_and_says_which_files(tree: Tree) -> None:
         f"HumanEva-I in place: {tree.video()}",
         f"HumanEva-I in place: {tree.subject / 'Calibration_Data' / 'C1.cal'}",
         f"HumanEva-I in place: {tree.ofs()}",
+        f"HumanEva-I in place: {tree.background()}",
         f"HumanEva-I in place: {tree.c3d}",
     ]
+    assert clip.notes[3].endswith("(background of view C1: the median of its frames)")
+    assert clip.views[0].background_path == tree.background()
     assert "RCLO" in clip.notes[-1] and "120 Hz" in clip.notes[-1]
     assert "im_st 5, mc_st 1.5, mc_sc 2" in clip.notes[2]
+    assert not any("Background_1" in str(p) for p in clip.sha256().values())
     digest = {
         "video": hashlib.sha256(tree.video().read_bytes()).hexdigest(),
         "sidecar": hashlib.sha256(tree.c3d.read_bytes()).hexdigest(),
@@ -438,6 +463,78 @@ def test_calibration_data_in_capitals(tree: Tree, tmp_path: Path) -> None:
     )
 
 
+def _decoded(path: Path) -> list[np.ndarray]:
+    cap = cv2.VideoCapture(str(path))
+    frames = []
+    while (item := cap.read())[0]:
+        frames.append(item[1])
+    cap.release()
+    return frames
+
+
+def test_a_cameras_background_video_is_its_background(tree: Tree) -> None:
+    clip = load_clip(tree.video(), views=["C1", "C2", "C3"])
+    assert [v.background_path for v in clip.views] == [tree.background(), None, None]
+    backgrounds = [n for n in clip.notes if "(background of view" in n]
+    assert backgrounds == [
+        f"HumanEva-I in place: {tree.background()} (background of view C1: the median of its "
+        f"frames)"
+    ]
+    config = preset("robust", background_frames=5)
+    first, second, _ = learn_backgrounds(clip, config)
+    decoded = _decoded(tree.background())
+    assert len(decoded) == BACKGROUND_FRAMES
+    wanted = [decoded[i] for i in sample_indices(BACKGROUND_FRAMES, 5)]
+    np.testing.assert_array_equal(first.image, median_frame(wanted))
+    assert first.known.all()
+    # The junk first frame is outvoted: the median is the empty scene, to the noise and the
+    # MJPG compression (whose error reaches some 25 at the sharpest edges).
+    scene = synth._background(SEED, tree.cameras[0].image_size).astype(np.int16)
+    error = np.abs(first.image.astype(np.int16) - scene)
+    assert error.mean() < 2 and np.percentile(error, 99) < 10, error.mean()
+    # C2 has none: learnt from the clip, where the body stands (it is in the median).
+    np.testing.assert_array_equal(
+        second.image,
+        median_frame(image for _, image in clip.sampled_frames(1, sample_indices(RENDERED, 5))),
+    )
+
+
+def test_the_background_folder_is_found_in_the_subject_or_beside_it(tree, tmp_path) -> None:
+    copy = tree.copy(tmp_path)
+    # The lowest-numbered background of the camera, whatever the capitals.
+    (copy.subject / "Background").rename(copy.subject / "BACKGROUND")
+    shutil.copy(copy.subject / "BACKGROUND" / "Background_1_(C1).avi",
+                copy.subject / "BACKGROUND" / "background_2_(c1).avi")  # fmt: skip
+    (copy.subject / "BACKGROUND" / "Background_1_(C1).avi").rename(
+        copy.subject / "BACKGROUND" / "Background_3_(C1).avi"
+    )
+    clip = load_clip(copy.video())
+    assert clip.views[0].background_path == copy.subject / "BACKGROUND" / "background_2_(c1).avi"
+    # At the top of the dataset, beside S2 (one set for every subject).
+    (copy.subject / "BACKGROUND").rename(copy.root / "Background")
+    clip = load_clip(copy.video())
+    assert clip.views[0].background_path == copy.root / "Background" / "background_2_(c1).avi"
+    # None anywhere: none used, nothing said.
+    shutil.rmtree(copy.root / "Background")
+    clip = load_clip(copy.video())
+    assert clip.views[0].background_path is None
+    assert not any("(background of view" in note for note in clip.notes)
+
+
+def test_a_broken_background_video_is_named(tree: Tree, tmp_path: Path) -> None:
+    copy = tree.copy(tmp_path)
+    where = "(the background video of view C1)"
+    copy.background().write_bytes(b"not a video" * 50)
+    message = refused(copy.video())
+    assert message.startswith(f"{copy.background()}: cannot open the background as an image")
+    assert message.endswith(where)
+    write_background(copy.background(), (320, 240))
+    assert refused(copy.video()) == (
+        f"{copy.background()}: the background video's frame 0 is 320x240 pixels, not the "
+        f"camera's image_size [640, 480] (width, height) {where}"
+    )
+
+
 def test_the_in_place_options_need_a_trial(tree: Tree, make_clip, tmp_path: Path) -> None:
     files = make_clip(3)
     message = refused(files.video, keep_first_frames=True)
@@ -473,6 +570,11 @@ def _sidecar_of_the_trial(tree: Tree) -> Path:
                 "video": str(tree.video(name).relative_to(tree.root)),
                 "camera": camera_json(camera),
                 "frame_offset": JUNK[name],
+                **(
+                    {"background": str(tree.background(name).relative_to(tree.root))}
+                    if tree.background(name).exists()
+                    else {}
+                ),
             }
             for name, camera in zip(CAMERAS, tree.cameras, strict=True)
         ],
@@ -521,7 +623,7 @@ def test_track_reads_a_trial_in_place(tree: Tree, tmp_path: Path) -> None:
     result = runner.invoke(cli, args)
     assert result.exit_code == 0, result.output + result.stderr
     notes = [line for line in result.stderr.splitlines() if line.startswith("note: HumanEva-I")]
-    assert len(notes) == 3 * 3 + 1  # per view its video, .cal and .ofs; the .c3d
+    assert len(notes) == 3 * 3 + 1 + 1  # per view its video, .cal and .ofs; C1's background; .c3d
     assert f"note: HumanEva-I in place: {tree.c3d} (ground truth" in result.stderr
     assert "frames=4" in result.stdout
     result = runner.invoke(cli, [*args, "--keep-first-frames"])
