@@ -220,6 +220,35 @@ def test_known_allows_noise_up_to_the_threshold() -> None:
     assert not learn_background(frames, threshold=1).known.all()
 
 
+def _plain_background(frames, threshold):
+    """learn_background written plainly: a full sort's lower median, int16 differences."""
+    stack = np.stack(frames)
+    median = np.sort(stack, axis=0)[(len(stack) - 1) // 2]
+    diff = np.abs(stack.astype(np.int16) - median.astype(np.int16)).max(axis=3)
+    return median, (diff <= threshold).sum(axis=0) >= STABLE_SHARE * len(stack)
+
+
+@pytest.mark.parametrize("count, threshold", [(25, 25.0), (24, 25.5), (4, 1.0), (1, 255.0)])
+def test_learn_background_equals_the_plain_formulation(count, threshold) -> None:
+    """The partition and the uint8 differences give the sort's and int16's result, bit for
+    bit: random frames (extremes 0 and 255 included), even and odd counts, fractional
+    thresholds."""
+    rng = np.random.default_rng(count)
+    base = rng.integers(0, 256, (17, 23, 3), dtype=np.uint8)
+    frames = [
+        np.where(rng.random((17, 23, 1)) < 0.3, rng.integers(0, 256, (17, 23, 3)), base).astype(
+            np.uint8
+        )
+        for _ in range(count)
+    ]
+    frames[0][0, 0] = (0, 255, 0)
+    image, known = _plain_background(frames, threshold)
+    learnt = learn_background(frames, threshold)
+    assert learnt.image.tobytes() == image.tobytes() and learnt.image.dtype == np.uint8
+    np.testing.assert_array_equal(learnt.known, known)
+    assert 0 < known.sum() < known.size or count == 1
+
+
 @pytest.mark.parametrize(
     "frames, message",
     [
