@@ -535,9 +535,11 @@ def test_a_background_at_the_scoring_level_is_taken_as_it_is(make_clip) -> None:
 # ---------------------------------------------------------------------------------------------
 # End to end: a rendered two-view clip, each cue on and off
 
-#: Measured on this clip (seed 1, 10 frames, 40 particles per joint, seed 3): the mean wrist
-#: error of each run, and these bounds at about 1.5 times it.
-WRIST_BOUND_MM = {"foreground": 60.0, "no foreground": 60.0, "halved": 60.0}
+#: Measured on this clip (seed 1, 10 frames, 40 particles per joint, seed 3) at 133ca14,
+#: the mean wrist error (mm) of each run: foreground 47.4, no foreground 23.2, halved
+#: (320x240, foreground on) 29.1; the bounds are about 1.5 times that. (On this clip the
+#: foreground cue costs accuracy: the shoulder's mean is 42.5 mm with it, 9.2 without.)
+WRIST_BOUND_MM = {"foreground": 70.0, "no foreground": 35.0, "halved": 45.0}
 
 
 @pytest.fixture(scope="module")
