@@ -175,9 +175,7 @@ class TrackerConfig:
         "robust", "The preset this configuration came from.", tuning=False
     )
     track_root: bool = knob(False, "Track the root too (Eqn 3) instead of holding it (Eqn 13).")
-    track_moving_root: bool = knob(
-        True, "Track the root when several views see it or its ground truth moves."
-    )
+    track_moving_root: bool = knob(True, "Track the root when its ground truth moves (a lunge).")
     sigma: float = knob(
         1600.0, "Diagonal of Sigma in Eqn 9, read as a variance.", unit="mm^2", valid="[0, inf)"
     )
@@ -206,11 +204,13 @@ class TrackerConfig:
         unit="px", valid="[0, inf)",
     )  # fmt: skip
     min_level_arm_height: float = knob(
-        10.0, "Halve the frames further while ArmHeight stays at least this; 0: never.",
+        0.0, "Halve the frames further while ArmHeight stays at least this; 0: never.",
         unit="px", valid="[0, inf)",
     )  # fmt: skip
     foreground: bool = knob(
-        True, "Give background pixels (a static camera's median frame) a bin of their own."
+        True,
+        "Give background pixels a bin of their own (a given background, or the median frame "
+        "of a clip whose root moves).",
     )
     foreground_threshold: float = knob(
         25.0, "A pixel is foreground when a channel differs from the background by more.",
@@ -263,10 +263,15 @@ class TrackerConfig:
 
     def for_clip(self, views: int, root_moves: bool) -> TrackerConfig:
         """This configuration as it applies to a clip of ``views`` views whose ground-truth
-        root ``root_moves``: with ``track_moving_root``, several views or a moving root
-        track the root (``track_root`` on) with ``moving_root_sigma`` as its sigma.
-        Applying it twice changes nothing more."""
-        if not (self.track_moving_root and (views > 1 or root_moves)):
+        root ``root_moves``: with ``track_moving_root``, a moving root is tracked
+        (``track_root`` on) with ``moving_root_sigma`` as its sigma. Applying it twice
+        changes nothing more.
+
+        Several views alone do not track a root that stays put: measured on the rendered
+        3-view clips, tracking their still shoulder took the mean wrist error from 14.5 to
+        17.4 mm (docs/benchmarks.md)."""
+        del views  # the rule does not depend on it (see above); kept for the callers
+        if not (self.track_moving_root and root_moves):
             return self
         return self.replace(track_root=True, root_sigma=self.moving_root_sigma)
 
@@ -321,7 +326,6 @@ _PAPER = TrackerConfig(
     multi_view_arm_height=10.0,
     track_moving_root=False,
     max_image_side=0,
-    min_level_arm_height=0.0,
     foreground=False,
     root_context=0.0,
 )

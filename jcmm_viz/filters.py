@@ -75,14 +75,14 @@ class ArmModel:
         reference_pose: np.ndarray,
         config: TrackerConfig,
         start_pose: np.ndarray | None = None,
-        backgrounds: Sequence[Background] | None = None,
+        backgrounds: Sequence[Background | None] | None = None,
     ) -> ArmModel:
         """Bone lengths and appearance from ``reference_image`` with its complete ground
         truth ``reference_pose`` (frame 0); the track starts from ``start_pose`` (default
         the reference pose). For several views, ``camera`` and ``reference_image`` are
         sequences in view order and each view learns its own appearance from its own image.
-        ``backgrounds``: one background image per view (full size or at the view's scoring
-        level), for the foreground cue; None without it."""
+        ``backgrounds``: one background per view (full size or at the view's scoring
+        level; None for a view without), for the foreground cue; None without it."""
         cameras = (camera,) if isinstance(camera, Camera) else tuple(camera)
         images = (
             (reference_image,)

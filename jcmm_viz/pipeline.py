@@ -65,15 +65,19 @@ def clip_config(config: TrackerConfig, clip) -> TrackerConfig:
     return config.for_clip(len(clip.views), root_moves(clip))
 
 
-def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background, ...]:
+def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, ...]:
     """Each view's background at its scoring level (jcmm_viz.cues): the view's own
     background file when the clip gives one (``View.background_path``: an image, known
-    everywhere, or the median of ``config.background_frames`` frames of a video), else the
-    median of ``config.background_frames`` frames spread over the whole clip. The views are
-    read in parallel threads (OpenCV releases the GIL while it decodes)."""
+    everywhere, or the median of ``config.background_frames`` frames of a video), else,
+    when the clip's ground-truth root moves, the median of ``config.background_frames``
+    frames spread over the whole clip; else None (no foreground cue for that view: a body
+    that stays put is in the median, and measured on the rendered clips the cue then costs
+    accuracy). The views are read in parallel threads (OpenCV releases the GIL while it
+    decodes)."""
     indices = sample_indices(clip.frame_count, config.background_frames)
+    moving = root_moves(clip)
 
-    def one(v: int) -> Background:
+    def one(v: int) -> Background | None:
         view = clip.views[v]
         scale = scoring_scale(
             view.camera.image_size,
@@ -85,6 +89,8 @@ def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background, ...]:
         if given is not None:
             image = read_background(given, view.camera.image_size, config.background_frames)
             return Background.of_image(image).scaled(scale)
+        if not moving:
+            return None
         return learn_background(
             (downscale(image, scale) for _, image in clip.sampled_frames(v, indices)),
             config.foreground_threshold,
@@ -135,6 +141,8 @@ def track(
             )
         cameras = tuple(view.camera for view in views) if multi else clip.camera
         backgrounds = learn_backgrounds(clip, config) if config.foreground else None
+        if backgrounds is not None and all(b is None for b in backgrounds):
+            backgrounds = None
         model = ArmModel.build(
             cameras, clip.skeleton, ref_image, reference, config, start_pose, backgrounds
         )
