@@ -39,7 +39,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-from jcmm_viz.cues import downscale
+from jcmm_viz.cues import ForegroundBinner, downscale
 from jcmm_viz.threads import configure_threads
 
 __all__ = [
@@ -785,6 +785,31 @@ class AppearanceModel:
         """``(M,)`` log-likelihoods of the rectangles ``parent_px -> joint_px`` (``(M, 2)``
         or ``(2,)`` each); ``-inf`` where not ``visible``. For a root, ``parent_px`` is
         ignored and a square patch around ``joint_px`` is scored."""
+        return self._scored(bins, joint, parent_px, joint_px, visible, root, None)
+
+    def log_likelihood_parts(
+        self,
+        bins: np.ndarray,
+        joint: int,
+        parent_px: np.ndarray,
+        joint_px: np.ndarray,
+        visible: np.ndarray,
+        root: bool = False,
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """:meth:`log_likelihood` (the same bits) and its parts, name -> ``(M,)``: where a
+        rectangle is scored they sum to its log-likelihood (up to rounding), elsewhere they
+        are 0. ``colour``: the colour bins' evidence (with the Bhattacharyya score, the whole
+        score); ``foreground``: the background bin's (a :class:`~jcmm_viz.cues.ForegroundBinner`
+        only; its log-odds is the evidence that the rectangle covers background); ``end_cap``:
+        the end cap's (when on)."""
+        parts: dict[str, np.ndarray] = {}
+        ll = self._scored(bins, joint, parent_px, joint_px, visible, root, parts)
+        scored = np.isfinite(ll)
+        return ll, {name: np.where(scored, part, 0.0) for name, part in parts.items()}
+
+    def _scored(self, bins, joint, parent_px, joint_px, visible, root, parts) -> np.ndarray:
+        """The log-likelihoods; their parts into ``parts`` (unmasked) unless it is None. The
+        total is computed as it always was, never from the parts."""
         joint_px = np.atleast_2d(joint_px)
         parent_px = np.asarray(parent_px, np.float64)
         if parent_px.shape != joint_px.shape:  # one parent pixel for every rectangle
@@ -810,9 +835,22 @@ class AppearanceModel:
             else:
                 hist = rect_histograms(bins, nb, a, b, height, backend=self.backend)
             ll = self.likelihood_lambda * (hist @ self.log_odds[joint]) / height
+            if parts is not None:
+                odds = self.log_odds[joint]
+                if isinstance(self.binner, ForegroundBinner):
+                    bg = self.binner.background_bin
+                    colour = np.delete(np.arange(nb), bg)
+                    parts["colour"] = self.likelihood_lambda * (hist[:, colour] @ odds[colour])
+                    parts["colour"] /= height
+                    parts["foreground"] = self.likelihood_lambda * (hist[:, bg] * odds[bg])
+                    parts["foreground"] /= height
+                else:
+                    parts["colour"] = ll
         else:
             hist = rect_histograms(bins, nb, a, b, height, backend=self.backend)
             ll = -self.likelihood_lambda * (1.0 - bhattacharyya(hist, ref))
+            if parts is not None:
+                parts["colour"] = ll
         if self.end_cap and not root:
             d, _, _ = _frame(
                 np.ascontiguousarray(a, np.float64), np.ascontiguousarray(b, np.float64)
@@ -821,7 +859,10 @@ class AppearanceModel:
             cap_start = joint_px + d * gap
             cap_end = joint_px + d * (gap + self.end_cap_length)
             cap = rect_histograms(bins, nb, cap_start, cap_end, height, backend=self.backend)
-            ll = ll - self.end_cap_weight * bhattacharyya(cap, ref)
+            cap_ll = self.end_cap_weight * bhattacharyya(cap, ref)
+            ll = ll - cap_ll
+            if parts is not None:
+                parts["end_cap"] = -cap_ll
         empty = ~np.isfinite(ll)
         return np.where(visible & ~empty, ll, -np.inf)
 

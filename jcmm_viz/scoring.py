@@ -11,8 +11,9 @@ camera views, is another ``Likelihood``; the filters do not change.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -38,12 +39,18 @@ class JointScores:
         projected: (M, 2) the particles' pixels (NaN behind the camera), for display.
         parent_px: (2,) or (M, 2) the parent end's pixels (NaN behind the camera); None for a
             root, whose patch is centred on its own pixel.
+        components: name -> (M,) float64, the parts ``log_likelihoods`` is the sum of, for
+            explaining a score (observation only: nothing is weighed by them). Where a particle
+            is scored (finite) they sum to its log-likelihood up to float rounding; where it
+            is not they are 0. Names: a cue's (``colour``, ``foreground``, ``end_cap``), a
+            view's cues prefixed by the view (``C1/colour``), ``lookahead``; may be empty.
     """
 
     log_likelihoods: np.ndarray
     visible: np.ndarray
     projected: np.ndarray
     parent_px: np.ndarray | None
+    components: Mapping[str, np.ndarray] = field(default_factory=dict)
 
 
 class Likelihood(Protocol):
@@ -98,18 +105,20 @@ class RectangleLikelihood:
         visible = self._visible(uv, in_front)
         level_uv = to_level(uv, self.scale)
         if parent is None:
-            ll = self.appearance.log_likelihood(
+            ll, parts = self.appearance.log_likelihood_parts(
                 observation, joint, level_uv, level_uv, visible, root=True
             )
             if self.context_weight > 0 and self.up is not None:
-                ll = ll + self.context_weight * self._context(observation, joint, points)
-            return JointScores(ll, visible, uv, None)
+                context = self.context_weight * self._context(observation, joint, points)
+                ll = ll + context
+                parts = {**parts, "context": np.where(np.isfinite(ll), context, 0.0)}
+            return JointScores(ll, visible, uv, None, parts)
         parent_uv, parent_front = self.camera.project(parent)
         visible &= self._visible(parent_uv, parent_front)
-        ll = self.appearance.log_likelihood(
+        ll, parts = self.appearance.log_likelihood_parts(
             observation, joint, to_level(parent_uv, self.scale), level_uv, visible
         )
-        return JointScores(ll, visible, uv, parent_uv)
+        return JointScores(ll, visible, uv, parent_uv, parts)
 
     def context_rectangle(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Full-resolution pixels ``(M, 2)`` of the ends of the rectangle above each root
@@ -148,12 +157,20 @@ class MultiViewLikelihood:
     With the log-odds score a view that abstains gives up its (mostly positive) evidence, so
     particles gain nothing by leaving a view; with the paper's Bhattacharyya score every term
     is ``<= 0``, so leaving a view *raises* a particle's score: use log-odds with several views.
+
+    The components of the scores are each view's, prefixed by its name (``names``, in view
+    order; default ``C1``, ``C2``, ...): ``C1/colour``, ``C2/foreground``, ...; a view that
+    abstains for a particle contributes 0 to its components, as to its total.
     """
 
-    def __init__(self, views: tuple[RectangleLikelihood, ...]):
+    def __init__(self, views: tuple[RectangleLikelihood, ...], names: Sequence[str] | None = None):
         if len(views) < 2:
             raise ValueError("a multi-view likelihood needs at least two views")
         self.views = tuple(views)
+        names = tuple(f"C{i + 1}" for i in range(len(views))) if names is None else names
+        if len(names) != len(self.views) or len(set(names)) != len(names):
+            raise ValueError(f"{len(self.views)} views need as many distinct names: {names}")
+        self.names = tuple(str(name) for name in names)
         self._pool = ThreadPoolExecutor(len(views) - 1, thread_name_prefix="jcmm-viz-view")
 
     def observe(self, images) -> tuple:
@@ -174,12 +191,17 @@ class MultiViewLikelihood:
         first = every[0]
         total = np.zeros(len(points))
         seen = np.zeros(len(points), bool)
-        for scores in every:
+        parts: dict[str, np.ndarray] = {}
+        for name, scores in zip(self.names, every, strict=True):
             ll = scores.log_likelihoods
             counted = scores.visible & np.isfinite(ll)
             total += np.where(counted, ll, 0.0)
             seen |= counted
-        return JointScores(np.where(seen, total, -np.inf), seen, first.projected, first.parent_px)
+            for cue, part in scores.components.items():
+                parts[f"{name}/{cue}"] = np.where(counted, part, 0.0)
+        return JointScores(
+            np.where(seen, total, -np.inf), seen, first.projected, first.parent_px, parts
+        )
 
     def outline(self, joint: int, scores: JointScores) -> np.ndarray:
         return self.views[0].outline(joint, scores)
