@@ -10,7 +10,9 @@ See docs/events.md.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+import types
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -24,8 +26,15 @@ def _freeze(obj) -> None:
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         if isinstance(value, np.ndarray):
-            value.flags.writeable = False
-            object.__setattr__(obj, f.name, value.view())
+            object.__setattr__(obj, f.name, _frozen(value))
+        elif isinstance(value, Mapping):  # name -> array: a read-only mapping of frozen arrays
+            frozen = {k: _frozen(v) if isinstance(v, np.ndarray) else v for k, v in value.items()}
+            object.__setattr__(obj, f.name, types.MappingProxyType(frozen))
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array.view()
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,6 +64,10 @@ class JointStep:
             from the previous frame, estimate = the motion prediction).
         bounded: whether a tracked root's estimate was held in the scene this frame (it
             would have moved further than ``root_step_bound`` or behind the camera).
+        log_likelihood_components: name -> (N,) the parts of ``log_likelihoods`` (a cue's,
+            ``C1/colour`` per view with several, ``lookahead``): where a particle scored they
+            sum to its log-likelihood (up to float rounding), elsewhere they are 0; a
+            read-only mapping of read-only arrays, empty for a held root.
     """
 
     joint: int
@@ -76,6 +89,7 @@ class JointStep:
     resampled: bool
     fallback: bool
     bounded: bool = False
+    log_likelihood_components: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         _freeze(self)

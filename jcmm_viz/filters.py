@@ -65,6 +65,9 @@ class ArmModel:
     #: of the rectangle above a root (``root_context``) in the root's score.
     up: np.ndarray | None = None
     context_weight: float = 0.0
+    #: Every view's name, in view order (``clip.views[i].name``): the prefixes of a
+    #: multi-view likelihood's components; empty: ``C1``, ``C2``, ...
+    view_names: tuple[str, ...] = ()
 
     @classmethod
     def build(
@@ -76,13 +79,15 @@ class ArmModel:
         config: TrackerConfig,
         start_pose: np.ndarray | None = None,
         backgrounds: Sequence[Background] | None = None,
+        view_names: Sequence[str] | None = None,
     ) -> ArmModel:
         """Bone lengths and appearance from ``reference_image`` with its complete ground
         truth ``reference_pose`` (frame 0); the track starts from ``start_pose`` (default
         the reference pose). For several views, ``camera`` and ``reference_image`` are
         sequences in view order and each view learns its own appearance from its own image.
         ``backgrounds``: one background image per view (full size or at the view's scoring
-        level), for the foreground cue; None without it."""
+        level), for the foreground cue; None without it. ``view_names``: every view's name,
+        in view order (what the components of a multi-view likelihood are prefixed with)."""
         cameras = (camera,) if isinstance(camera, Camera) else tuple(camera)
         images = (
             (reference_image,)
@@ -94,6 +99,9 @@ class ArmModel:
         reference_pose = np.asarray(reference_pose, dtype=np.float64)
         if backgrounds is not None and len(backgrounds) != len(cameras):
             raise ValueError(f"{len(cameras)} cameras but {len(backgrounds)} backgrounds")
+        names = () if view_names is None else tuple(str(name) for name in view_names)
+        if names and len(names) != len(cameras):
+            raise ValueError(f"{len(cameras)} cameras but {len(names)} view names")
         appearances = [
             _learn_appearance(
                 cam, skeleton, image, reference_pose, config, view, len(cameras),
@@ -106,7 +114,7 @@ class ArmModel:
         others = tuple(zip(cameras[1:], appearances[1:], strict=True))
         return cls(
             cameras[0], skeleton, lengths, start.copy(), appearances[0], others,
-            scene_up(cameras), config.root_context if len(cameras) > 1 else 0.0,
+            scene_up(cameras), config.root_context if len(cameras) > 1 else 0.0, names,
         )  # fmt: skip
 
     @property
@@ -124,7 +132,7 @@ class ArmModel:
             RectangleLikelihood(cam, appearance, self.up, self.context_weight)
             for cam, appearance in self.other_views
         ]
-        return MultiViewLikelihood((first, *others))
+        return MultiViewLikelihood((first, *others), self.view_names or None)
 
 
 def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: int, background):
@@ -299,6 +307,7 @@ class _FilterBase:
             resampled=bool(resampled),
             fallback=fallback,
             bounded=bounded,
+            log_likelihood_components=scores.components,
         )
 
     def _event(self, frame, time, steps, estimate, combinations=None) -> FrameEvent:
@@ -393,9 +402,11 @@ class JCMMPF(_FilterBase):
             for c in model.skeleton.children(j)
         )
         extra = self.parts.lookahead(self.parts.likelihood, observation, points, children)
-        return JointScores(
-            scores.log_likelihoods + extra, scores.visible, scores.projected, scores.parent_px
-        )
+        total = scores.log_likelihoods + extra
+        components = dict(scores.components)
+        if children:  # observation only: the look-ahead's share of the total
+            components["lookahead"] = np.where(np.isfinite(total), extra, 0.0)
+        return JointScores(total, scores.visible, scores.projected, scores.parent_px, components)
 
 
 class SPF(_FilterBase):
@@ -483,8 +494,9 @@ class SPF(_FilterBase):
                 positions[j] = own[sel]
                 centres[j] = np.broadcast_to(self.estimate[p], positions[j].shape)
                 scores[j] = JointScores(
-                    s.log_likelihoods[sel], s.visible[sel], s.projected[sel], s.parent_px
-                )
+                    s.log_likelihoods[sel], s.visible[sel], s.projected[sel], s.parent_px,
+                    {name: part[sel] for name, part in s.components.items()},
+                )  # fmt: skip
         return positions, centres, scores
 
     def _estimate_all(self, frame, positions, centres, weights, mus, ok):
@@ -524,11 +536,28 @@ class SPF(_FilterBase):
         camera = self.model.camera
         uv = camera.project(shown)[0]
         parent_px = None if root else camera.project(centre)[0]
-        display = JointScores(ll_max, visible, uv, parent_px)
+        display = JointScores(ll_max, visible, uv, parent_px, _best_parts(sel, scores, ll_max))
         return self._joint_step(
             j, predicted, shown, display, marginal, centre, radius, estimate[j], mu, ess,
             True, fallback, bounded,
         )  # fmt: skip
+
+
+def _best_parts(sel: np.ndarray, scores: JointScores, best: np.ndarray) -> dict[str, np.ndarray]:
+    """The components of each particle's best combination (the one whose log-likelihood
+    ``best`` is), for SPF's marginal view; 0 where the particle scored zero everywhere."""
+    if not scores.components:
+        return {}
+    ll = scores.log_likelihoods
+    order = np.lexsort((ll, sel))  # by particle, then by log-likelihood
+    last = np.flatnonzero(np.diff(sel[order], append=len(best)))  # each particle's best
+    which = np.full(len(best), -1)
+    which[sel[order][last]] = order[last]
+    scored = np.isfinite(best) & (which >= 0)
+    return {
+        name: np.where(scored, part[np.maximum(which, 0)], 0.0)
+        for name, part in scores.components.items()
+    }
 
 
 _EMPTY3 = np.zeros((0, 3))

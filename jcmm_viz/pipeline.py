@@ -123,8 +123,9 @@ def track(
         cameras = tuple(view.camera for view in views) if multi else clip.camera
         backgrounds = learn_backgrounds(clip, config) if config.foreground else None
         model = ArmModel.build(
-            cameras, clip.skeleton, ref_image, reference, config, start_pose, backgrounds
-        )
+            cameras, clip.skeleton, ref_image, reference, config, start_pose, backgrounds,
+            view_names=tuple(view.name for view in views),
+        )  # fmt: skip
         tracker = make_filter(model, config)
         for index, image in itertools.chain(pending, frames):
             event = tracker.step(index, image, time=index / clip.fps)
