@@ -57,6 +57,7 @@ from jcmm_viz.outputs import (
 from jcmm_viz.rrd import (
     APPLICATION_ID,
     CLIP_PROPERTY,
+    COMPONENTS_ARCHETYPE,
     ESTIMATE_ARCHETYPE,
     ESTIMATE_F64,
     HUMANEVA_SCHEMA,
@@ -136,6 +137,9 @@ RADIUS_2D_PX = 2.5
 #: JPEG quality of the logged video frames: about 18 KB a 640x480 frame, no visible loss
 #: against 70 (24 KB) on the synthetic clips; the video is then under a third of the file.
 JPEG_QUALITY = 60
+#: Whether each view's 2D particles carry the log-likelihood components too (the view's own
+#: and the look-ahead), beside the 3D particles (all of them).
+COMPONENTS_IN_2D = True
 
 
 class RecordingError(JcmmError):
@@ -311,6 +315,7 @@ def make_blueprint(
                 *series("ess", "ESS"),
                 *series("flags", "Resampled / fallback"),
                 *series("lost", "Lost (detector)"),
+                *series("likelihood", "Likelihood (best particle)"),
                 *logs(),
             ),
             *summaries(),
@@ -324,6 +329,7 @@ def make_blueprint(
                 *series("ess", "ESS"),
                 *series("flags", "Resampled / fallback"),
                 *series("lost", "Lost (detector)"),
+                *series("likelihood", "Likelihood (best particle)"),
                 *logs(),
             ),
             rrb.Tabs(*summaries()),
@@ -643,6 +649,11 @@ class Recorder:
         self._error = [f"{r}metrics/error/{j}" for j in sk.joints]
         self._ess = [f"{r}metrics/ess/{j}" for j in sk.joints]
         self._lost = [f"{r}metrics/lost/{j}" for j in sk.joints]
+        self._likelihood = [f"{r}metrics/likelihood/{j}" for j in sk.joints]
+        #: Per joint, the names of the log-likelihood components recorded so far, in the order
+        #: they first came (a name once recorded is recorded at every later frame).
+        self._components: list[list[str]] = [[] for _ in sk.joints]
+        self._series_logged: set[tuple[int, str]] = set()
         self._tracked: list[int] | None = None
         try:
             if self.recording.digests is None:
@@ -829,6 +840,11 @@ class Recorder:
             rec.log(
                 self._ess[j],
                 rr.SeriesLines(names=[f"{self.joints[j]} ESS"], colors=[colour]),
+                static=True,
+            )
+            rec.log(
+                f"{self._likelihood[j]}/total",
+                rr.SeriesLines(names=[f"{self.joints[j]} log-likelihood"], colors=[colour]),
                 static=True,
             )
             rec.log(
@@ -1020,7 +1036,12 @@ class Recorder:
                 "visible": pa.array(np.concatenate([s.visible for s in steps])),
             },
         )
-        send(self._p3d[j], every, [*points.partition(counts), *extra.partition(counts)])
+        parts = self._component_columns(j, steps, counts)
+        columns = [*points.partition(counts), *extra.partition(counts)]
+        if parts:
+            columns += _components_columns(parts).partition(counts)
+        send(self._p3d[j], every, columns)
+        self._send_best(j, steps, starts, parts, every)
         strip_colours = np.empty((len(w), 4), np.uint8)
         strip_colours[:, :3] = JOINT_COLOURS[j % len(JOINT_COLOURS)]
         strip_colours[:, 3] = (25.0 + 200.0 * rel).astype(np.uint8)
@@ -1041,7 +1062,49 @@ class Recorder:
                     half_sizes=np.repeat(radius[:, None], 3, axis=1),
                 ),
             )
-        return _Style(counts, colours, strip_colours)
+        return _Style(counts, colours, strip_colours, parts)
+
+    def _component_columns(self, j: int, steps, counts: list[int]) -> dict[str, np.ndarray]:
+        """Joint j's log-likelihood components of the kept frames: name -> the particles'
+        values of every frame, concatenated (float32). A name the joint has had is recorded
+        at every later frame, as 0 where a frame's score has no such part (the look-ahead at
+        the start frame): the viewer shows an entity's latest value of each component."""
+        names = self._components[j]
+        for s in steps:
+            names += [name for name in s.log_likelihood_components if name not in names]
+        out = {}
+        for name in names:
+            out[name] = np.concatenate(
+                [
+                    np.asarray(s.log_likelihood_components.get(name, np.zeros(n)), np.float32)
+                    for s, n in zip(steps, counts, strict=True)
+                ]
+            )
+        return out
+
+    def _send_best(self, j, steps, starts, parts, every) -> None:
+        """The best particle's log-likelihood and its components per frame (the particle the
+        lost-frame detector's likelihood rule reads): ``metrics/likelihood/<joint>/total``
+        and one series per component (``.../C1/colour``); NaN where no particle scored."""
+        send = self.rec.send_columns
+        best = np.array([int(np.argmax(s.log_likelihoods)) for s in steps])
+        top = np.array([s.log_likelihoods[b] for s, b in zip(steps, best, strict=True)])
+        scored = np.isfinite(top)
+        send(
+            f"{self._likelihood[j]}/total",
+            every,
+            rr.Scalars.columns(scalars=np.where(scored, top, np.nan)),
+        )
+        rows = best + starts
+        for name, values in parts.items():
+            entity = f"{self._likelihood[j]}/{_component_path(name)}"
+            if (j, name) not in self._series_logged:
+                self._series_logged.add((j, name))
+                self.rec.log(
+                    entity, rr.SeriesLines(names=[f"{self.joints[j]} {name}"]), static=True
+                )
+            chosen = np.where(scored, values[rows].astype(np.float64), np.nan)
+            send(entity, every, rr.Scalars.columns(scalars=chosen))
 
     def _send_view(
         self,
@@ -1091,14 +1154,14 @@ class Recorder:
         for j, style in styles.items():
             if style is None:
                 continue
-            send(
-                overlays.particles[j],
-                every,
-                rr.Points2D.columns(
-                    positions=np.concatenate([p.particles[j] for p in pixels]),
-                    colors=style.colours,
-                ).partition(style.counts),
-            )
+            columns = rr.Points2D.columns(
+                positions=np.concatenate([p.particles[j] for p in pixels]),
+                colors=style.colours,
+            ).partition(style.counts)
+            parts = _view_components(style.components, view, len(self._views))
+            if parts and COMPONENTS_IN_2D:
+                columns = [*columns, *_components_columns(parts).partition(style.counts)]
+            send(overlays.particles[j], every, columns)
             rects = np.concatenate([p.rects[j] for p in pixels])
             send(
                 overlays.rects[j],
@@ -1274,6 +1337,8 @@ class _Style(NamedTuple):
     counts: list[int]
     colours: np.ndarray
     strip_colours: np.ndarray
+    #: The log-likelihood components, name -> (sum of counts,) float32 (may be empty).
+    components: dict[str, np.ndarray]
 
 
 class ViewPixels(NamedTuple):
@@ -1327,6 +1392,30 @@ def view_pixels(event: FrameEvent, view: CameraView, arm_height: float) -> ViewP
         particles.append(uv)
         rects.append(corners)
     return ViewPixels(estimate, ground_truth, tuple(particles), tuple(rects))
+
+
+def _components_columns(parts: dict[str, np.ndarray]):
+    """The ``LogLikelihood`` columns (one component per name) of particles' components."""
+    return rr.DynamicArchetype.columns(
+        COMPONENTS_ARCHETYPE, components={name: pa.array(v) for name, v in parts.items()}
+    )
+
+
+def _component_path(name: str) -> str:
+    """A component's name as entity path parts: ``C1/colour`` -> ``C1/colour`` (escaped)."""
+    return "/".join(rr.escape_entity_path_part(part) for part in name.split("/"))
+
+
+def _view_components(parts: dict[str, np.ndarray], view: CameraView, views: int) -> dict:
+    """What a view's 2D particles carry of the components: all of them with one view; with
+    several the view's own (``<view>/...``) and those of no view (``lookahead``)."""
+    if views == 1:
+        return parts
+    return {
+        name: v
+        for name, v in parts.items()
+        if "/" not in name or name.split("/", 1)[0] == view.name
+    }
 
 
 _STRIP_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE

@@ -29,6 +29,7 @@ from jcmm_viz.errors import JcmmError
 __all__ = [
     "APPLICATION_ID",
     "CLIP_PROPERTY",
+    "COMPONENTS_ARCHETYPE",
     "RecordedView",
     "ESTIMATE_ARCHETYPE",
     "ESTIMATE_F64",
@@ -50,6 +51,10 @@ APPLICATION_ID = "jcmm_viz"
 #: ``Points3D`` positions beside it are float32, which are not bit-exact.
 ESTIMATE_ARCHETYPE = "Estimate"
 ESTIMATE_F64 = "xyz_f64"
+#: The log-likelihood components of each particle, on ``<root>world/particles/<joint>`` (and
+#: on each view's 2D particles): one float32 component per name (``colour``, ``C1/colour``,
+#: ``lookahead``, ...), column ``<entity>:LogLikelihood:<name>``.
+COMPONENTS_ARCHETYPE = "LogLikelihood"
 #: Property fields that are lists even with one element (the others are stored as
 #: one-element lists by ``rr.AnyValues`` and read back as scalars).
 LIST_FIELDS = frozenset(
@@ -242,6 +247,50 @@ class RecordedFile:
         k = int(lengths[0]) // 3 if len(lengths) else 0
         order = np.argsort(frames, kind="stable")
         return frames[order], values.reshape(len(frames), k, 3)[order]
+
+    def components(self, root: str, joint: str, frame: int) -> dict[str, np.ndarray]:
+        """The log-likelihood components of ``joint``'s particles at ``frame``: name ->
+        ``(N,)`` float32, in particle order (empty when none were recorded: an SPF run, a
+        recording made before they were, a frame or joint without particles)."""
+        prefix = f"/{root}/" if root else "/"
+        entity = f"{prefix}world/particles/{joint}"
+        if entity not in self.entities:
+            return {}
+        table = self._table(entity)
+        head = f"{entity}:{COMPONENTS_ARCHETYPE}:"
+        names = [c for c in table.column_names if c.startswith(head)]
+        if not names:
+            return {}
+        rows = [i for i, f in enumerate(table.column("frame").to_pylist()) if f == frame]
+        out: dict[str, np.ndarray] = {}
+        for column in names:
+            values = [table.column(column)[i].as_py() for i in rows]
+            values = [v for v in values if v is not None]
+            if values:
+                out[column[len(head) :]] = np.asarray(values[-1], dtype=np.float32)
+        return out
+
+    def best_components(self, root: str, joint: str) -> dict[str, tuple[list[int], list[float]]]:
+        """The per-frame series of the best particle's log-likelihood (``total``) and its
+        components of ``joint`` (``metrics/likelihood/<joint>/...``): name -> (frames,
+        values), NaN where no particle scored; empty when not recorded."""
+        prefix = f"/{root}/" if root else "/"
+        base = f"{prefix}metrics/likelihood/{joint}/"
+        out: dict[str, tuple[list[int], list[float]]] = {}
+        for entity in self.entities:
+            if not entity.startswith(base):
+                continue
+            table = self._table(entity)
+            column = f"{entity}:Scalars:scalars"
+            if column not in table.column_names:
+                continue
+            frames = table.column("frame").to_pylist()
+            values = table.column(column).to_pylist()
+            pairs = sorted(
+                (f, v[0] if v else math.nan) for f, v in zip(frames, values, strict=True)
+            )
+            out[entity[len(base) :]] = ([f for f, _ in pairs], [v for _, v in pairs])
+        return out
 
     def summary_text(self, root: str) -> str | None:
         entity = f"/{root}/summary" if root else "/summary"
