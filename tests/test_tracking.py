@@ -163,6 +163,11 @@ def test_every_particle_scoring_zero_falls_back_without_nan(short_clip, monkeypa
         "log_likelihood",
         lambda self, bins, j, a, b, visible, root=False: np.full(len(np.atleast_2d(b)), -np.inf),
     )
+    monkeypatch.setattr(  # what the scoring calls: the same total, with its parts
+        type(model.appearance),
+        "log_likelihood_parts",
+        lambda self, *args, **kwargs: (self.log_likelihood(*args, **kwargs), {}),
+    )
     event = tracker.step(2, frames[2])
     for step in event.joints[1:]:
         assert step.fallback
