@@ -145,15 +145,21 @@ def test_foreground_is_the_background_bins_evidence(clip) -> None:
 
 
 def test_two_views_prefix_their_components_with_the_view_names(clip2) -> None:
+    """With several views the root is tracked and scored with its context too (the
+    rectangle above it, root_context): a component of its own."""
     assert [v.name for v in clip2.views] == ["C1", "C2"]
     config = preset("robust", particles=N, child_lookahead=0.0, multi_view_lookahead=0.0)
+    assert config.root_context > 0
     for event, _ in track(clip2, config, stop=3):
         for step in event.joints:
             if not step.n_particles:
                 assert dict(step.log_likelihood_components) == {}
                 continue
             parts = step.log_likelihood_components
-            assert sorted(parts) == ["C1/colour", "C1/foreground", "C2/colour", "C2/foreground"]
+            cues = (
+                ["colour", "context", "foreground"] if step.parent < 0 else ["colour", "foreground"]
+            )
+            assert sorted(parts) == [f"{view}/{cue}" for view in ("C1", "C2") for cue in cues]
             _sums_to_total(dict(parts), step.log_likelihoods)
 
 
