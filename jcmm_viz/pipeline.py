@@ -144,8 +144,9 @@ def track(
         if backgrounds is not None and all(b is None for b in backgrounds):
             backgrounds = None
         model = ArmModel.build(
-            cameras, clip.skeleton, ref_image, reference, config, start_pose, backgrounds
-        )
+            cameras, clip.skeleton, ref_image, reference, config, start_pose, backgrounds,
+            view_names=tuple(view.name for view in views),
+        )  # fmt: skip
         tracker = make_filter(model, config)
         for index, image in itertools.chain(pending, frames):
             event = tracker.step(index, image, time=index / clip.fps)
