@@ -79,8 +79,8 @@ def test_an_image_given_is_the_views_background(make_clip, tmp_path: Path) -> No
         half.image, cv2.resize(given, (WIDTH // 2, HEIGHT // 2), interpolation=cv2.INTER_AREA)
     )
     assert half.known.all()
-    # Without the key the background is learnt from the clip, as before.
-    files = make_clip(5, name="plain")
+    # Without the key the background is learnt from a clip whose root moves (60+ mm here)...
+    files = make_clip(8, name="plain")
     plain = load_clip(files.video)
     assert plain.views[0].background_path is None
     (learnt,) = learn_backgrounds(plain, preset("robust"))
@@ -88,6 +88,10 @@ def test_an_image_given_is_the_views_background(make_clip, tmp_path: Path) -> No
     expected = learn_background(frames, preset("robust").foreground_threshold)
     np.testing.assert_array_equal(learnt.image, expected.image)
     np.testing.assert_array_equal(learnt.known, expected.known)
+    # ...and not at all from one whose body stays put (it would be in the median).
+    assert learn_backgrounds(load_clip(make_clip(5, name="still").video), preset("robust")) == (
+        None,
+    )
 
 
 def test_a_video_given_is_the_median_of_its_frames(make_clip, tmp_path: Path) -> None:
@@ -125,8 +129,7 @@ def test_each_view_its_own_background_or_none(make_clip, tmp_path: Path) -> None
     assert [v.background_path for v in clip.views] == [tmp_path / "a.png", None]
     a, b = learn_backgrounds(clip, preset("robust"))
     np.testing.assert_array_equal(a.image, given)
-    frames = [image for _, image in clip.frames()]
-    np.testing.assert_array_equal(b.image, learn_background(frames, 25.0).image)
+    assert b is None  # the root stays put (50 mm): nothing to learn for the other view
     # Choosing views keeps each view's own.
     assert clip.with_views(["B", "A"]).views[1].background_path == tmp_path / "a.png"
     assert [v.background_path for v in load_clip(clip.sidecar_path, views=["B"]).views] == [None]

@@ -5,8 +5,10 @@ and read back from the recording."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import types
 
+import cv2
 import numpy as np
 import pytest
 import rerun as rr
@@ -37,9 +39,19 @@ def clip(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def clip2(tmp_path_factory):
+    """Two views, each with a background image given (its frames' median): the rendered body
+    stands still, so without one nothing would be learnt and there would be no foreground."""
     _, sidecar = synth.write_clip(
         tmp_path_factory.mktemp("two"), frames=FRAMES, seed=3, motion="frontal", views=2
     )
+    plain = load_clip(sidecar)
+    data = json.loads(sidecar.read_text())
+    for v, view in enumerate(data["views"]):
+        frames = [image for _, image in plain.sampled_frames(v, range(plain.frame_count))]
+        name = f"background_{view['name']}.png"
+        cv2.imwrite(str(sidecar.parent / name), learn_background(frames, 25.0).image)
+        view["background"] = name
+    sidecar.write_text(json.dumps(data))
     return load_clip(sidecar)
 
 
@@ -145,8 +157,7 @@ def test_foreground_is_the_background_bins_evidence(clip) -> None:
 
 
 def test_two_views_prefix_their_components_with_the_view_names(clip2) -> None:
-    """With several views the root is tracked and scored with its context too (the
-    rectangle above it, root_context): a component of its own."""
+    """Every view's cues, prefixed with its name (the still root is held: no particles)."""
     assert [v.name for v in clip2.views] == ["C1", "C2"]
     config = preset("robust", particles=N, child_lookahead=0.0, multi_view_lookahead=0.0)
     assert config.root_context > 0

@@ -19,6 +19,10 @@ EXPECTED_SWITCHES = {
     "estimate_on_sphere",
     "multi_view_lookahead",
     "multi_view_arm_height",
+    "track_moving_root",
+    "max_image_side",
+    "foreground",
+    "root_context",
 }
 
 

@@ -10,6 +10,7 @@ Every clip is rendered here; the whole file runs in a few seconds.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from types import SimpleNamespace
@@ -433,14 +434,15 @@ def test_sampled_frames_honour_a_views_frame_offset(make_clip, tmp_path: Path) -
 
 
 # ---------------------------------------------------------------------------------------------
-# The root tracked when it moves or several views see it
+# The root tracked when it moves
 
 
-def test_for_clip_tracks_the_root_of_several_views_or_a_moving_one() -> None:
+def test_for_clip_tracks_a_moving_root() -> None:
     robust = preset("robust")
     assert not robust.track_root and robust.track_moving_root
     assert robust.for_clip(1, False) is robust
-    for views, moves in ((2, False), (1, True), (4, True)):
+    assert robust.for_clip(3, False) is robust  # several views of a still root: held
+    for views, moves in ((1, True), (4, True)):
         applied = robust.for_clip(views, moves)
         assert applied.track_root and applied.root_sigma == robust.moving_root_sigma
         assert applied == robust.replace(track_root=True, root_sigma=robust.moving_root_sigma)
@@ -540,6 +542,8 @@ def test_a_background_at_the_scoring_level_is_taken_as_it_is(make_clip) -> None:
 #: (320x240, foreground on) 29.1; the bounds are about 1.5 times that. (On this clip the
 #: foreground cue costs accuracy: the shoulder's mean is 42.5 mm with it, 9.2 without.)
 WRIST_BOUND_MM = {"foreground": 70.0, "no foreground": 35.0, "halved": 45.0}
+#: The rendered clips' body stands still, so nothing is learnt from them (it would be in the
+#: median); the foreground runs use the clean backdrop the renderer drew, given as an image.
 
 
 @pytest.fixture(scope="module")
@@ -548,6 +552,15 @@ def two_views(tmp_path_factory):
         tmp_path_factory.mktemp("two_views"), frames=10, seed=1, views=2, motion="mixed"
     )
     return load_clip(sidecar)
+
+
+def _backdrop(clip, v: int):
+    """View ``v``'s median over every frame of the clip, written as a PNG beside the clip: the
+    backdrop where the arm passes, the still body included (as a given image would be)."""
+    frames = [image for _, image in clip.sampled_frames(v, range(clip.frame_count))]
+    path = clip.sidecar_path.parent / f"backdrop_{v}.png"
+    cv2.imwrite(str(path), learn_background(frames, 25.0).image)
+    return path
 
 
 def _wrist_mm(result) -> float:
@@ -559,13 +572,23 @@ def test_two_views_track_with_the_foreground_on_and_off(two_views) -> None:
     assert clip.camera.image_size == (640, 480) and len(clip.views) == 2
     config = preset("robust", particles=40, seed=3)
     assert config.foreground and config.max_image_side == 1024
+    assert learn_backgrounds(clip, config) == (None, None)
+    backdrop = tuple(_backdrop(clip, v) for v in range(len(clip.views)))
+    given = dataclasses.replace(
+        clip,
+        views=tuple(
+            dataclasses.replace(view, background_path=path)
+            for view, path in zip(clip.views, backdrop, strict=True)
+        ),
+    )
     errors = {}
-    for name, cfg in (
-        ("foreground", config),
-        ("no foreground", config.replace(foreground=False)),
-        ("halved", config.replace(max_image_side=320)),  # 640x480 scored at 320x240
+    for name, cfg, which in (
+        ("foreground", config, given),
+        ("no foreground", config.replace(foreground=False), given),
+        # 640x480 scored at 320x240
+        ("halved", config.replace(max_image_side=320, foreground=False), given),
     ):
-        result = run(clip, cfg)
+        result = run(which, cfg)
         assert result.frames == clip.frame_count
         summary = result.metrics.summary()
         for joint in clip.skeleton.joints:
@@ -573,7 +596,7 @@ def test_two_views_track_with_the_foreground_on_and_off(two_views) -> None:
         errors[name] = _wrist_mm(result)
     for name, bound in WRIST_BOUND_MM.items():
         assert errors[name] < bound, errors
-    # The backgrounds learnt from the clip: one per view at its scoring level.
-    backgrounds = learn_backgrounds(clip, config.replace(max_image_side=320))
+    # The backgrounds given: one per view at its scoring level.
+    backgrounds = learn_backgrounds(given, config.replace(max_image_side=320))
     assert [b.image.shape for b in backgrounds] == [(240, 320, 3)] * 2
     assert all(b.known.mean() > 0.9 for b in backgrounds)

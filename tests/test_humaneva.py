@@ -492,11 +492,8 @@ def test_a_cameras_background_video_is_its_background(tree: Tree) -> None:
     scene = synth._background(SEED, tree.cameras[0].image_size).astype(np.int16)
     error = np.abs(first.image.astype(np.int16) - scene)
     assert error.mean() < 2 and np.percentile(error, 99) < 10, error.mean()
-    # C2 has none: learnt from the clip, where the body stands (it is in the median).
-    np.testing.assert_array_equal(
-        second.image,
-        median_frame(image for _, image in clip.sampled_frames(1, sample_indices(RENDERED, 5))),
-    )
+    # C2 has none, and the body stands still (it would be in the median): no background.
+    assert second is None
 
 
 def test_the_background_folder_is_found_in_the_subject_or_beside_it(tree, tmp_path) -> None:

@@ -119,6 +119,7 @@ def test_several_views_compose_no_depth_branch(clip) -> None:
 class _View:
     name: str
     camera: Camera
+    background_path: None = None
 
 
 class _TwoViewClip:
@@ -131,6 +132,7 @@ class _TwoViewClip:
         self.camera, self.skeleton, self.fps = clip.camera, clip.skeleton, clip.fps
         self.frame_count = clip.frame_count
         self.ground_truth_at = clip.ground_truth_at
+        self.ground_truth = clip.ground_truth
 
     def view_frames(self, start=0, stop=None, *, read_ahead=0):
         for index, image in self._clip.frames(start, stop):
