@@ -1,0 +1,121 @@
+"""The pictures of docs/real-footage.md, drawn from one tracked run of the real footage.
+
+Tracks ``../shared/data/real/pose2sim-demo/demo.json`` (all four views, robust defaults,
+N=200, seed 0) over frames 0-59 and writes, with OpenCV only:
+
+* ``docs/images/real_footage_views.png``: each view around the arm at the frames given
+  (reference green, estimate red, the shoulder's particles magenta, the wrist's cyan);
+* ``docs/images/real_footage_error.png``: the 3D error of each joint over time.
+
+    python scripts/real_footage_figures.py [--frames 12,24,40] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data" / "real" / "pose2sim-demo"
+OUT = ROOT / "docs" / "images"
+GREEN, RED, MAGENTA, CYAN = (0, 200, 0), (0, 0, 255), (255, 0, 255), (255, 255, 0)
+JOINT_COLOURS = ((255, 128, 0), (0, 160, 255), (0, 0, 220))  # shoulder, elbow, wrist (BGR)
+
+
+def _px(point) -> tuple[int, int]:
+    return int(round(point[0])), int(round(point[1]))
+
+
+def _draw(image, camera, event, crop: int = 560, size: int = 280) -> np.ndarray:
+    out = image.copy()
+    for step, colour in ((event.joints[0], MAGENTA), (event.joints[2], CYAN)):
+        if step.n_particles:
+            for p in camera.project(step.particles)[0][::3]:
+                cv2.circle(out, _px(p), 3, colour, -1)
+    for pose, colour in ((event.ground_truth, GREEN), (event.estimate, RED)):
+        uv = camera.project(pose)[0]
+        for a, b in ((0, 1), (1, 2)):
+            cv2.line(out, _px(uv[a]), _px(uv[b]), colour, 4, cv2.LINE_AA)
+        for p in uv:
+            cv2.circle(out, _px(p), 7, colour, -1)
+    centre = camera.project(event.ground_truth[1])[0]
+    x0 = int(np.clip(centre[0] - crop / 2, 0, image.shape[1] - crop))
+    y0 = int(np.clip(centre[1] - crop / 2, 0, image.shape[0] - crop))
+    return cv2.resize(out[y0 : y0 + crop, x0 : x0 + crop], (size, size))
+
+
+def _label(tile: np.ndarray, text: str) -> None:
+    cv2.putText(tile, text, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(tile, text, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1)
+
+
+def _plot(errors: np.ndarray, names, width: int = 900, height: int = 320) -> np.ndarray:
+    canvas = np.full((height, width, 3), 255, np.uint8)
+    left, right, top, bottom = 60, 20, 20, 40
+    top_mm = max(200.0, float(np.nanmax(errors)) * 1.05)
+    frames = np.arange(1, len(errors) + 1)
+
+    def xy(frame, mm):
+        x = left + (frame - 1) / max(len(errors) - 1, 1) * (width - left - right)
+        y = height - bottom - mm / top_mm * (height - top - bottom)
+        return int(x), int(y)
+
+    for mm in range(0, int(top_mm) + 1, 50):
+        cv2.line(canvas, xy(1, mm), xy(len(errors), mm), (225, 225, 225), 1)
+        cv2.putText(canvas, f"{mm}", (8, xy(1, mm)[1] + 4), 0, 0.4, (90, 90, 90), 1)
+    cv2.line(canvas, xy(1, 100), xy(len(errors), 100), (120, 120, 255), 1)  # "lost"
+    for f in range(0, len(errors) + 1, 10):
+        cv2.putText(canvas, f"{f}", (xy(max(f, 1), 0)[0] - 6, height - 18), 0, 0.4, (90,) * 3, 1)
+    cv2.putText(canvas, "frame", (width // 2 - 20, height - 4), 0, 0.45, (60,) * 3, 1)
+    cv2.putText(canvas, "mm", (8, 14), 0, 0.45, (60,) * 3, 1)
+    for j, name in enumerate(names):
+        pts = [xy(f, e) for f, e in zip(frames, errors[:, j], strict=True) if np.isfinite(e)]
+        cv2.polylines(canvas, [np.array(pts)], False, JOINT_COLOURS[j], 2, cv2.LINE_AA)
+        cv2.putText(canvas, name, (width - 170, 30 + 18 * j), 0, 0.5, JOINT_COLOURS[j], 2)
+    return canvas
+
+
+def main(argv: list[str] | None = None) -> int:
+    from jcmm_viz.clip import load_clip
+    from jcmm_viz.config import preset
+    from jcmm_viz.metrics import MetricsCollector
+    from jcmm_viz.pipeline import track
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--frames", default="12,24,40")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if not (DATA / "demo.json").is_file():
+        print(f"skipped: {DATA} is not here")
+        return 0
+    wanted = [int(f) for f in args.frames.split(",")]
+    clip = load_clip(DATA / "demo.json")
+    metrics = MetricsCollector(clip.skeleton.joints)
+    rows = []
+    for event, images in track(clip, preset("robust", particles=200, seed=args.seed), stop=60):
+        metrics(event)
+        if event.frame in wanted:
+            tiles = []
+            for view, image in zip(clip.views, images, strict=True):
+                tile = _draw(image, view.camera, event)
+                wrist = np.linalg.norm(event.estimate[2] - event.ground_truth[2])
+                _label(tile, f"{view.name} frame {event.frame} wrist {wrist:.0f} mm")
+                tiles.append(tile)
+            rows.append(np.hstack(tiles))
+    OUT.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(OUT / "real_footage_views.png"), np.vstack(rows))
+    cv2.imwrite(
+        str(OUT / "real_footage_error.png"), _plot(metrics.per_frame_3d(), clip.skeleton.joints)
+    )
+    summary = metrics.summary()
+    print(" ".join(f"{j} {summary[j].mean_3d:.1f} mm" for j in clip.skeleton.joints))
+    print(f"wrote {OUT / 'real_footage_views.png'} and {OUT / 'real_footage_error.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
