@@ -7,6 +7,7 @@ views decode in parallel threads) and each count's ratio to one view, measured i
 run. The issue's goal: 3 views at most 3.5x one view.
 
     python benchmarks/multiview_speed.py [--frames 200] [--particles 200] [--repeats 3]
+    python benchmarks/multiview_speed.py --set multi_view_arm_height=10
 """
 
 from __future__ import annotations
@@ -25,7 +26,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--particles", "-n", type=int, default=200)
     parser.add_argument("--repeats", "-r", type=int, default=3)
     parser.add_argument("--views", default="1,2,3")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE",
+        help="Change a knob of the robust preset (numbers only), e.g. multi_view_arm_height=10.",
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    changes = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
     counts = [int(v) for v in args.views.split(",")]
 
     from jcmm_viz.clip import load_clip
@@ -39,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         full = load_clip(sidecar)
         clips = {k: full.with_views([v.name for v in full.views[:k]]) for k in counts}
-        config = preset("robust", particles=args.particles)
+        config = preset("robust", particles=args.particles, **changes)
         for clip in clips.values():  # warm-up: numba's compiled kernels, the file cache
             run(clip, config, stop=3)
         times: dict[int, list[float]] = {k: [] for k in counts}

@@ -203,10 +203,6 @@ class TrackerConfig:
         1024, "Score frames at the first halving whose longer side is at most this; 0: full size.",
         unit="px", valid="[0, inf)",
     )  # fmt: skip
-    min_level_arm_height: float = knob(
-        0.0, "Halve the frames further while ArmHeight stays at least this; 0: never.",
-        unit="px", valid="[0, inf)",
-    )  # fmt: skip
     foreground: bool = knob(
         True,
         "Give background pixels a bin of their own (a given background, or the median frame "
@@ -218,6 +214,13 @@ class TrackerConfig:
     )  # fmt: skip
     background_frames: int = knob(
         25, "Frames, spread over the clip, whose median is the background.", valid="[1, 10000]"
+    )
+    edge_weight: float = knob(
+        0.0, "Weight of the edges along a limb's two borders (px of limb with an edge).",
+        valid="[0, inf)",
+    )  # fmt: skip
+    edge_threshold: float = knob(
+        60.0, "Sobel gradient an edge pixel has at least (grey levels).", valid="(0, inf)"
     )
     colour_space: Literal["rgb", "hsv"] = knob(
         "hsv", "Histogram colours: rgb bins, or hue-saturation plus brightness bins."

@@ -29,7 +29,6 @@ if TYPE_CHECKING:
 
 __all__ = [
     "pyramid_scale",
-    "scoring_scale",
     "downscale",
     "to_level",
     "learn_background",
@@ -51,19 +50,6 @@ def pyramid_scale(image_size: tuple[int, int], max_side: int) -> float:
         return scale
     while side * scale > max_side and side * scale >= 2:
         scale *= 0.5
-    return scale
-
-
-def scoring_scale(
-    image_size: tuple[int, int], max_side: int, arm_height: float, min_arm_height: float
-) -> float:
-    """The scale a view is scored at: :func:`pyramid_scale` of ``max_side``, halved further
-    while ``arm_height`` px stays at least ``min_arm_height`` px at the level (0: no such
-    halving). A wide rectangle holds as many pixels as it needs at a coarser level."""
-    scale = pyramid_scale(image_size, max_side)
-    if min_arm_height > 0:
-        while arm_height * scale * 0.5 >= min_arm_height:
-            scale *= 0.5
     return scale
 
 
@@ -234,3 +220,41 @@ class ForegroundBinner:
         bins = FrameBins(self, bgr, cache)
         stamp_background(bins, self.background, self.known, self.threshold, self.background_bin)
         return bins
+
+
+# ----------------------------------------------------------------------------- edges
+
+#: Orientation bins of an edge pixel's gradient (undirected, over 180 degrees); one more bin
+#: holds the pixels without an edge.
+EDGE_ORIENTATIONS = 8
+#: Thickness (px at the scoring level) of the strips along a limb's borders.
+EDGE_STRIP_PX = 3.0
+
+
+def edge_bins(bgr: np.ndarray, threshold: float) -> np.ndarray:
+    """``(H, W)`` int64 edge bins of a BGR frame: a pixel whose 3x3 Sobel gradient of the
+    grey image is at least ``threshold`` long gets the bin of its direction, ``0 ..
+    EDGE_ORIENTATIONS - 1`` over 180 degrees (the nearest multiple of ``180 / O``, modulo
+    180); every other pixel the last bin."""
+    grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+    magnitude, angle = cv2.cartToPolar(gx, gy)  # angle in [0, 2 pi), float32
+    # round(angle / (pi / O)) over the whole turn (saturating at 16 < 255), folded onto the
+    # half turn (O a power of 2): bin k is centred on k pi / O
+    turn = cv2.convertScaleAbs(angle, alpha=EDGE_ORIENTATIONS / np.pi)
+    orientation = cv2.bitwise_and(turn, EDGE_ORIENTATIONS - 1)
+    orientation[magnitude < threshold] = EDGE_ORIENTATIONS
+    return orientation.astype(np.int64)
+
+
+def edge_alignment(normals: np.ndarray) -> np.ndarray:
+    """``(M, EDGE_ORIENTATIONS + 1)``: how much an edge of each orientation bin runs along a
+    limb of unit normal ``normals`` ``(M, 2)``: ``|cos|`` between the bin's gradient
+    direction (its centre, ``k pi / O``) and the normal; 0 for the no-edge bin. A limb's
+    border has its gradient across the limb, along the normal."""
+    centres = np.arange(EDGE_ORIENTATIONS) * (np.pi / EDGE_ORIENTATIONS)
+    directions = np.stack([np.cos(centres), np.sin(centres)], axis=1)  # (O, 2)
+    out = np.zeros((len(normals), EDGE_ORIENTATIONS + 1))
+    out[:, :EDGE_ORIENTATIONS] = np.abs(normals @ directions.T)
+    return out

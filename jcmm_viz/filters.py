@@ -25,7 +25,7 @@ from jcmm_viz.cues import (
     ForegroundBinner,
     downscale,
     level_size,
-    scoring_scale,
+    pyramid_scale,
     to_level,
 )
 from jcmm_viz.errors import TrackingError
@@ -65,6 +65,8 @@ class ArmModel:
     #: of the rectangle above a root (``root_context``) in the root's score.
     up: np.ndarray | None = None
     context_weight: float = 0.0
+    #: The edge cue's weight and gradient threshold (weight 0: no edge cue).
+    edges: tuple[float, float] = (0.0, 60.0)
     #: Every view's name, in view order (``clip.views[i].name``): the prefixes of a
     #: multi-view likelihood's components; empty: ``C1``, ``C2``, ...
     view_names: tuple[str, ...] = ()
@@ -115,7 +117,8 @@ class ArmModel:
         others = tuple(zip(cameras[1:], appearances[1:], strict=True))
         return cls(
             cameras[0], skeleton, lengths, start.copy(), appearances[0], others,
-            scene_up(cameras), config.root_context if len(cameras) > 1 else 0.0, names,
+            scene_up(cameras), config.root_context if len(cameras) > 1 else 0.0,
+            edges=(config.edge_weight, config.edge_threshold), view_names=names,
         )  # fmt: skip
 
     @property
@@ -126,11 +129,13 @@ class ArmModel:
     def likelihood(self) -> RectangleLikelihood | MultiViewLikelihood:
         """Section 3.2 on this model's camera and appearance; summed over the views of a
         multi-view model."""
-        first = RectangleLikelihood(self.camera, self.appearance, self.up, self.context_weight)
+        first = RectangleLikelihood(
+            self.camera, self.appearance, self.up, self.context_weight, *self.edges
+        )
         if not self.other_views:
             return first
         others = [
-            RectangleLikelihood(cam, appearance, self.up, self.context_weight)
+            RectangleLikelihood(cam, appearance, self.up, self.context_weight, *self.edges)
             for cam, appearance in self.other_views
         ]
         return MultiViewLikelihood((first, *others), self.view_names or None)
@@ -154,9 +159,7 @@ def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: i
         config.colour_space, config.rgb_bins, tuple(config.hs_bins), config.v_bins
     )
     arm_height = config.arm_height_for(views)
-    scale = scoring_scale(
-        camera.image_size, config.max_image_side, arm_height, config.min_level_arm_height
-    )
+    scale = pyramid_scale(camera.image_size, config.max_image_side)
     if background is not None:
         background = _at_level(background, camera.image_size, scale, where)
         binner = ForegroundBinner(binner, background, config.foreground_threshold)

@@ -21,7 +21,7 @@ import numpy as np
 from jcmm_viz.camera import Camera
 from jcmm_viz.clip import read_background
 from jcmm_viz.config import TrackerConfig
-from jcmm_viz.cues import Background, downscale, learn_background, sample_indices, scoring_scale
+from jcmm_viz.cues import Background, downscale, learn_background, pyramid_scale, sample_indices
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.events import FrameEvent
 from jcmm_viz.filters import ArmModel, make_filter
@@ -79,12 +79,7 @@ def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, .
 
     def one(v: int) -> Background | None:
         view = clip.views[v]
-        scale = scoring_scale(
-            view.camera.image_size,
-            config.max_image_side,
-            config.arm_height_for(len(clip.views)),
-            config.min_level_arm_height,
-        )
+        scale = pyramid_scale(view.camera.image_size, config.max_image_side)
         given = view.background_path
         if given is not None:
             image = read_background(given, view.camera.image_size, config.background_frames)

@@ -14,13 +14,21 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
 from jcmm_viz.camera import Camera
-from jcmm_viz.cues import to_level
-from jcmm_viz.likelihood import AppearanceModel, rect_corners
+from jcmm_viz.cues import (
+    EDGE_ORIENTATIONS,
+    EDGE_STRIP_PX,
+    downscale,
+    edge_alignment,
+    edge_bins,
+    to_level,
+)
+from jcmm_viz.likelihood import AppearanceModel, rect_corners, rect_histograms
+from jcmm_viz.likelihood import _frame as rect_frame
 
 #: The rectangle above a root whose look at frame 0 it keeps (mm along the scene's up): a
 #: shoulder has background and the side of the head above it, never the chest.
@@ -69,6 +77,13 @@ class Likelihood(Protocol):
         """``(M, 4, 2)`` corners of what was scored, for display."""
 
 
+class _WithEdges(NamedTuple):
+    """A view's observation with the edge cue: its colour bins and its edge bins."""
+
+    bins: Any
+    edges: np.ndarray
+
+
 class RectangleLikelihood:
     """Section 3.2 on one camera: the weighted colour histogram of the ArmHeight px rectangle
     from the parent's projection to the joint's, against the frame-0 appearance (a square
@@ -84,6 +99,8 @@ class RectangleLikelihood:
         appearance: AppearanceModel,
         up: np.ndarray | None = None,
         context_weight: float = 0.0,
+        edge_weight: float = 0.0,
+        edge_threshold: float = 60.0,
     ):
         self.camera = camera
         self.appearance = appearance
@@ -91,9 +108,16 @@ class RectangleLikelihood:
         self.arm_height = float(appearance.arm_height) / self.scale
         self.up = None if up is None else np.asarray(up, np.float64)
         self.context_weight = float(context_weight)
+        self.edge_weight = float(edge_weight)
+        self.edge_threshold = float(edge_threshold)
 
     def observe(self, image: np.ndarray):
-        return self.appearance.frame_bins(image)
+        if self.edge_weight <= 0:
+            return self.appearance.frame_bins(image)
+        return _WithEdges(
+            self.appearance.frame_bins(image),
+            edge_bins(downscale(image, self.scale), self.edge_threshold),
+        )
 
     def _visible(self, uv: np.ndarray, in_front: np.ndarray) -> np.ndarray:
         return in_front & self.camera.in_image(uv)
@@ -104,6 +128,9 @@ class RectangleLikelihood:
         uv, in_front = self.camera.project(points)
         visible = self._visible(uv, in_front)
         level_uv = to_level(uv, self.scale)
+        edges = None
+        if isinstance(observation, _WithEdges):
+            observation, edges = observation
         if parent is None:
             ll, parts = self.appearance.log_likelihood_parts(
                 observation, joint, level_uv, level_uv, visible, root=True
@@ -115,10 +142,34 @@ class RectangleLikelihood:
             return JointScores(ll, visible, uv, None, parts)
         parent_uv, parent_front = self.camera.project(parent)
         visible &= self._visible(parent_uv, parent_front)
+        level_parent = to_level(parent_uv, self.scale)
         ll, parts = self.appearance.log_likelihood_parts(
-            observation, joint, to_level(parent_uv, self.scale), level_uv, visible
+            observation, joint, level_parent, level_uv, visible
         )
+        if edges is not None:
+            edge = self.edge_weight * self._edges(edges, joint, level_parent, level_uv)
+            ll = ll + edge
+            parts = {**parts, "edges": np.where(np.isfinite(ll), edge, 0.0)}
         return JointScores(ll, visible, uv, parent_uv, parts)
+
+    def _edges(self, edges, joint: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``(M,)`` px of the limb's length along which its two borders (strips
+        :data:`EDGE_STRIP_PX` thick at the frame-0 half-width from the axis) hold an edge
+        running along the limb, at the scoring level."""
+        a = np.ascontiguousarray(np.broadcast_to(a, b.shape), np.float64)
+        b = np.ascontiguousarray(b, np.float64)
+        _, n, _ = rect_frame(a, b)
+        gaps = self.appearance.cap_gaps or {}
+        offset = gaps.get(joint, 0.5 * self.appearance.arm_height)
+        weights = edge_alignment(n)
+        total = np.zeros(len(b))
+        for side in (1.0, -1.0):
+            shift = side * offset * n
+            hist = rect_histograms(
+                edges, EDGE_ORIENTATIONS + 1, a + shift, b + shift, EDGE_STRIP_PX
+            )
+            total += np.einsum("mk,mk->m", hist, weights)
+        return np.where(np.isfinite(total), total / EDGE_STRIP_PX, 0.0)
 
     def context_rectangle(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Full-resolution pixels ``(M, 2)`` of the ends of the rectangle above each root
