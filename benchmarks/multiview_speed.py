@@ -31,7 +31,9 @@ def main(argv: list[str] | None = None) -> int:
         help="Change a knob of the robust preset (numbers only), e.g. multi_view_arm_height=10.",
     )  # fmt: skip
     args = parser.parse_args(argv)
-    changes = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
+    changes = {
+        k: int(v) if v.isdigit() else float(v) for k, v in (item.split("=", 1) for item in args.set)
+    }
     counts = [int(v) for v in args.views.split(",")]
 
     from jcmm_viz.clip import load_clip

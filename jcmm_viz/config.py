@@ -222,6 +222,10 @@ class TrackerConfig:
     edge_threshold: float = knob(
         60.0, "Sobel gradient an edge pixel has at least (grey levels).", valid="(0, inf)"
     )
+    multi_view_row_step: int = knob(
+        3, "With several views, score every n-th image row of a rectangle 15 px or higher.",
+        valid="[1, 16]",
+    )  # fmt: skip
     colour_space: Literal["rgb", "hsv"] = knob(
         "hsv", "Histogram colours: rgb bins, or hue-saturation plus brightness bins."
     )
@@ -329,6 +333,7 @@ _PAPER = TrackerConfig(
     multi_view_arm_height=10.0,
     track_moving_root=False,
     max_image_side=0,
+    multi_view_row_step=1,
     foreground=False,
     root_context=0.0,
 )

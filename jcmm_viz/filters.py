@@ -177,6 +177,8 @@ def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: i
     )
     if scale != 1.0:
         model = dataclasses.replace(model, scale=scale)
+    if views > 1 and config.multi_view_row_step > 1 and arm_height * scale >= STEPPED_HEIGHT_PX:
+        model = dataclasses.replace(model, row_step=config.multi_view_row_step)
     if config.root_context > 0 and views > 1:
         up = scene_up((camera,))
         lo, hi = ROOT_CONTEXT_MM
@@ -194,6 +196,13 @@ def scene_up(cameras: Sequence[Camera]) -> np.ndarray:
     directions (cameras stand upright, whatever their tilt)."""
     up = np.mean([-np.asarray(cam.R)[1] for cam in cameras], axis=0)
     return up / np.linalg.norm(up)
+
+
+#: The rectangles of a view are sampled every ``multi_view_row_step`` rows only when they are
+#: at least this high at the scoring level: measured, 20 px rectangles sampled every third
+#: row track as well as whole ones (3 rendered views: 14.5 mm wrist either way), while
+#: 10 px ones lost a little on the real footage (wrist 50.5 -> 52.9 mm).
+STEPPED_HEIGHT_PX = 15.0
 
 
 def _at_level(background: Background, image_size, scale: float, where: str) -> Background:

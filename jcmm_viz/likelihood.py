@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import operator
 import threading
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -344,7 +345,7 @@ def _row_spans(a, d, n, length, h, width, height):
     return x0, x1, y0, y1
 
 
-def _rect_histograms_numpy(bins, n_bins, a, b, h):
+def _rect_histograms_numpy(bins, n_bins, a, b, h, row_step=1):
     height, width = bins.shape
     m = a.shape[0]
     d, n, length = _frame(a, b)
@@ -368,6 +369,8 @@ def _rect_histograms_numpy(bins, n_bins, a, b, h):
         px.astype(np.float64), py.astype(np.float64), a[rect], d[rect], n[rect], length[rect], h
     )
     keep = k > 0
+    if row_step > 1:
+        keep &= py % row_step == 0
     np.add.at(out, (rect[keep], bins[py[keep], px[keep]]), k[keep])
     return out
 
@@ -404,15 +407,16 @@ _KernelArgs = NamedTuple(
         ("length", np.ndarray),  # (M,)
         ("h", float),  # half the rectangles' height
         ("out", np.ndarray),  # (M, n_bins) float64 zeros: the histograms
+        ("row_step", int),  # only the image rows y with y % row_step == 0 are visited
     ],
 )
 
 
-def _kernel_args(buffer, generation, bgr, tables, a, b, h, n_bins) -> _KernelArgs:
+def _kernel_args(buffer, generation, bgr, tables, a, b, h, n_bins, row_step=1) -> _KernelArgs:
     """The kernels' argument for the rectangles ``a -> b`` (``(M, 2)`` float64, C order)."""
     d, n, length = _frame(a, b)
     out = np.zeros((a.shape[0], n_bins))
-    return _KernelArgs(buffer, generation, bgr, *tables, a, d, n, length, h, out)
+    return _KernelArgs(buffer, generation, bgr, *tables, a, d, n, length, h, out, row_step)
 
 
 if HAVE_NUMBA:
@@ -453,7 +457,8 @@ if HAVE_NUMBA:
         # The bounds only need to hold the members (the test decides): reciprocals do.
         inv_dx = 1.0 / dx if dx != 0.0 else 0.0
         inv_nx = 1.0 / nx if nx != 0.0 else 0.0
-        for py in range(y0, y1 + 1):
+        step = args.row_step
+        for py in range(y0 + (step - y0 % step) % step, y1 + 1, step):
             ry = py - ay
             lo, hi = left, right
             sy = ry * dy  # s = rx dx + sy in [0, L]
@@ -587,6 +592,7 @@ def rect_histograms(
     height: float,
     *,
     backend: str = "auto",
+    row_step: int = 1,
 ) -> np.ndarray:
     """Unnormalised kernel-weighted histograms ``(M, n_bins)`` of the rectangles ``a -> b``.
 
@@ -594,7 +600,12 @@ def rect_histograms(
     (binned on demand); ``a``, ``b``: ``(M, 2)`` pixels (non-finite rows give empty
     histograms); ``height``: ArmHeight in pixels.
     ``backend``: ``numba``, ``numpy`` or ``auto`` (numba when installed).
+    ``row_step``: visit only the image rows ``y % row_step == 0`` (a sample of a wide
+    rectangle's pixels), each counted ``row_step`` times; 1 visits every pixel.
     """
+    row_step = operator.index(row_step)
+    if row_step < 1:
+        raise ValueError(f"row_step must be >= 1, got {row_step}")
     a = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
     b = np.ascontiguousarray(b, dtype=np.float64).reshape(-1, 2)
     if a.shape != b.shape:
@@ -610,14 +621,14 @@ def rect_histograms(
         backend = "numba" if HAVE_NUMBA else "numpy"
     if backend == "numpy":
         full = bins.full() if isinstance(bins, FrameBins) else bins
-        return _rect_histograms_numpy(full, n_bins, a, b, h)
+        return _stepped(_rect_histograms_numpy(full, n_bins, a, b, h, row_step), row_step)
     if backend != "numba" or not HAVE_NUMBA:
         raise ValueError(f"backend {backend!r} is not available")
     if isinstance(bins, FrameBins):
         source = (bins.buffer, bins.generation, bins.bgr, bins.binner.tables)
     else:  # a whole bin image: generation 0, nothing to bin
         source = (np.ascontiguousarray(bins, dtype=np.int64), 0, _NO_BGR, _PLAIN_TABLES)
-    args = _kernel_args(*source, a, b, h, n_bins)
+    args = _kernel_args(*source, a, b, h, n_bins, row_step)
     # Many rectangles: shared among numba's threads (the same sums, bit for bit). One caller
     # at a time (numba's workqueue threading layer is not re-entrant); another caller
     # meanwhile runs the serial kernel.
@@ -625,10 +636,15 @@ def rect_histograms(
         configure_threads()  # before numba.get_num_threads() starts the threads
         if numba.get_num_threads() > 1 and _PARALLEL_LOCK.acquire(blocking=False):
             try:
-                return _rect_histograms_parallel(args)
+                return _stepped(_rect_histograms_parallel(args), row_step)
             finally:
                 _PARALLEL_LOCK.release()
-    return _rect_histograms_numba(args)
+    return _stepped(_rect_histograms_numba(args), row_step)
+
+
+def _stepped(hist: np.ndarray, row_step: int) -> np.ndarray:
+    """Histograms of every ``row_step``-th row, scaled back to the rectangle's size."""
+    return hist if row_step == 1 else hist * float(row_step)
 
 
 def bhattacharyya(hist: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -682,6 +698,9 @@ class AppearanceModel:
     #: Root -> per-bin log-odds of the rectangle just above it at frame 0 (what surrounds a
     #: shoulder: background, the head's side), against the whole image; None without.
     context_odds: dict[int, np.ndarray] | None = None
+    #: Per-frame rectangles visit every ``row_step``-th image row (a wide rectangle's sample;
+    #: the frame-0 references are learnt from every pixel).
+    row_step: int = 1
     #: Mutable: the buffers :meth:`frame_bins` fills, this model's alone (a new one for each
     #: model, ``dataclasses.replace`` included); no part of the model's value.
     bin_cache: BinCache = field(default_factory=BinCache, init=False, repr=False)
@@ -759,7 +778,13 @@ class AppearanceModel:
         if not self.context_odds or joint not in self.context_odds:
             return np.zeros(len(np.atleast_2d(a)))
         hist = rect_histograms(
-            bins, self.binner.n_bins, a, b, self.arm_height, backend=self.backend
+            bins,
+            self.binner.n_bins,
+            a,
+            b,
+            self.arm_height,
+            backend=self.backend,
+            row_step=self.row_step,
         )
         ll = self.likelihood_lambda * (hist @ self.context_odds[joint]) / self.arm_height
         return np.where(np.isfinite(ll), ll, 0.0)
@@ -830,10 +855,18 @@ class AppearanceModel:
                     np.ascontiguousarray(a, np.float64), np.ascontiguousarray(b, np.float64)
                 )
                 hist = rect_histograms(
-                    bins, nb, a, b + d * self.end_offsets[joint], height, backend=self.backend
+                    bins,
+                    nb,
+                    a,
+                    b + d * self.end_offsets[joint],
+                    height,
+                    backend=self.backend,
+                    row_step=self.row_step,
                 )
             else:
-                hist = rect_histograms(bins, nb, a, b, height, backend=self.backend)
+                hist = rect_histograms(
+                    bins, nb, a, b, height, backend=self.backend, row_step=self.row_step
+                )
             ll = self.likelihood_lambda * (hist @ self.log_odds[joint]) / height
             if parts is not None:
                 odds = self.log_odds[joint]
@@ -847,7 +880,9 @@ class AppearanceModel:
                 else:
                     parts["colour"] = ll
         else:
-            hist = rect_histograms(bins, nb, a, b, height, backend=self.backend)
+            hist = rect_histograms(
+                bins, nb, a, b, height, backend=self.backend, row_step=self.row_step
+            )
             ll = -self.likelihood_lambda * (1.0 - bhattacharyya(hist, ref))
             if parts is not None:
                 parts["colour"] = ll
@@ -858,7 +893,9 @@ class AppearanceModel:
             gap = self.cap_gaps.get(joint, 0.0) if self.cap_gaps else 0.0
             cap_start = joint_px + d * gap
             cap_end = joint_px + d * (gap + self.end_cap_length)
-            cap = rect_histograms(bins, nb, cap_start, cap_end, height, backend=self.backend)
+            cap = rect_histograms(
+                bins, nb, cap_start, cap_end, height, backend=self.backend, row_step=self.row_step
+            )
             cap_ll = self.end_cap_weight * bhattacharyya(cap, ref)
             ll = ll - cap_ll
             if parts is not None:

@@ -23,6 +23,7 @@ EXPECTED_SWITCHES = {
     "max_image_side",
     "foreground",
     "root_context",
+    "multi_view_row_step",
 }
 
 

@@ -570,7 +570,9 @@ def _wrist_mm(result) -> float:
 def test_two_views_track_with_the_foreground_on_and_off(two_views) -> None:
     clip = two_views
     assert clip.camera.image_size == (640, 480) and len(clip.views) == 2
-    config = preset("robust", particles=40, seed=3)
+    # every row: this compares the cues, not the sampling (at 40 particles and 10 frames the
+    # given backdrop, still body included, measured 102 mm with every third row)
+    config = preset("robust", particles=40, seed=3, multi_view_row_step=1)
     assert config.foreground and config.max_image_side == 1024
     assert learn_backgrounds(clip, config) == (None, None)
     backdrop = tuple(_backdrop(clip, v) for v in range(len(clip.views)))
