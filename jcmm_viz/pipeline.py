@@ -66,6 +66,33 @@ def clip_config(config: TrackerConfig, clip) -> TrackerConfig:
 
 
 def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, ...]:
+    """:func:`_learn_backgrounds`, kept for the last few clips (the recorder shows what the
+    tracker then uses without decoding the clip twice); read-only arrays."""
+    key = (
+        clip,
+        config.max_image_side,
+        config.background_frames,
+        config.foreground_threshold,
+    )
+    found = _BACKGROUNDS.get(key)
+    if found is None:
+        found = _learn_backgrounds(clip, config)
+        for background in found:
+            if background is not None:
+                for array in background:
+                    array.flags.writeable = False
+        while len(_BACKGROUNDS) >= _BACKGROUNDS_KEPT:
+            _BACKGROUNDS.pop(next(iter(_BACKGROUNDS)))
+        _BACKGROUNDS[key] = found
+    return found
+
+
+#: The backgrounds of the last clips (a clip is its own key: equal by identity).
+_BACKGROUNDS: dict[tuple, tuple] = {}
+_BACKGROUNDS_KEPT = 2
+
+
+def _learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, ...]:
     """Each view's background at its scoring level (jcmm_viz.cues): the view's own
     background file when the clip gives one (``View.background_path``: an image, known
     everywhere, or the median of ``config.background_frames`` frames of a video), else,

@@ -137,6 +137,8 @@ RADIUS_2D_PX = 2.5
 #: JPEG quality of the logged video frames: about 18 KB a 640x480 frame, no visible loss
 #: against 70 (24 KB) on the synthetic clips; the video is then under a third of the file.
 JPEG_QUALITY = 60
+#: BGR added (60%) to a background model's pixels that are not known.
+BACKGROUND_UNKNOWN_TINT = np.array([0.6 * 255, 0.0, 0.6 * 255])
 #: Whether each view's 2D particles carry the log-likelihood components too (the view's own
 #: and the look-ahead), beside the 3D particles (all of them).
 COMPONENTS_IN_2D = True
@@ -688,6 +690,7 @@ class Recorder:
             rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, context, static=True)
             for view in self._views:
                 self._log_camera(view)
+            self._log_backgrounds()
             for path, radius in (
                 ("world/ground_truth", 12.0),
                 *((f"{view.image}/ground_truth", -4.0) for view in self._views),
@@ -825,6 +828,33 @@ class Recorder:
             ),
             static=True,
         )
+
+    def _log_backgrounds(self) -> None:
+        """Each view's background model under its image (``image/background``, static, drawn
+        below the video: hide the video to see it), where the foreground cue has one; the
+        pixels where it is not known tinted magenta."""
+        if not (self.video and self.config.foreground):
+            return
+        from jcmm_viz.pipeline import clip_config, learn_backgrounds
+
+        backgrounds = learn_backgrounds(self.clip, clip_config(self.config, self.clip))
+        for view, background in zip(self._views, backgrounds, strict=True):
+            if background is None or view.camera is None:
+                continue
+            image = background.image.copy()
+            unknown = ~background.known
+            image[unknown] = (0.4 * image[unknown] + BACKGROUND_UNKNOWN_TINT).astype(np.uint8)
+            full = cv2.resize(image, tuple(view.camera.image_size), interpolation=cv2.INTER_LINEAR)
+            ok, jpeg = cv2.imencode(".jpg", full, self.jpeg_params)
+            if not ok:  # pragma: no cover - OpenCV encodes any uint8 BGR image
+                continue
+            self.rec.log(
+                f"{view.image}/background",
+                rr.EncodedImage(
+                    contents=jpeg.tobytes(), media_type=rr.MediaType.JPEG, draw_order=-20.0
+                ),
+                static=True,
+            )
 
     def _log_tracked_static(self, event: FrameEvent) -> None:
         """Styles of the tracked joints' entities, once they are known (first frame).

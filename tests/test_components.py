@@ -333,3 +333,32 @@ def test_each_views_2d_particles_carry_that_views_components(recorded) -> None:
     table = recording._table("/world/cameras/C2/image/particles/right_elbow")
     names = sorted(c.rsplit(":", 1)[1] for c in table.column_names if ":LogLikelihood:" in c)
     assert names == ["C2/colour", "C2/foreground", "lookahead"]
+
+
+def test_each_views_background_model_is_under_its_image(clip2, tmp_path) -> None:
+    """With the video, each view's background (here the image its sidecar gives) is logged
+    once, static, at ``image/background``: a JPEG of the camera's size, drawn below the video."""
+    config = preset("robust", particles=N)
+    path = tmp_path / "backgrounds.rrd"
+    with Recorder(path, clip2, config, command=["jcmm-viz", "x"]) as recorder:
+        result = run(clip2, config, stop=2, observers=[recorder])
+        recorder.finish(result)
+    recording = open_recording(path)
+    for view in clip2.views:
+        table = recording._table(f"/world/cameras/{view.name}/image/background", index=None)
+        blob_column = next(c for c in table.column_names if c.endswith(":blob"))
+        blob = bytes(table.column(blob_column)[0][0].as_py())
+        image = cv2.imdecode(np.frombuffer(blob, np.uint8), cv2.IMREAD_COLOR)
+        width, height = view.camera.image_size
+        assert image.shape == (height, width, 3)
+        given = cv2.imread(str(view.background_path))
+        # JPEG at the recording's quality: close to the given image, not bit for bit
+        assert np.abs(image.astype(int) - given).mean() < 6.0
+        order = next(c for c in table.column_names if c.endswith(":draw_order"))
+        assert table.column(order)[0][0].as_py() == -20.0
+    # Without the video there is nothing to draw it under: not logged.
+    bare = tmp_path / "bare.rrd"
+    with Recorder(bare, clip2, config, video=False, command=["jcmm-viz", "x"]) as recorder:
+        recorder.finish(run(clip2, config, stop=1, observers=[recorder]))
+    table = open_recording(bare)._table("/world/cameras/C1/image/background", index=None)
+    assert not any(c.endswith(":blob") for c in table.column_names) or table.num_rows == 0
