@@ -1,5 +1,5 @@
 """What the likelihood sees of a frame besides §3.2's colours: the pyramid level a frame is
-scored at, and the foreground of a static camera.
+scored at, the foreground of a static camera, and the edges along a limb.
 
 * **Pyramid level.** A 1080x1920 frame has 16 times the pixels of a 480x270 one, yet its arm
   is no easier to find: :func:`pyramid_scale` picks the first halving whose longer side is at
@@ -8,12 +8,17 @@ scored at, and the foreground of a static camera.
   centre of the top-left pixel at both levels: ``u' = (u + 0.5) * s - 0.5``.
 * **Foreground.** A static camera sees the same background in every frame, so the per-pixel
   median of frames spread over the clip is the background wherever the person moves on
-  (:func:`learn_background`), known where nine in ten of those frames agree with it; a pixel
+  (:func:`learn_background`), known where three in four of those frames agree with it
+  (:data:`STABLE_SHARE`); a pixel
   whose colour differs from it by more than ``threshold`` in some channel, or where it is
   not known, is foreground.
   :class:`ForegroundBinner` gives every background pixel one extra histogram bin, so the
   colour model of §3.2 learns at frame 0 that a limb holds almost none of it: skin-coloured
   furniture behind the arm stops looking like the arm, in the same kernel pass as the colours.
+* **Edges.** :func:`edge_bins` bins each pixel by the direction of its Sobel gradient (or as
+  no edge); :func:`edge_alignment` says how much each bin runs along a limb of a given
+  normal, for the strips along the limb's borders
+  (:meth:`jcmm_viz.scoring.RectangleLikelihood`'s ``edges`` part).
 """
 
 from __future__ import annotations

@@ -311,6 +311,12 @@ def _frame(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     return d, n, length
 
 
+def rect_axes(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit direction ``(M, 2)``, unit normal ``(M, 2)`` and length ``(M,)`` of each
+    rectangle axis ``a -> b`` (``(M, 2)`` float64 px), as the kernel measures them."""
+    return _frame(a, b)
+
+
 def rect_corners(a: np.ndarray, b: np.ndarray, height: float) -> np.ndarray:
     """Corners ``(..., 4, 2)`` of the rectangles ``a -> b`` (``a``, ``b``: ``(..., 2)``).
 

@@ -5,8 +5,11 @@ A filter only ever calls a :class:`Likelihood`: ``observe(image)`` once per fram
 (or positions) of its parent, and gets back :class:`JointScores` (log-likelihoods, which
 particles could be scored, and what to draw of them). :class:`RectangleLikelihood` is the
 paper's section 3.2 on one calibrated camera: the colour histogram of the rectangle between a
-joint's projection and its parent's (a patch for a root). Another cue, or a sum over several
-camera views, is another ``Likelihood``; the filters do not change.
+joint's projection and its parent's (a patch for a root), scored at the view's pyramid level,
+with the parts a view may add: the foreground bin (in the colours, jcmm_viz.cues), a tracked
+root's context (the rectangle above it, :data:`ROOT_CONTEXT_MM`) and the edges along a limb's
+borders. Each part's share of every particle's score is in ``JointScores.components``. A sum
+over several camera views is :class:`MultiViewLikelihood`; the filters do not change.
 """
 
 from __future__ import annotations
@@ -27,8 +30,7 @@ from jcmm_viz.cues import (
     edge_bins,
     to_level,
 )
-from jcmm_viz.likelihood import AppearanceModel, rect_corners, rect_histograms
-from jcmm_viz.likelihood import _frame as rect_frame
+from jcmm_viz.likelihood import AppearanceModel, rect_axes, rect_corners, rect_histograms
 
 #: The rectangle above a root whose look at frame 0 it keeps (mm along the scene's up): a
 #: shoulder has background and the side of the head above it, never the chest.
@@ -158,7 +160,7 @@ class RectangleLikelihood:
         running along the limb, at the scoring level."""
         a = np.ascontiguousarray(np.broadcast_to(a, b.shape), np.float64)
         b = np.ascontiguousarray(b, np.float64)
-        _, n, _ = rect_frame(a, b)
+        _, n, _ = rect_axes(a, b)
         gaps = self.appearance.cap_gaps or {}
         offset = gaps.get(joint, 0.5 * self.appearance.arm_height)
         weights = edge_alignment(n)
