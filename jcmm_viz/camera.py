@@ -217,6 +217,17 @@ class Camera:
             R = u @ vt
         return cls(K=K, R=R, t=t, image_size=image_size, dist=np.zeros(5) if dist is None else dist)
 
+    def as_json(self) -> dict:
+        """The camera as a sidecar's ``camera`` object (``image_size``, ``K``, ``dist``, ``R``,
+        ``t`` as plain lists): what :meth:`from_calibration` reads back."""
+        return {
+            "image_size": [int(self.width), int(self.height)],
+            "K": self.K.tolist(),
+            "dist": self.dist.tolist(),
+            "R": self.R.tolist(),
+            "t": self.t.tolist(),
+        }
+
     @property
     def width(self) -> int:
         return self.image_size[0]

@@ -883,16 +883,6 @@ def _render(
 # Bundles
 
 
-def _camera_dict(camera: Camera) -> dict:
-    return {
-        "image_size": [int(camera.width), int(camera.height)],
-        "K": camera.K.tolist(),
-        "dist": camera.dist.tolist(),
-        "R": camera.R.tolist(),
-        "t": camera.t.tolist(),
-    }
-
-
 def sidecar_dict(
     video_name: str, camera: Camera, trajectory: np.ndarray, fps: float, synth: dict
 ) -> dict:
@@ -902,7 +892,7 @@ def sidecar_dict(
         "video": video_name,
         "fps": float(fps),
         "units": "mm",
-        "camera": _camera_dict(camera),
+        "camera": camera.as_json(),
         "joints": list(JOINTS),
         "parents": list(PARENTS),
         "ground_truth": np.asarray(trajectory, dtype=np.float64).tolist(),
@@ -943,7 +933,7 @@ def multi_view_sidecar_dict(
         "fps": float(fps),
         "units": "mm",
         "views": [
-            {"name": view_name(k), "video": view_video_name(name, k), "camera": _camera_dict(c)}
+            {"name": view_name(k), "video": view_video_name(name, k), "camera": c.as_json()}
             for k, c in enumerate(cameras)
         ],
         "joints": list(JOINTS),

@@ -387,3 +387,16 @@ def test_ray_directions_point_at_the_projected_point(skew: float) -> None:
 def test_ray_direction_of_principal_point_is_optical_axis() -> None:
     cam = rotated_camera(dist=np.zeros(5))
     np.testing.assert_allclose(cam.ray_directions([320.0, 240.0]), cam.R[2], atol=1e-12)
+
+
+def test_as_json_is_what_a_sidecar_holds_and_reads_back() -> None:
+    K = np.array([[800.0, 0.5, 320.0], [0.0, 790.0, 240.0], [0.0, 0.0, 1.0]])
+    cam = Camera(K, np.eye(3), np.array([1.0, -2.0, 3000.0]), (640, 480), np.full(5, 0.01))
+    data = cam.as_json()
+    assert list(data) == ["image_size", "K", "dist", "R", "t"]
+    assert data["image_size"] == [640, 480] and all(type(v) is int for v in data["image_size"])
+    assert data["K"] == K.tolist() and data["t"] == [1.0, -2.0, 3000.0]
+    back = Camera.from_calibration(**data)
+    for name in ("K", "R", "t", "dist"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(cam, name))
+    assert back.image_size == cam.image_size

@@ -48,16 +48,6 @@ def view_camera(name: str, size: tuple[int, int] = CLIP_SIZE) -> Camera:
     )
 
 
-def camera_json(camera: Camera) -> dict:
-    return {
-        "image_size": list(camera.image_size),
-        "K": camera.K.tolist(),
-        "dist": camera.dist.tolist(),
-        "R": camera.R.tolist(),
-        "t": camera.t.tolist(),
-    }
-
-
 def cal_text(camera: Camera) -> str:
     """``camera`` as a HumanEva-I .cal file (``repr`` keeps every float exact)."""
     K = camera.K
@@ -128,7 +118,7 @@ def make_views(tmp_path: Path):
                 (tmp_path / f"{view.name}.cal").write_text(cal_text(camera))
                 entry["camera"] = f"{view.name}.cal"
             else:
-                entry["camera"] = camera_json(camera)
+                entry["camera"] = camera.as_json()
             if view.offset is not None:
                 entry["frame_offset"] = view.offset
             entries.append(entry)

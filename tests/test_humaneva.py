@@ -105,16 +105,6 @@ def cal_text(camera: Camera) -> str:
     return "\n".join(repr(float(v)) for v in numbers) + "\n"
 
 
-def camera_json(camera: Camera) -> dict:
-    return {
-        "image_size": list(camera.image_size),
-        "K": camera.K.tolist(),
-        "dist": camera.dist.tolist(),
-        "R": camera.R.tolist(),
-        "t": camera.t.tolist(),
-    }
-
-
 @dataclass(frozen=True)
 class Tree:
     root: Path
@@ -565,7 +555,7 @@ def _sidecar_of_the_trial(tree: Tree) -> Path:
             {
                 "name": name,
                 "video": str(tree.video(name).relative_to(tree.root)),
-                "camera": camera_json(camera),
+                "camera": camera.as_json(),
                 "frame_offset": JUNK[name],
                 **(
                     {"background": str(tree.background(name).relative_to(tree.root))}
