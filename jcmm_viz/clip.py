@@ -1069,38 +1069,12 @@ class Clip:
         return _together(streams)
 
     def sampled_frames(self, v: int, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
-        """View ``v``'s frames at the clip frames ``indices`` (ascending, within the clip),
-        the others between them grabbed but not converted. Errors as :meth:`frames`."""
+        """View ``v``'s frames at the clip frames ``indices`` (in ascending order, within the
+        clip), the others between them grabbed but not converted. Errors as :meth:`frames`."""
         indices = sorted(set(operator.index(i) for i in indices))
-        if not indices:
-            return
-        if indices[0] < 0 or indices[-1] >= self.frame_count:
+        if indices and (indices[0] < 0 or indices[-1] >= self.frame_count):
             raise ValueError(f"frames {indices[0]}..{indices[-1]} are not within the clip")
-        view = self.views[v]
-        path, offset, total = view.video_path, view.frame_offset, view.frame_count
-        where = self._size_source(view)
-        wanted = set(indices)
-        cap = _open_video(path)
-        try:
-            for file_frame in range(indices[-1] + offset + 1):
-                if not cap.grab():
-                    raise _fail(
-                        path, f"frame {file_frame} cannot be read (the video has {total} frames)"
-                    )
-                index = file_frame - offset
-                if index not in wanted:
-                    continue
-                ok, frame = cap.retrieve()
-                if not ok or frame is None:
-                    raise _fail(
-                        path,
-                        f"frame {index + offset} cannot be decoded (the video has {total} frames)",
-                    )
-                frame = _as_bgr(frame, path, index + offset)
-                _check_size(frame, view.camera, path, index + offset, where)
-                yield index, frame
-        finally:
-            cap.release()
+        return self._decode_at(v, indices)
 
     def _checked_range(self, start: int, stop: int | None, read_ahead: int) -> tuple[int, int, int]:
         start = operator.index(start)
@@ -1121,31 +1095,38 @@ class Clip:
         return f"the image_size of view {view.name}'s camera ({self.sidecar_path.name})"
 
     def _decode(self, v: int, start: int, stop: int) -> Iterator[tuple[int, np.ndarray]]:
-        """View ``v``'s frames for clip frames ``start .. stop - 1`` (its file frames
-        shifted by its offset; messages give the file's frame numbers)."""
-        if start == stop:
+        """View ``v``'s frames for clip frames ``start .. stop - 1``."""
+        return self._decode_at(v, range(start, stop))
+
+    def _decode_at(self, v: int, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
+        """View ``v``'s frames at the ascending clip frames ``indices`` (its file frames
+        shifted by its offset; messages give the file's frame numbers): the file frames
+        before each one are grabbed, not converted."""
+        if not len(indices):
             return
         view = self.views[v]
         path, offset, total = view.video_path, view.frame_offset, view.frame_count
         where = self._size_source(view)
         cap = _open_video(path)
         try:
-            for index in range(start + offset):
-                if not cap.grab():
-                    raise _fail(
-                        path,
-                        f"frame {index} cannot be read (while seeking to frame {start + offset} "
-                        f"of {total})",
-                    )
-            for index in range(start, stop):
+            position = 0  # the next file frame the capture gives
+            for index in indices:
+                wanted = index + offset
+                for skipped in range(position, wanted):
+                    if not cap.grab():
+                        raise _fail(
+                            path,
+                            f"frame {skipped} cannot be read (while seeking to frame {wanted} "
+                            f"of {total})",
+                        )
                 ok, frame = cap.read()
+                position = wanted + 1
                 if not ok or frame is None:
                     raise _fail(
-                        path,
-                        f"frame {index + offset} cannot be decoded (the video has {total} frames)",
+                        path, f"frame {wanted} cannot be decoded (the video has {total} frames)"
                     )
-                frame = _as_bgr(frame, path, index + offset)
-                _check_size(frame, view.camera, path, index + offset, where)
+                frame = _as_bgr(frame, path, wanted)
+                _check_size(frame, view.camera, path, wanted, where)
                 yield index, frame
         finally:
             cap.release()
