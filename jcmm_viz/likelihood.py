@@ -856,33 +856,25 @@ class AppearanceModel:
         if self.score == "log_odds":
             # Summed (not averaged) evidence in px of limb: a rectangle stopping short of the
             # joint misses limb pixels, one running past it collects non-limb ones.
+            end = b
             if not root and self.end_offsets:
                 d, _, _ = _frame(
                     np.ascontiguousarray(a, np.float64), np.ascontiguousarray(b, np.float64)
                 )
-                hist = rect_histograms(
-                    bins,
-                    nb,
-                    a,
-                    b + d * self.end_offsets[joint],
-                    height,
-                    backend=self.backend,
-                    row_step=self.row_step,
-                )
-            else:
-                hist = rect_histograms(
-                    bins, nb, a, b, height, backend=self.backend, row_step=self.row_step
-                )
+                end = b + d * self.end_offsets[joint]
+            hist = rect_histograms(
+                bins, nb, a, end, height, backend=self.backend, row_step=self.row_step
+            )
             ll = self.likelihood_lambda * (hist @ self.log_odds[joint]) / height
             if parts is not None:
                 odds = self.log_odds[joint]
                 if isinstance(self.binner, ForegroundBinner):
+                    # The background bin's share; the colours' is the rest (no copy of the
+                    # histograms per call: this runs for every scored set of particles).
                     bg = self.binner.background_bin
-                    colour = np.delete(np.arange(nb), bg)
-                    parts["colour"] = self.likelihood_lambda * (hist[:, colour] @ odds[colour])
-                    parts["colour"] /= height
-                    parts["foreground"] = self.likelihood_lambda * (hist[:, bg] * odds[bg])
-                    parts["foreground"] /= height
+                    foreground = self.likelihood_lambda * (hist[:, bg] * odds[bg]) / height
+                    parts["colour"] = ll - foreground
+                    parts["foreground"] = foreground
                 else:
                     parts["colour"] = ll
         else:
