@@ -268,16 +268,15 @@ class TrackerConfig:
         for declared in KNOBS.values():
             declared.check(getattr(self, declared.name))
 
-    def for_clip(self, views: int, root_moves: bool) -> TrackerConfig:
-        """This configuration as it applies to a clip of ``views`` views whose ground-truth
-        root ``root_moves``: with ``track_moving_root``, a moving root is tracked
+    def for_clip(self, root_moves: bool) -> TrackerConfig:
+        """This configuration as it applies to a clip whose ground-truth root
+        ``root_moves``: with ``track_moving_root``, a moving root is tracked
         (``track_root`` on) with ``moving_root_sigma`` as its sigma. Applying it twice
         changes nothing more.
 
         Several views alone do not track a root that stays put: measured on the rendered
         3-view clips, tracking their still shoulder took the mean wrist error from 14.5 to
         17.4 mm (docs/benchmarks.md)."""
-        del views  # the rule does not depend on it (see above); kept for the callers
         if not (self.track_moving_root and root_moves):
             return self
         return self.replace(track_root=True, root_sigma=self.moving_root_sigma)

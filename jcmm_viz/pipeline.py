@@ -62,7 +62,7 @@ def root_moves(clip) -> bool:
 
 def clip_config(config: TrackerConfig, clip) -> TrackerConfig:
     """``config`` as it applies to ``clip`` (:meth:`TrackerConfig.for_clip`)."""
-    return config.for_clip(len(clip.views), root_moves(clip))
+    return config.for_clip(root_moves(clip))
 
 
 def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, ...]:

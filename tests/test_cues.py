@@ -440,32 +440,30 @@ def test_sampled_frames_honour_a_views_frame_offset(make_clip, tmp_path: Path) -
 def test_for_clip_tracks_a_moving_root() -> None:
     robust = preset("robust")
     assert not robust.track_root and robust.track_moving_root
-    assert robust.for_clip(1, False) is robust
-    assert robust.for_clip(3, False) is robust  # several views of a still root: held
-    for views, moves in ((1, True), (4, True)):
-        applied = robust.for_clip(views, moves)
-        assert applied.track_root and applied.root_sigma == robust.moving_root_sigma
-        assert applied == robust.replace(track_root=True, root_sigma=robust.moving_root_sigma)
-        assert applied.for_clip(views, moves) == applied  # idempotent
+    assert robust.for_clip(False) is robust
+    applied = robust.for_clip(True)
+    assert applied.track_root and applied.root_sigma == robust.moving_root_sigma
+    assert applied == robust.replace(track_root=True, root_sigma=robust.moving_root_sigma)
+    assert applied.for_clip(True) == applied  # idempotent
     # The paper preset does not: unchanged whatever the clip.
     paper = preset("paper")
     assert not paper.track_moving_root
-    assert paper.for_clip(3, True) is paper
+    assert paper.for_clip(True) is paper
     # Nor does a configuration that turns it off.
     off = robust.replace(track_moving_root=False)
-    assert off.for_clip(3, True) is off
+    assert off.for_clip(True) is off
     # A root tracked already keeps its own sigma when the clip does not call for more.
     held = robust.replace(track_root=True, root_sigma=12.0)
-    assert held.for_clip(1, False).root_sigma == 12.0
+    assert held.for_clip(False).root_sigma == 12.0
 
 
-def _gt_clip(root_path_mm: list[float]):
+def _gt_clip(root_path_mm: list[float], views: int = 1):
     skeleton = Skeleton.from_names(["shoulder", "elbow", "wrist"], [None, "shoulder", "elbow"])
     gt = np.zeros((len(root_path_mm), 3, 3))
     gt[:, 0, 0] = root_path_mm
     gt[:, 1, 2] = 300.0
     gt[:, 2, 2] = 600.0
-    return SimpleNamespace(ground_truth=gt, skeleton=skeleton, views=(None,))
+    return SimpleNamespace(ground_truth=gt, skeleton=skeleton, views=(None,) * views)
 
 
 def test_root_moves_past_the_bound_only() -> None:
@@ -480,6 +478,8 @@ def test_root_moves_past_the_bound_only() -> None:
     # The driver applies it: a static one-view clip keeps its held root.
     assert clip_config(preset("robust"), clip) == preset("robust")
     assert clip_config(preset("robust"), _gt_clip([0.0, 60.0])).track_root
+    # Several views of a root that stays put: held too.
+    assert clip_config(preset("robust"), _gt_clip([0.0, 10.0], views=3)) == preset("robust")
 
 
 def test_root_moves_on_rendered_clips(make_clip) -> None:
