@@ -180,6 +180,9 @@ def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: i
     if views > 1 and config.multi_view_row_step > 1 and arm_height * scale >= STEPPED_HEIGHT_PX:
         model = dataclasses.replace(model, row_step=config.multi_view_row_step)
     if config.root_context > 0 and views > 1:
+        # Learnt along this camera's own up (straight up in its image), scored along the
+        # scene's (ArmModel.up). Measured on the real footage (wrist, seeds 0-2): 50.5 mm so;
+        # 129 mm learning along the scene's up too, 60 mm scoring along each camera's too.
         up = scene_up((camera,))
         lo, hi = ROOT_CONTEXT_MM
         contexts = {}
