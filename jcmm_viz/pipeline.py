@@ -66,33 +66,6 @@ def clip_config(config: TrackerConfig, clip) -> TrackerConfig:
 
 
 def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, ...]:
-    """:func:`_learn_backgrounds`, kept for the last few clips (the recorder shows what the
-    tracker then uses without decoding the clip twice); read-only arrays."""
-    key = (
-        clip,
-        config.max_image_side,
-        config.background_frames,
-        config.foreground_threshold,
-    )
-    found = _BACKGROUNDS.get(key)
-    if found is None:
-        found = _learn_backgrounds(clip, config)
-        for background in found:
-            if background is not None:
-                for array in background:
-                    array.flags.writeable = False
-        while len(_BACKGROUNDS) >= _BACKGROUNDS_KEPT:
-            _BACKGROUNDS.pop(next(iter(_BACKGROUNDS)))
-        _BACKGROUNDS[key] = found
-    return found
-
-
-#: The backgrounds of the last clips (a clip is its own key: equal by identity).
-_BACKGROUNDS: dict[tuple, tuple] = {}
-_BACKGROUNDS_KEPT = 2
-
-
-def _learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, ...]:
     """Each view's background at its scoring level (jcmm_viz.cues): the view's own
     background file when the clip gives one (``View.background_path``: an image, known
     everywhere, or the median of ``config.background_frames`` frames of a video), else,
@@ -129,6 +102,7 @@ def track(
     start: int = 0,
     stop: int | None = None,
     read_ahead: int = READ_AHEAD,
+    backgrounds: tuple[Background | None, ...] | None = None,
 ) -> Iterator[tuple[FrameEvent, np.ndarray]]:
     """Track ``clip`` (a :class:`jcmm_viz.clip.Clip`) over frames ``[start, stop)``.
 
@@ -137,7 +111,9 @@ def track(
     clip's ground truth of that frame (its pixels in the first view). The appearance and bone lengths come from
     frame 0; the track starts from the ground truth at ``start``. The video is decoded
     ``read_ahead`` frames ahead in a background thread (0: in line); the results are the same
-    either way.
+    either way. ``backgrounds``: the views' backgrounds for the foreground cue as
+    :func:`learn_backgrounds` gives them (a caller that also shows them learns them once);
+    None learns them here when the cue is on.
     """
     stop = clip.frame_count if stop is None else stop
     config = clip_config(config, clip)
@@ -162,7 +138,8 @@ def track(
                 f"frame {start} has no complete ground truth to start the track from"
             )
         cameras = tuple(view.camera for view in views) if multi else clip.camera
-        backgrounds = learn_backgrounds(clip, config) if config.foreground else None
+        if backgrounds is None and config.foreground:
+            backgrounds = learn_backgrounds(clip, config)
         if backgrounds is not None and all(b is None for b in backgrounds):
             backgrounds = None
         model = ArmModel.build(
@@ -240,6 +217,7 @@ def run(
     catch: tuple[type[BaseException], ...] = (),
     read_ahead: int = READ_AHEAD,
     lost: LostDetector | None = None,
+    backgrounds: tuple[Background | None, ...] | None = None,
 ) -> RunResult:
     """Track ``clip`` over ``[start, stop)``, feeding every observer.
 
@@ -250,13 +228,15 @@ def run(
     only in ``total_s``. Exceptions listed in ``catch`` (e.g. ``KeyboardInterrupt``) end the
     run early and are stored in ``interrupted``; others propagate after the observers saw
     every completed frame. ``read_ahead`` frames are decoded ahead in a background thread
-    (see :func:`track`).
+    and ``backgrounds`` go to the tracker (see :func:`track`).
     """
     observers = list(observers)
     result = RunResult(config, MetricsCollector(clip.skeleton.joints))
     result.lost = LostDetector(config) if lost is None else lost
     t0 = time.perf_counter()
-    stream = track(clip, config, start=start, stop=stop, read_ahead=read_ahead)
+    stream = track(
+        clip, config, start=start, stop=stop, read_ahead=read_ahead, backgrounds=backgrounds
+    )
     try:
         while True:
             tick = time.perf_counter()

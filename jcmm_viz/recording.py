@@ -573,6 +573,9 @@ class Recorder:
         clip_options: how the clip was loaded, as ``load_clip``'s keywords (``views``,
             ``camera``, ``keep_first_frames``, ``joint_map``), stored so that ``jcmm-viz
             replay`` loads the same clip (see :data:`jcmm_viz.rrd.CLIP_PROPERTY`).
+        backgrounds: the views' backgrounds the tracker uses (``pipeline.learn_backgrounds``;
+            share them with ``pipeline.run(..., backgrounds=)`` to decode them once); by
+            default the recorder learns them itself when the foreground cue is on.
     """
 
     def __init__(
@@ -593,8 +596,10 @@ class Recorder:
         connect: str | None = None,
         lost: LostDetector | None = None,
         clip_options: dict | None = None,
+        backgrounds: tuple | None = None,
     ) -> None:
         self.clip = clip
+        self.backgrounds = backgrounds
         self.clip_options = dict(clip_options or {})
         self.config = config
         self.lost = LostDetector(config) if lost is None else lost
@@ -835,9 +840,11 @@ class Recorder:
         pixels where it is not known tinted magenta."""
         if not (self.video and self.config.foreground):
             return
-        from jcmm_viz.pipeline import clip_config, learn_backgrounds
+        backgrounds = self.backgrounds
+        if backgrounds is None:
+            from jcmm_viz.pipeline import clip_config, learn_backgrounds
 
-        backgrounds = learn_backgrounds(self.clip, clip_config(self.config, self.clip))
+            backgrounds = learn_backgrounds(self.clip, clip_config(self.config, self.clip))
         for view, background in zip(self._views, backgrounds, strict=True):
             if background is None or view.camera is None:
                 continue

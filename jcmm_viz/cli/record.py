@@ -138,7 +138,7 @@ def _record(
     redact, trajectory, fail_on_lost, keep_first_frames, joint_map, config,
 ):  # fmt: skip
     from jcmm_viz.lost import LostDetector
-    from jcmm_viz.pipeline import run
+    from jcmm_viz.pipeline import clip_config, learn_backgrounds, run
     from jcmm_viz.recording import Recorder, Recording, make_blueprint
 
     bundle = load_clip_or_fail(
@@ -168,6 +168,11 @@ def _record(
         check_spf(cfg, bundle.skeleton)
         check_memory(cfg, bundle.skeleton, clip, command="record")
     detectors = [LostDetector(cfg) for _, cfg in configs]
+    # Learnt once, for the tracker and for the recording that shows them (compare's two
+    # algorithms share the configuration they come from).
+    backgrounds = (
+        learn_backgrounds(bundle, clip_config(config, bundle)) if config.foreground else None
+    )
     writer = open_trajectory(trajectory, detectors[0])
 
     recording = Recording(
@@ -191,6 +196,7 @@ def _record(
                 command=["jcmm-viz", *sys.argv[1:]],  # as typed, not python -m ...
                 redact=redact,
                 lost=detectors[i],
+                backgrounds=backgrounds,
                 clip_options=dict(
                     views=views,
                     camera=camera,
@@ -211,6 +217,7 @@ def _record(
                     observers=observers,
                     catch=(KeyboardInterrupt, JcmmError),
                     lost=detectors[i],
+                    backgrounds=backgrounds,
                 )
                 if progress is not None:
                     progress.close()
