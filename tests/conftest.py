@@ -67,6 +67,32 @@ def write_video(
         writer.release()
 
 
+def two_view_sidecar(
+    files: ClipFiles, tmp_path: Path, first: dict | None = None, second: dict | None = None,
+    **top: Any,
+) -> Path:  # fmt: skip
+    """A jcmm-clip/2 sidecar ``two.json`` of two views ``A`` and ``B`` of ``files``' video
+    (a :func:`make_clip` clip), each view's entry updated with ``first`` / ``second`` and the
+    top level with ``top``."""
+    camera = files.data["camera"]
+    data = {
+        "schema": "jcmm-clip/2",
+        "fps": 25.0,
+        "units": "mm",
+        "views": [
+            {"name": "A", "video": files.video.name, "camera": camera, **(first or {})},
+            {"name": "B", "video": files.video.name, "camera": camera, **(second or {})},
+        ],
+        "joints": files.data["joints"],
+        "parents": files.data["parents"],
+        "ground_truth": files.data["ground_truth"],
+        **top,
+    }
+    sidecar = tmp_path / "two.json"
+    sidecar.write_text(json.dumps(data))
+    return sidecar
+
+
 @pytest.fixture
 def make_clip(tmp_path: Path) -> Callable[..., ClipFiles]:
     """Factory writing ``<name>.avi`` (MJPG) and ``<name>.json`` into ``tmp_path``.

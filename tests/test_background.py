@@ -11,7 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import CLIP_SIZE, write_video
+from conftest import CLIP_SIZE, two_view_sidecar, write_video
 
 from jcmm_viz.clip import load_clip, parse_sidecar, read_background
 from jcmm_viz.config import preset
@@ -37,27 +37,6 @@ def refused(path: Path) -> str:
     text = str(info.value)
     assert "\n" not in text
     return text
-
-
-def two_views(files, tmp_path: Path, first: dict | None = None, second: dict | None = None):
-    """A jcmm-clip/2 sidecar ``two.json`` of two views of ``files``' video, each entry
-    updated with ``first`` / ``second``."""
-    camera = files.data["camera"]
-    data = {
-        "schema": "jcmm-clip/2",
-        "fps": 25.0,
-        "units": "mm",
-        "views": [
-            {"name": "A", "video": files.video.name, "camera": camera, **(first or {})},
-            {"name": "B", "video": files.video.name, "camera": camera, **(second or {})},
-        ],
-        "joints": files.data["joints"],
-        "parents": files.data["parents"],
-        "ground_truth": files.data["ground_truth"],
-    }
-    sidecar = tmp_path / "two.json"
-    sidecar.write_text(json.dumps(data))
-    return sidecar
 
 
 # ---------------------------------------------------------------------------------------------
@@ -125,7 +104,7 @@ def test_each_view_its_own_background_or_none(make_clip, tmp_path: Path) -> None
     given = scene(3)
     write_png(tmp_path / "a.png", given)
     files = make_clip(5)
-    clip = load_clip(two_views(files, tmp_path, first={"background": "a.png"}))
+    clip = load_clip(two_view_sidecar(files, tmp_path, first={"background": "a.png"}))
     assert [v.background_path for v in clip.views] == [tmp_path / "a.png", None]
     a, b = learn_backgrounds(clip, preset("robust"))
     np.testing.assert_array_equal(a.image, given)
@@ -164,7 +143,7 @@ def test_a_missing_background_is_named(make_clip, tmp_path: Path) -> None:
     assert refused(files.video) == (
         f"{tmp_path / 'nowhere.png'}: background not found (background in clip.json)"
     )
-    sidecar = two_views(files, tmp_path, second={"background": "gone.avi"})
+    sidecar = two_view_sidecar(files, tmp_path, second={"background": "gone.avi"})
     assert refused(sidecar) == (
         f"{tmp_path / 'gone.avi'}: background not found (views[1].background in two.json)"
     )
@@ -196,7 +175,9 @@ def test_a_background_of_another_size_is_named(make_clip, tmp_path: Path) -> Non
         f"image_size [{WIDTH}, {HEIGHT}] (width, height) (background in clip.json)"
     )
     write_video(tmp_path / "big.avi", 3, (80, 48))
-    sidecar = two_views(make_clip(2, name="other"), tmp_path, first={"background": "big.avi"})
+    sidecar = two_view_sidecar(
+        make_clip(2, name="other"), tmp_path, first={"background": "big.avi"}
+    )
     assert refused(sidecar) == (
         f"{tmp_path / 'big.avi'}: the background video's frame 0 is 80x48 pixels, not the "
         f"camera's image_size [{WIDTH}, {HEIGHT}] (width, height) "
@@ -235,7 +216,7 @@ def test_a_background_that_is_not_a_file_name_is_refused(make_clip, value, got) 
 
 
 def test_a_top_level_background_in_jcmm_clip_2_is_refused(make_clip, tmp_path: Path) -> None:
-    sidecar = two_views(make_clip(2), tmp_path)
+    sidecar = two_view_sidecar(make_clip(2), tmp_path)
     data = json.loads(sidecar.read_text())
     data["background"] = "bg.png"
     sidecar.write_text(json.dumps(data))

@@ -11,14 +11,13 @@ Every clip is rendered here; the whole file runs in a few seconds.
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 from types import SimpleNamespace
 
 import cv2
 import numpy as np
 import pytest
-from conftest import CLIP_SIZE
+from conftest import CLIP_SIZE, two_view_sidecar
 
 from jcmm_viz import synth
 from jcmm_viz.clip import load_clip
@@ -406,21 +405,9 @@ def test_sampled_frames_are_the_clips_frames_bit_for_bit(make_clip) -> None:
 
 def test_sampled_frames_honour_a_views_frame_offset(make_clip, tmp_path: Path) -> None:
     files = make_clip(8)
-    camera = files.data["camera"]
-    data = {
-        "schema": "jcmm-clip/2",
-        "fps": 25.0,
-        "units": "mm",
-        "views": [
-            {"name": "A", "video": files.video.name, "camera": camera},
-            {"name": "B", "video": files.video.name, "camera": camera, "frame_offset": 3},
-        ],
-        "joints": files.data["joints"],
-        "parents": files.data["parents"],
-        "ground_truth": files.data["ground_truth"][:5],
-    }
-    sidecar = tmp_path / "two.json"
-    sidecar.write_text(json.dumps(data))
+    sidecar = two_view_sidecar(
+        files, tmp_path, second={"frame_offset": 3}, ground_truth=files.data["ground_truth"][:5]
+    )
     clip = load_clip(sidecar)
     assert clip.frame_count == 5
     views = dict(clip.view_frames())

@@ -67,6 +67,15 @@ def test_edge_alignment_is_the_cosine_to_the_normal() -> None:
     np.testing.assert_allclose(table[2, 0], math.sqrt(0.5))
 
 
+def _appearance(image: np.ndarray, pixels: np.ndarray) -> AppearanceModel:
+    """The robust colour model (hsv, log-odds, 10 px) of a shoulder-elbow-wrist drawing."""
+    binner = ColourBinner("hsv", 8, (12, 4), 4)
+    return AppearanceModel.from_frame(
+        image, pixels, (-1, 0, 1), binner=binner, arm_height=10.0, likelihood_lambda=0.03,
+        end_cap=False, end_cap_length=8.0, end_cap_weight=20.0, score="log_odds",
+    )  # fmt: skip
+
+
 def _bar_scene():
     """A grey bar 12 px thick along x at v = 100 on a dark image, seen by a camera looking
     down +z: world (x, y) mm at z = 1000 maps to (u, v) = (x + 160, y + 120)."""
@@ -76,11 +85,7 @@ def _bar_scene():
     camera = Camera(K, np.eye(3), np.zeros(3), (320, 240))
     pixels = np.array([[-100.0, -20.0], [0.0, -20.0], [100.0, -20.0]]) + [160.0, 120.0]
     pose = np.column_stack([pixels - [160.0, 120.0], np.full(3, 1000.0)])
-    binner = ColourBinner("hsv", 8, (12, 4), 4)
-    appearance = AppearanceModel.from_frame(
-        image, pixels, (-1, 0, 1), binner=binner, arm_height=10.0, likelihood_lambda=0.03,
-        end_cap=False, end_cap_length=8.0, end_cap_weight=20.0, score="log_odds",
-    )  # fmt: skip
+    appearance = _appearance(image, pixels)
     return image, camera, appearance, pose
 
 
@@ -133,11 +138,7 @@ def test_a_roots_context_is_learnt_and_scores_lower_inside_a_body() -> None:
     shoulder = np.array([0.0, -15.0, 1000.0])  # v = 105, just inside the body's top
     pose = np.array([shoulder, shoulder + [0.0, 60.0, 0.0], shoulder + [0.0, 110.0, 0.0]])
     pixels = camera.project(pose)[0]
-    binner = ColourBinner("hsv", 8, (12, 4), 4)
-    appearance = AppearanceModel.from_frame(
-        image, pixels, (-1, 0, 1), binner=binner, arm_height=10.0, likelihood_lambda=0.03,
-        end_cap=False, end_cap_length=8.0, end_cap_weight=20.0, score="log_odds",
-    )  # fmt: skip
+    appearance = _appearance(image, pixels)
     lo, hi = ROOT_CONTEXT_MM
     a, b = (camera.project(shoulder + d * up)[0] for d in (lo, hi))
     appearance = appearance.with_context(image, {0: (a, b)})
