@@ -23,7 +23,6 @@ from jcmm_viz.errors import JcmmError
 
 __all__ = [
     "DeferredStop",
-    "DeferredCtrlC",
     "Interrupted",
     "exit_code_of",
     "tracker_options",
@@ -421,10 +420,6 @@ class DeferredStop:
         self.signum: int | None = None
         self._previous: dict[int, object] = {}
 
-    @property
-    def requested(self) -> bool:
-        return self.signum is not None
-
     def _handle(self, signum, frame) -> None:
         if self.signum is not None or self.at_once:
             raise Interrupted(self.signum if self.signum is not None else signum)
@@ -444,10 +439,6 @@ class DeferredStop:
         for signum, previous in self._previous.items():
             signal.signal(signum, previous)
         self._previous = {}
-
-
-#: The former name (Ctrl-C only): the same class.
-DeferredCtrlC = DeferredStop
 
 
 #: Exit status of ``--fail-on-lost`` when the detector marked any joint lost at any frame.
