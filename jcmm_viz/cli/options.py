@@ -441,10 +441,6 @@ class DeferredStop:
         self._previous = {}
 
 
-#: Exit status of ``--fail-on-lost`` when the detector marked any joint lost at any frame.
-LOST_EXIT = exits.TRACKING_LOST
-
-
 def per_frame_options(func):
     """Add ``--trajectory FILE.csv`` and ``--fail-on-lost`` (``track`` and ``record``)."""
     decorators = [
@@ -459,7 +455,7 @@ def per_frame_options(func):
         click.option(
             "--fail-on-lost",
             is_flag=True,
-            help=f"Exit with status {LOST_EXIT} (after writing everything) if the lost-frame "
+            help=f"Exit with status {exits.TRACKING_LOST} (after writing everything) if the lost-frame "
             "detector marked any joint lost at any frame.",
         ),
     ]

@@ -17,7 +17,6 @@ import click
 
 from jcmm_viz.cli import exits
 from jcmm_viz.cli.options import (
-    LOST_EXIT,
     DeferredStop,
     check_memory,
     check_spf,
@@ -251,4 +250,4 @@ def _record(
     if stopped is not None:
         raise click.ClickException(f"{stopped} (stopped after {last.frames} frames; wrote {path})")
     if fail_on_lost and any(d.any_lost for d in detectors):
-        sys.exit(LOST_EXIT)
+        sys.exit(exits.TRACKING_LOST)

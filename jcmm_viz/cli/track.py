@@ -8,8 +8,8 @@ from pathlib import Path
 
 import click
 
+from jcmm_viz.cli import exits
 from jcmm_viz.cli.options import (
-    LOST_EXIT,
     DeferredStop,
     check_memory,
     check_spf,
@@ -179,4 +179,4 @@ def track(
     if stopped is not None:
         raise click.ClickException(f"{stopped} (stopped after {result.frames} frames{wrote})")
     if fail_on_lost and lost.any_lost:
-        sys.exit(LOST_EXIT)
+        sys.exit(exits.TRACKING_LOST)
