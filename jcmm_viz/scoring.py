@@ -229,7 +229,14 @@ class MultiViewLikelihood:
     def observe(self, images) -> tuple:
         if len(images) != len(self.views):
             raise ValueError(f"{len(images)} images for {len(self.views)} views")
-        return tuple(view.observe(image) for view, image in zip(self.views, images, strict=True))
+        # Each view prepares its own frame (downscale, background stamps) in parallel, as
+        # they score: nothing is shared between views.
+        pending = [
+            self._pool.submit(view.observe, image)
+            for view, image in zip(self.views[1:], images[1:], strict=True)
+        ]
+        first = self.views[0].observe(images[0])
+        return (first, *(future.result() for future in pending))
 
     def score(self, observation, joint, points, parent) -> JointScores:
         # The views score in parallel (the histogram kernel releases the GIL), the calling
