@@ -7,12 +7,16 @@ per configuration the mean 3D error of shoulder, elbow and wrist against the tri
 reference over frames 1-59 (frame 0 is given), the frames whose wrist is off by more than
 100 mm, and the median tracking time per frame. ``--ablate`` also runs the defaults with each
 cue of the robust preset turned off in turn; ``--per-frame FILE.csv`` writes each frame's
-error (the first seed) for the error-over-time plot of docs/real-footage.md.
+error (the first seed) for the error-over-time plot of docs/real-footage.md. ``--given
+JOINT,...`` also runs the defaults with those joints handed the reference every frame (the
+filter still draws, scores and resamples them, then its estimate is replaced and its cloud
+moved with it): how well the rest of the arm can do when those joints are exactly right.
 
     python benchmarks/real_footage.py                         # 4 views, seeds 0,1,2
     python benchmarks/real_footage.py --ablate --seeds 0,1
     python benchmarks/real_footage.py --single --seeds 0
     python benchmarks/real_footage.py --set foreground_threshold=30 --set particles=300
+    python benchmarks/real_footage.py --given right_shoulder --given right_shoulder,right_elbow
 
 Every figure printed was measured by this run; the reference is MediaPipe triangulated over
 four views (a few centimetres of disagreement with a joint centre is nobody's error).
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -51,15 +56,45 @@ def _value(text: str):
     return {"on": True, "off": False}.get(text, text)
 
 
-def track(sidecar: Path, changes: dict, seed: int, frames: int) -> dict:
+def given_joints(clip, names: tuple[str, ...]):
+    """A filter factory for :func:`jcmm_viz.pipeline.run`: the joint-chain filter, except
+    that each joint in ``names`` ends every frame that has a reference at the reference (its
+    kept particles moved by the same shift), so its children start from the right place."""
+    from jcmm_viz.filters import JCMMPF
+
+    given = {clip.skeleton.joints.index(name) for name in names}
+
+    class GivenJoints(JCMMPF):
+        def _step_joint(self, j, frame, observation, estimate, velocity):
+            step = super()._step_joint(j, frame, observation, estimate, velocity)
+            reference = clip.ground_truth_at(frame)
+            if j not in given or reference is None or not np.isfinite(reference[j]).all():
+                return step
+            self.particles[j] = self.particles[j] + (reference[j] - step.estimate)
+            px = self.model.camera.project(reference[j])[0]
+            return dataclasses.replace(step, estimate=reference[j], estimate_px=px)
+
+    def make(model, config):
+        if config.algorithm != "jcmm":
+            raise SystemExit("--given needs the joint-chain filter (algorithm jcmm)")
+        return GivenJoints(model, config)
+
+    return make
+
+
+def track(
+    sidecar: Path, changes: dict, seed: int, frames: int, given: tuple[str, ...] = ()
+) -> dict:
     from jcmm_viz.clip import load_clip
     from jcmm_viz.config import preset
+    from jcmm_viz.filters import make_filter
     from jcmm_viz.pipeline import run
 
     clip = load_clip(sidecar)
     config = preset("robust", **{"particles": 200, **changes, "seed": seed})
+    make = given_joints(clip, given) if given else make_filter
     t0 = time.perf_counter()
-    result = run(clip, config, stop=frames)
+    result = run(clip, config, stop=frames, make=make)
     seconds = time.perf_counter() - t0
     errors = result.metrics.per_frame_3d()
     joints = list(result.metrics.joints)
@@ -98,6 +133,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ablate", action="store_true", help="Each cue off in turn, too.")
     parser.add_argument("--single", action="store_true", help="Each view alone, too.")
     parser.add_argument("--per-frame", type=Path, metavar="FILE.csv")
+    parser.add_argument(
+        "--given",
+        action="append",
+        default=[],
+        metavar="JOINT,...",
+        help="Also run with these joints handed the reference every frame (repeatable).",
+    )
     args = parser.parse_args(argv)
     if not (DATA / "demo.json").is_file():
         print(f"skipped: {DATA} is not here (the real footage lives beside the project)")
@@ -105,12 +147,17 @@ def main(argv: list[str] | None = None) -> int:
     seeds = [int(s) for s in args.seeds.split(",")]
     base = dict(item.split("=", 1) for item in args.set)
     base = {k: _value(v) for k, v in base.items()}
-    rows = [("4 views, defaults" + (f" {args.set}" if args.set else ""), base)]
+    rows = [("4 views, defaults" + (f" {args.set}" if args.set else ""), base, ())]
     if args.ablate:
-        rows += [(f"4 views, {name}", {**base, **change}) for name, change in CUES.items()]
+        rows += [(f"4 views, {name}", {**base, **change}, ()) for name, change in CUES.items()]
+    for names in args.given:
+        joints = tuple(name.strip() for name in names.split(","))
+        rows.append(
+            (f"4 views, given {'+'.join(j.removeprefix('right_') for j in joints)}", base, joints)
+        )
     first = None
-    for label, changes in rows:
-        runs = [track(DATA / "demo.json", changes, seed, args.frames) for seed in seeds]
+    for label, changes, given in rows:
+        runs = [track(DATA / "demo.json", changes, seed, args.frames, given) for seed in seeds]
         first = first or runs[0]
         report(label, runs)
     if args.single:

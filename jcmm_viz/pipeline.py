@@ -24,7 +24,7 @@ from jcmm_viz.config import TrackerConfig
 from jcmm_viz.cues import Background, downscale, learn_background, pyramid_scale, sample_indices
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.events import FrameEvent
-from jcmm_viz.filters import ArmModel, make_filter
+from jcmm_viz.filters import JCMMPF, SPF, ArmModel, make_filter
 from jcmm_viz.lost import LostDetector
 from jcmm_viz.metrics import MetricsCollector
 
@@ -103,6 +103,7 @@ def track(
     stop: int | None = None,
     read_ahead: int = READ_AHEAD,
     backgrounds: tuple[Background | None, ...] | None = None,
+    make: Callable[[ArmModel, TrackerConfig], JCMMPF | SPF] = make_filter,
 ) -> Iterator[tuple[FrameEvent, np.ndarray]]:
     """Track ``clip`` (a :class:`jcmm_viz.clip.Clip`) over frames ``[start, stop)``.
 
@@ -113,7 +114,9 @@ def track(
     ``read_ahead`` frames ahead in a background thread (0: in line); the results are the same
     either way. ``backgrounds``: the views' backgrounds for the foreground cue as
     :func:`learn_backgrounds` gives them (a caller that also shows them learns them once);
-    None learns them here when the cue is on.
+    None learns them here when the cue is on. ``make`` builds the filter from the model and
+    the configuration (:func:`~jcmm_viz.filters.make_filter`; a study that changes a filter's
+    stages passes its own, e.g. ``benchmarks/real_footage.py --given``).
     """
     stop = clip.frame_count if stop is None else stop
     config = clip_config(config, clip)
@@ -146,7 +149,7 @@ def track(
             cameras, clip.skeleton, ref_image, reference, config, start_pose, backgrounds,
             view_names=tuple(view.name for view in views),
         )  # fmt: skip
-        tracker = make_filter(model, config)
+        tracker = make(model, config)
         for index, image in itertools.chain(pending, frames):
             event = tracker.step(index, image, time=index / clip.fps)
             yield attach_ground_truth(event, clip.ground_truth_at(index), clip.camera), image
@@ -218,6 +221,7 @@ def run(
     read_ahead: int = READ_AHEAD,
     lost: LostDetector | None = None,
     backgrounds: tuple[Background | None, ...] | None = None,
+    make: Callable[[ArmModel, TrackerConfig], JCMMPF | SPF] = make_filter,
 ) -> RunResult:
     """Track ``clip`` over ``[start, stop)``, feeding every observer.
 
@@ -227,16 +231,17 @@ def run(
     ``tracking_ms`` times the tracker's step and the frame decode; the observers' time is
     only in ``total_s``. Exceptions listed in ``catch`` (e.g. ``KeyboardInterrupt``) end the
     run early and are stored in ``interrupted``; others propagate after the observers saw
-    every completed frame. ``read_ahead`` frames are decoded ahead in a background thread
-    and ``backgrounds`` go to the tracker (see :func:`track`).
+    every completed frame. ``read_ahead`` frames are decoded ahead in a background thread;
+    ``backgrounds`` and ``make`` go to :func:`track`.
     """
     observers = list(observers)
     result = RunResult(config, MetricsCollector(clip.skeleton.joints))
     result.lost = LostDetector(config) if lost is None else lost
     t0 = time.perf_counter()
     stream = track(
-        clip, config, start=start, stop=stop, read_ahead=read_ahead, backgrounds=backgrounds
-    )
+        clip, config, start=start, stop=stop, read_ahead=read_ahead, backgrounds=backgrounds,
+        make=make,
+    )  # fmt: skip
     try:
         while True:
             tick = time.perf_counter()

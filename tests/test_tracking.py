@@ -222,3 +222,41 @@ def test_frame_range_starts_from_that_frames_ground_truth(short_clip):
     events = [e for e, _ in track(short_clip, preset("robust", particles=20), start=5, stop=9)]
     assert [e.frame for e in events] == [5, 6, 7, 8]
     np.testing.assert_array_equal(events[0].estimate, short_clip.ground_truth_at(5))
+
+
+def _real_footage_benchmark():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "real_footage.py"
+    spec = importlib.util.spec_from_file_location("real_footage_benchmark", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_run_builds_its_filter_with_the_factory_it_is_given(short_clip):
+    config = preset("robust", particles=30, track_root=True)
+    built = []
+
+    def make(model, cfg):
+        built.append(cfg)
+        return JCMMPF(model, cfg)
+
+    default = run(short_clip, config, stop=10).metrics.per_frame_3d()
+    made = run(short_clip, config, stop=10, make=make).metrics.per_frame_3d()
+    assert len(built) == 1 and built[0].particles == 30
+    np.testing.assert_array_equal(made, default)  # the default factory is the same filter
+
+
+def test_given_joints_end_every_frame_at_the_reference(short_clip):
+    # benchmarks/real_footage.py --given: the study of how the arm does below exact joints.
+    config = preset("robust", particles=30, track_root=True)
+    make = _real_footage_benchmark().given_joints(short_clip, ("right_shoulder",))
+    result = run(short_clip, config, stop=10, make=make)
+    errors = result.metrics.per_frame_3d()
+    joints = list(result.metrics.joints)
+    np.testing.assert_allclose(errors[:, joints.index("right_shoulder")], 0.0, atol=1e-9)
+    assert np.all(errors[:, joints.index("right_wrist")] > 0.0)
+    with pytest.raises(SystemExit, match="joint-chain filter"):
+        run(short_clip, preset("robust", algorithm="spf", particles=5), stop=2, make=make)
