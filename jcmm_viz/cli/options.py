@@ -12,6 +12,7 @@ import functools
 import signal
 import sys
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 
 import click
@@ -22,6 +23,7 @@ from jcmm_viz.config import KNOBS, PRESETS, ConfigError, Knob, TrackerConfig, pr
 from jcmm_viz.errors import JcmmError
 
 __all__ = [
+    "ClipSource",
     "DeferredStop",
     "Interrupted",
     "exit_code_of",
@@ -168,9 +170,51 @@ def knob_option(declared: Knob):
 TRACKER_KEYS = tuple(KNOBS)
 
 
+#: The parameters :func:`tracker_options` gathers into one :class:`ClipSource`.
+_SOURCE_PARAMS = ("clip", "sidecar", "views", "camera", "keep_first_frames", "joint_map")
+
+
+@dataclass(frozen=True)
+class ClipSource:
+    """Where a command's clip comes from: the CLIP argument and ``--sidecar``, ``--views``,
+    ``--camera``, ``--keep-first-frames`` and ``--joint-map``, as given (None: not given)."""
+
+    path: Path
+    sidecar: Path | None = None
+    views: tuple[str, ...] | None = None
+    camera: Path | None = None
+    keep_first_frames: bool = False
+    joint_map: Path | None = None
+
+    def loading_options(self) -> dict:
+        """The keyword options of :func:`jcmm_viz.clip.load_clip` (a recording keeps them, so
+        that ``replay`` loads the clip the same way)."""
+        return dict(
+            views=self.views,
+            camera=self.camera,
+            keep_first_frames=self.keep_first_frames,
+            joint_map=self.joint_map,
+        )
+
+    def load(self, frame_range):
+        """``(clip, start, stop)``: the clip loaded (:func:`load_clip_or_fail`), ``--frames``
+        within it (:func:`frame_bounds`) and its start frame checked (:func:`check_start`);
+        every failure one line, before anything is written."""
+        clip = load_clip_or_fail(self.path, self.sidecar, **self.loading_options())
+        start, stop = frame_bounds(frame_range, clip.frame_count, self.path)
+        check_start(clip, start, self.path)
+        return clip, start, stop
+
+    def inputs(self, clip) -> list[Path]:
+        """Every file the loaded ``clip`` was read from: no output may be one of them."""
+        videos = [view.video_path for view in clip.views]
+        return [self.path, self.sidecar, *videos, clip.video_path, clip.sidecar_path]
+
+
 def tracker_options(func):
     """Add ``--sidecar``, ``--views``, ``--camera``, ``--keep-first-frames``, ``--joint-map``,
-    ``--frames`` and one option per declared knob (config.KNOBS)."""
+    ``--frames`` and one option per declared knob (config.KNOBS). The command is called with
+    the CLIP argument and the first five gathered into ``source``, a :class:`ClipSource`."""
     decorators = [
         click.option(
             "--sidecar",
@@ -215,9 +259,15 @@ def tracker_options(func):
         ),
     ]
     decorators += [knob_option(declared) for declared in KNOBS.values()]
+
+    @functools.wraps(func)
+    def gathered(**kwargs):
+        given = {name: kwargs.pop(name) for name in _SOURCE_PARAMS}
+        return func(source=ClipSource(given.pop("clip"), **given), **kwargs)
+
     for decorator in reversed(decorators):
-        func = decorator(func)
-    return func
+        gathered = decorator(gathered)
+    return gathered
 
 
 def config_from_options(options: dict) -> TrackerConfig:

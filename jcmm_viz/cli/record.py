@@ -17,14 +17,12 @@ import click
 
 from jcmm_viz.cli import exits
 from jcmm_viz.cli.options import (
+    ClipSource,
     DeferredStop,
     check_memory,
     check_spf,
-    check_start,
     config_from_options,
     exit_code_of,
-    frame_bounds,
-    load_clip_or_fail,
     open_trajectory,
     per_frame_options,
     report_errors,
@@ -99,12 +97,7 @@ Examples:
 @per_frame_options
 @report_errors
 def record(
-    clip: Path,
-    sidecar,
-    views,
-    camera,
-    keep_first_frames,
-    joint_map,
+    source: ClipSource,
     frame_range,
     output,
     no_video,
@@ -127,34 +120,23 @@ def record(
         raise click.UsageError("--trajectory writes one tracker's rows; leave out --compare")
     with DeferredStop() as stop:
         _record(
-            stop, clip, sidecar, views, camera, frame_range, output, no_video, spawn, connect,
-            compare, redact, trajectory, fail_on_lost, keep_first_frames, joint_map, config,
+            stop, source, frame_range, output, no_video, spawn, connect, compare, redact,
+            trajectory, fail_on_lost, config,
         )  # fmt: skip
 
 
 def _record(
-    stop, clip, sidecar, views, camera, frame_range, output, no_video, spawn, connect, compare,
-    redact, trajectory, fail_on_lost, keep_first_frames, joint_map, config,
+    stop, source, frame_range, output, no_video, spawn, connect, compare, redact, trajectory,
+    fail_on_lost, config,
 ):  # fmt: skip
     from jcmm_viz.lost import LostDetector
     from jcmm_viz.pipeline import clip_config, learn_backgrounds, run
     from jcmm_viz.recording import Recorder, Recording, make_blueprint
 
-    bundle = load_clip_or_fail(
-        clip,
-        sidecar,
-        views=views,
-        camera=camera,
-        keep_first_frames=keep_first_frames,
-        joint_map=joint_map,
-    )
-    start, stop_frame = frame_bounds(frame_range, bundle.frame_count, clip)
-    check_start(bundle, start, clip)
-    target = output if output is not None else clip.with_suffix(".rrd")
-    videos = [view.video_path for view in bundle.views]
+    bundle, start, stop_frame = source.load(frame_range)
+    target = output if output is not None else source.path.with_suffix(".rrd")
     check_outputs(
-        inputs=[clip, sidecar, *videos, bundle.video_path, bundle.sidecar_path],
-        extra=[] if output is not None else [Output(target)],
+        inputs=source.inputs(bundle), extra=[] if output is not None else [Output(target)]
     )
     if compare:
         configs = [
@@ -165,7 +147,7 @@ def _record(
         configs = [("", config)]
     for _, cfg in configs:
         check_spf(cfg, bundle.skeleton)
-        check_memory(cfg, bundle.skeleton, clip, command="record")
+        check_memory(cfg, bundle.skeleton, source.path, command="record")
     detectors = [LostDetector(cfg) for _, cfg in configs]
     # Learnt once, for the tracker and for the recording that shows them (compare's two
     # algorithms share the configuration they come from).
@@ -196,12 +178,7 @@ def _record(
                 redact=redact,
                 lost=detectors[i],
                 backgrounds=backgrounds,
-                clip_options=dict(
-                    views=views,
-                    camera=camera,
-                    keep_first_frames=keep_first_frames,
-                    joint_map=joint_map,
-                ),
+                clip_options=source.loading_options(),
             ) as recorder:
                 label = f"recording {root or cfg.algorithm}"
                 progress = _progress(stop_frame - start, label)

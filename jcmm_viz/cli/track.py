@@ -10,14 +10,12 @@ import click
 
 from jcmm_viz.cli import exits
 from jcmm_viz.cli.options import (
+    ClipSource,
     DeferredStop,
     check_memory,
     check_spf,
-    check_start,
     config_from_options,
     exit_code_of,
-    frame_bounds,
-    load_clip_or_fail,
     open_trajectory,
     per_frame_options,
     report_errors,
@@ -112,12 +110,7 @@ Examples:
 @per_frame_options
 @report_errors
 def track(
-    clip: Path,
-    sidecar,
-    views,
-    camera,
-    keep_first_frames,
-    joint_map,
+    source: ClipSource,
     frame_range,
     metrics_path,
     trajectory,
@@ -132,20 +125,10 @@ def track(
     config = config_from_options(options)
     lost = LostDetector(config)
     with DeferredStop() as stop:
-        bundle = load_clip_or_fail(
-            clip,
-            sidecar,
-            views=views,
-            camera=camera,
-            keep_first_frames=keep_first_frames,
-            joint_map=joint_map,
-        )
+        bundle, start, stop_frame = source.load(frame_range)
         check_spf(config, bundle.skeleton)
-        check_memory(config, bundle.skeleton, clip)
-        start, stop_frame = frame_bounds(frame_range, bundle.frame_count, clip)
-        check_start(bundle, start, clip)
-        videos = [view.video_path for view in bundle.views]
-        check_outputs(inputs=[clip, sidecar, *videos, bundle.video_path, bundle.sidecar_path])
+        check_memory(config, bundle.skeleton, source.path)
+        check_outputs(inputs=source.inputs(bundle))
         writer = open_trajectory(trajectory, lost)
         progress = progress_observer(stop_frame - start)
         observers = [stop] + ([writer] if writer else []) + ([progress] if progress else [])
