@@ -1148,7 +1148,9 @@ class Clip:
 
     def sha256(self) -> dict:
         """SHA-256 hex digests of the first view's video and of the sidecar, read in 1 MiB
-        blocks; with several views, also ``"views"``: each view's name -> its video's."""
+        blocks; with several views, also ``"views"``: each view's name -> its video's; when a
+        view has a background file, also ``"backgrounds"``: each such view's name -> the
+        background's (the foreground cue reads it, so a replay must see the same one)."""
         digests: dict = {
             "video": file_sha256(self.video_path),
             "sidecar": file_sha256(self.sidecar_path),
@@ -1158,6 +1160,13 @@ class Clip:
                 view.name: digests["video"] if i == 0 else file_sha256(view.video_path)
                 for i, view in enumerate(self.views)
             }
+        backgrounds = {
+            view.name: file_sha256(view.background_path)
+            for view in self.views
+            if view.background_path is not None
+        }
+        if backgrounds:
+            digests["backgrounds"] = backgrounds
         return digests
 
 

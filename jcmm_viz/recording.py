@@ -793,6 +793,10 @@ class Recorder:
             joints=list(clip.skeleton.joints),
             image_size=list(clip.camera.image_size),
         )
+        backgrounds = digests.get("backgrounds") or {}
+        # "" for a view without a background file; stored always, so that replay can tell a
+        # recording without backgrounds from one made before they were digested.
+        values["view_background_sha256"] = [backgrounds.get(view.name, "") for view in views]
         options = self.clip_options
         if options.get("views") is not None:
             values["views_chosen"] = list(options["views"])

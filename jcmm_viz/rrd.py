@@ -66,6 +66,7 @@ LIST_FIELDS = frozenset(
         "view_videos",
         "view_video_paths",
         "view_sha256",
+        "view_background_sha256",
         "views_chosen",
     }
 )
@@ -78,6 +79,8 @@ LIST_FIELDS = frozenset(
 #: - ``schema``: ``jcmm-clip/1``, ``jcmm-clip/2`` or ``humaneva-i`` (read in place);
 #: - ``view_names``, ``view_videos``, ``view_video_paths``, ``view_sha256``: every view, in
 #:   the clip's order (one list entry per view, one-view clips included);
+#: - ``view_background_sha256``: each view's background file's digest (``""`` for a view
+#:   without one; absent in recordings made before backgrounds were digested);
 #: - what chose the views and frames: ``views_chosen`` (``--views``, absent without it),
 #:   ``keep_first_frames``, ``camera_cal``/``camera_cal_sha256`` (``--camera``),
 #:   ``joint_map``/``joint_map_sha256`` (``--joint-map``), each absent when not given;
@@ -115,12 +118,14 @@ def _unwrap(key: str, value: Any) -> Any:
 
 @dataclass(frozen=True)
 class RecordedView:
-    """One view of the recorded clip: its name, video (file name and path) and digest."""
+    """One view of the recorded clip: its name, video (file name and path) and digest, and
+    its background file's digest (``""``: none)."""
 
     name: str
     video: str
     video_path: str
     sha256: str
+    background_sha256: str = ""
 
 
 @dataclass
@@ -196,8 +201,10 @@ class RecordedFile:
         videos = clip.get("view_videos") or []
         paths = clip.get("view_video_paths") or videos
         digests = clip.get("view_sha256") or []
+        backgrounds = clip.get("view_background_sha256") or [""] * len(names)
         return [
-            RecordedView(*fields) for fields in zip(names, videos, paths, digests, strict=False)
+            RecordedView(*fields)
+            for fields in zip(names, videos, paths, digests, backgrounds, strict=False)
         ]
 
     @property

@@ -436,6 +436,36 @@ def test_a_changed_view_is_refused_naming_its_video(multi, tmp_path):
     assert "C1" not in line and "C3" not in line and "refusing to replay" in line
 
 
+def test_a_changed_background_file_is_refused_naming_it(multi):
+    import cv2
+
+    from jcmm_viz.clip import file_sha256
+
+    data = json.loads(multi.read_text())
+    data["views"][1]["background"] = "bg_C2.png"
+    multi.write_text(json.dumps(data))
+    width, height = data["views"][1]["camera"]["image_size"]
+    background = multi.parent / "bg_C2.png"
+    cv2.imwrite(str(background), np.full((height, width, 3), 30, np.uint8))
+    assert load_clip(multi).sha256()["backgrounds"] == {"C2": file_sha256(background)}
+    path = record_views(multi)
+    views = open_recording(path).views
+    assert [v.background_sha256 for v in views] == ["", file_sha256(background), ""]
+    assert invoke("replay", path).stdout.splitlines() == ["identical"]
+    cv2.imwrite(str(background), np.full((height, width, 3), 31, np.uint8))
+    result = invoke("replay", path)
+    assert result.exit_code == 2, result.output
+    (line,) = result.output.splitlines()
+    assert f"view C2's background {background}" in line and "refusing to replay" in line
+    assert "video" not in line
+
+
+def test_a_recording_without_backgrounds_digests_every_view_as_none(multi):
+    recorded = open_recording(record_views(multi))
+    assert recorded.clip["view_background_sha256"] == ["", "", ""]
+    assert [v.background_sha256 for v in recorded.views] == ["", "", ""]
+
+
 def test_inspect_lists_the_views_and_how_to_render_them_again(multi):
     path = record_views(multi)
     digests = load_clip(multi).sha256()

@@ -4,8 +4,9 @@ The recording's own tracker configuration (seed included) and frames are used; t
 (default: the path stored in the recording, then the same path and the file name under the
 recording's folder; a multi-view clip: its sidecar, which names every view's video) is loaded
 as recorded (the same views in the same order, ``--keep-first-frames``, ``--joint-map``,
-``--camera``) and must have the recorded SHA-256 digests (every view's video, the sidecar,
-the .cal and the joint map), or it is refused naming the file that differs. Every frame's estimate is compared bit for bit with the recording's lossless
+``--camera``) and must have the recorded SHA-256 digests (every view's video and background
+file, the sidecar, the .cal and the joint map), or it is refused naming the file that
+differs. Every frame's estimate is compared bit for bit with the recording's lossless
 float64 copy (``<root>world/estimate:Estimate:xyz_f64``). Prints ``identical`` (exit 0), or the
 first frame and joint that differ (exit 1); a recording or clip that cannot be replayed is one
 line with exit status 2. A ``--compare`` recording replays both roots. See
@@ -205,7 +206,7 @@ def check_digests(recorded, video: Path | None, sidecar: Path) -> None:
 
 def check_views(recorded, bundle) -> None:
     """Refuse a loaded clip whose views are not the recorded ones (names, order, each
-    view's video digest), naming the view and its video."""
+    view's video and background file digests), naming the view and the file."""
     views = recorded.views
     if recorded.clip.get("view_names") is None:
         return  # recorded before the views were stored: the video's digest was checked
@@ -215,6 +216,8 @@ def check_views(recorded, bundle) -> None:
             f"the clip's views are {', '.join(names)}, the recording's "
             f"{', '.join(v.name for v in views)}; refusing to replay"
         )
+    # Recorded before the backgrounds were digested: their files cannot be checked.
+    digested_backgrounds = recorded.clip.get("view_background_sha256") is not None
     wrong = []
     for want, view in zip(views, bundle.views, strict=True):
         got = _sha256(Path(view.video_path))
@@ -222,6 +225,18 @@ def check_views(recorded, bundle) -> None:
             wrong.append(
                 _differs(f"view {view.name}'s video", Path(view.video_path), got, want.sha256)
             )
+        if not digested_backgrounds:
+            continue
+        background = view.background_path
+        if background is None and want.background_sha256:
+            wrong.append(f"view {view.name}'s background (recorded with one, the clip has none)")
+        elif background is not None:
+            got = _sha256(Path(background))
+            if got != want.background_sha256:
+                wrong.append(
+                    _differs(f"view {view.name}'s background", Path(background), got,
+                             want.background_sha256 or "none")
+                )  # fmt: skip
     _refuse(wrong)
 
 
