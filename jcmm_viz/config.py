@@ -30,11 +30,25 @@ __all__ = [
     "ROBUST_SWITCHES",
     "knob_table",
     "ConfigError",
+    "SameAs",
+    "completed",
 ]
 
 
 class ConfigError(ValueError):
     """A knob's value is outside its declared range (the message names the knob)."""
+
+
+@dataclass(frozen=True)
+class SameAs:
+    """A knob's ``before`` value that is another field's: the knob split that field in two
+    (``multi_view_arm_height`` was ``arm_height`` for every clip)."""
+
+    field: str
+
+
+#: A knob without a ``before``: a configuration stored without it cannot be rebuilt.
+_NO_BEFORE = object()
 
 
 _RANGE = re.compile(r"^([\[(])\s*([^,\s]+)\s*,\s*([^,\s]+)\s*([\])])$")
@@ -62,6 +76,9 @@ class Knob:
         kind: ``float``, ``int``, ``switch`` (on/off), ``choice`` or ``pair`` (``HxS``).
         flag: the CLI option, ``--name-with-dashes`` unless given.
         tuning: False for the run's identity (algorithm, N, seed, preset) rather than tuning.
+        before: for a knob added since recordings first stored their configuration, what
+            the tracker did before it existed (a value, or :class:`SameAs` another field);
+            :func:`completed` fills it into a configuration stored without the knob.
     """
 
     name: str
@@ -72,6 +89,7 @@ class Knob:
     kind: str
     flag: str
     tuning: bool
+    before: Any = _NO_BEFORE
 
     def bounds(self) -> tuple[float, float, bool, bool]:
         """``(low, high, low_closed, high_closed)`` of :attr:`valid`."""
@@ -134,12 +152,11 @@ def knob(
     valid: str = "",
     flag: str | None = None,
     tuning: bool = True,
+    before: Any = _NO_BEFORE,
 ) -> Any:
     """A TrackerConfig field with its knob declaration (the kind comes from the type)."""
-    return field(
-        default=default,
-        metadata={"knob": dict(help=help, unit=unit, valid=valid, flag=flag, tuning=tuning)},
-    )
+    meta = dict(help=help, unit=unit, valid=valid, flag=flag, tuning=tuning, before=before)
+    return field(default=default, metadata={"knob": meta})
 
 
 @dataclass(frozen=True)
@@ -175,7 +192,9 @@ class TrackerConfig:
         "robust", "The preset this configuration came from.", tuning=False
     )
     track_root: bool = knob(False, "Track the root too (Eqn 3) instead of holding it (Eqn 13).")
-    track_moving_root: bool = knob(True, "Track the root when its ground truth moves (a lunge).")
+    track_moving_root: bool = knob(
+        True, "Track the root when its ground truth moves (a lunge).", before=False
+    )
     sigma: float = knob(
         1600.0, "Diagonal of Sigma in Eqn 9, read as a variance.", unit="mm^2", valid="[0, inf)"
     )
@@ -184,11 +203,11 @@ class TrackerConfig:
     )
     moving_root_sigma: float = knob(
         400.0, "Sigma of a root tracked because it moves (a lunge).", unit="mm^2",
-        valid="[0, inf)",
+        valid="[0, inf)", before=400.0,
     )  # fmt: skip
     root_context: float = knob(
         1.0, "With several views, weight of the rectangle above a tracked root (its frame-0 look).",
-        valid="[0, inf)",
+        valid="[0, inf)", before=0.0,
     )  # fmt: skip
     root_step_bound: float = knob(
         150.0, "Most a tracked root's estimate moves per frame.", unit="mm", valid="(0, inf)"
@@ -197,34 +216,45 @@ class TrackerConfig:
         10.0, "ArmHeight, the rectangle's height.", unit="px", valid="(0, inf)"
     )
     multi_view_arm_height: float = knob(
-        20.0, "ArmHeight when several views are tracked.", unit="px", valid="(0, inf)"
+        20.0,
+        "ArmHeight when several views are tracked.",
+        unit="px",
+        valid="(0, inf)",
+        before=SameAs("arm_height"),
     )
     max_image_side: int = knob(
         1024, "Score frames at the first halving whose longer side is at most this; 0: full size.",
-        unit="px", valid="[0, inf)",
+        unit="px", valid="[0, inf)", before=0,
     )  # fmt: skip
     foreground: bool = knob(
         True,
         "Give background pixels a bin of their own (a given background, or the median frame "
         "of a clip whose root moves).",
+        before=False,
     )
     foreground_threshold: float = knob(
         25.0, "A pixel is foreground when a channel differs from the background by more.",
-        valid="(0, 255]",
+        valid="(0, 255]", before=25.0,
     )  # fmt: skip
     background_frames: int = knob(
-        25, "Frames, spread over the clip, whose median is the background.", valid="[1, 10000]"
+        25,
+        "Frames, spread over the clip, whose median is the background.",
+        valid="[1, 10000]",
+        before=25,
     )
     edge_weight: float = knob(
         0.0, "Weight of the edges along a limb's two borders (px of limb with an edge).",
-        valid="[0, inf)",
+        valid="[0, inf)", before=0.0,
     )  # fmt: skip
     edge_threshold: float = knob(
-        60.0, "Sobel gradient an edge pixel has at least (grey levels).", valid="(0, inf)"
+        60.0,
+        "Sobel gradient an edge pixel has at least (grey levels).",
+        valid="(0, inf)",
+        before=60.0,
     )
     multi_view_row_step: int = knob(
         3, "With several views, score every n-th image row of a rectangle 15 px or higher.",
-        valid="[1, 16]",
+        valid="[1, 16]", before=1
     )  # fmt: skip
     colour_space: Literal["rgb", "hsv"] = knob(
         "hsv", "Histogram colours: rgb bins, or hue-saturation plus brightness bins."
@@ -253,7 +283,10 @@ class TrackerConfig:
         0.0, "Weight of the children's predicted limbs in a joint's score.", valid="[0, inf)"
     )
     multi_view_lookahead: float = knob(
-        2.0, "The same weight when several views are tracked.", valid="[0, inf)"
+        2.0,
+        "The same weight when several views are tracked.",
+        valid="[0, inf)",
+        before=SameAs("child_lookahead"),
     )
     refine_layers: int = knob(
         0, "Annealing-style refinement layers per joint and frame.", valid="[0, 100]"
@@ -346,6 +379,25 @@ ROBUST_SWITCHES: tuple[str, ...] = tuple(
     for f in dataclasses.fields(TrackerConfig)
     if f.name != "preset" and getattr(_PAPER, f.name) != getattr(_ROBUST, f.name)
 )
+
+
+def completed(stored: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A configuration as stored (``TrackerConfig.as_dict()`` field by field, e.g. by a
+    recording) with each missing knob that declares a ``before`` filled with it: ``(the
+    completed fields, the filled ones)``. Knobs missing without a ``before`` stay missing;
+    a ``SameAs`` field missing too stays missing."""
+    out = dict(stored)
+    filled = {}
+    for name, declared in KNOBS.items():
+        if name in out or declared.before is _NO_BEFORE:
+            continue
+        before = declared.before
+        if isinstance(before, SameAs):
+            if before.field not in stored:
+                continue
+            before = stored[before.field]
+        out[name] = filled[name] = before
+    return out, filled
 
 
 def preset(name: str, **overrides: Any) -> TrackerConfig:

@@ -539,3 +539,72 @@ def test_a_trial_with_its_camera_given_replays_identical(tree, tmp_path):
     result = invoke("replay", out)
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines() == ["identical"]
+
+
+# ---------------------------------------------------------------------------------------------
+# A recording made before a knob existed
+
+#: The knobs added since recordings first stored their configuration, and what the tracker
+#: did before each (checked by hand: recordings made at 8bb09b3 and b92b871 replay identical).
+ADDED_SINCE = {
+    "track_moving_root": False,
+    "moving_root_sigma": 400.0,
+    "root_context": 0.0,
+    "multi_view_arm_height": 10.0,  # arm_height's
+    "max_image_side": 0,
+    "foreground": False,
+    "foreground_threshold": 25.0,
+    "background_frames": 25,
+    "edge_weight": 0.0,
+    "edge_threshold": 60.0,
+    "multi_view_row_step": 1,
+    "multi_view_lookahead": 0.0,  # child_lookahead's
+}
+
+
+def _stored_before_the_knobs(config) -> dict:
+    return {k: v for k, v in config.as_dict().items() if k not in ADDED_SINCE}
+
+
+def test_a_configuration_stored_before_a_knob_existed_gets_what_ran_then():
+    from jcmm_viz.cli.replay import config_from_recording, knobs_added_since
+
+    stored = _stored_before_the_knobs(preset("robust", arm_height=14.0, child_lookahead=0.5))
+    assert knobs_added_since(stored) == {
+        **ADDED_SINCE,
+        "multi_view_arm_height": 14.0,
+        "multi_view_lookahead": 0.5,
+    }
+    config = config_from_recording(stored)
+    assert config.multi_view_arm_height == 14.0 and config.multi_view_lookahead == 0.5
+    assert config.max_image_side == 0 and config.multi_view_row_step == 1
+    assert not config.track_moving_root and not config.foreground
+    assert knobs_added_since(preset("robust").as_dict()) == {}
+
+
+def test_a_configuration_missing_a_knob_that_always_existed_is_refused():
+    from jcmm_viz.cli.replay import CannotRead, config_from_recording
+
+    stored = preset("robust").as_dict()
+    del stored["sigma"], stored["multi_view_arm_height"], stored["arm_height"]
+    with pytest.raises(CannotRead, match=r"no value for: sigma, arm_height, multi_view_arm"):
+        config_from_recording(stored)
+
+
+def test_a_recording_made_before_the_knobs_replays_with_a_note(bundle, monkeypatch):
+    from jcmm_viz.config import TrackerConfig
+
+    plain = TrackerConfig.as_dict
+
+    def as_stored_then(config):
+        return {k: v for k, v in plain(config).items() if k not in ADDED_SINCE}
+
+    monkeypatch.setattr(TrackerConfig, "as_dict", as_stored_then)
+    path = record(bundle)
+    monkeypatch.undo()
+    assert "max_image_side" not in open_recording(path).runs[0].tracker
+    result = invoke("replay", path)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["identical"]
+    (note,) = [line for line in result.stderr.splitlines() if line.startswith("note:")]
+    assert "recorded before 12 knob(s) existed" in note and "max_image_side=0" in note

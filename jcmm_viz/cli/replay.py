@@ -30,6 +30,7 @@ from jcmm_viz.rrd import HUMANEVA_SCHEMA
 __all__ = [
     "replay",
     "config_from_recording",
+    "knobs_added_since",
     "Difference",
     "find_clip",
     "check_digests",
@@ -44,9 +45,12 @@ _NUMERIC = ("jcmm_viz", "numpy", "numba", "opencv", "python")
 
 def config_from_recording(stored: dict):
     """The :class:`~jcmm_viz.config.TrackerConfig` a recording stored (``tracker``
-    property), exactly; :class:`CannotRead` when this jcmm-viz cannot rebuild it."""
-    from jcmm_viz.config import TrackerConfig
+    property), exactly; a knob added since the recording was made is what the tracker did
+    before it existed (:func:`jcmm_viz.config.completed`, :func:`knobs_added_since`);
+    :class:`CannotRead` when this jcmm-viz cannot rebuild it."""
+    from jcmm_viz.config import TrackerConfig, completed
 
+    stored, _ = completed(stored)
     fields = [f.name for f in dataclasses.fields(TrackerConfig)]
     unknown = sorted(set(stored) - set(fields))
     missing = [f for f in fields if f not in stored]
@@ -74,6 +78,14 @@ def config_from_recording(stored: dict):
         return TrackerConfig(**values)
     except (ValueError, TypeError) as exc:
         raise CannotRead(f"the recording's tracker configuration is refused: {exc}") from None
+
+
+def knobs_added_since(stored: dict) -> dict:
+    """The knobs a recording's ``tracker`` property lacks because they were added since,
+    each with the value it is replayed with (what the tracker did before it existed)."""
+    from jcmm_viz.config import completed
+
+    return completed(stored)[1]
 
 
 def _candidates(stored: str | None, name: str | None, rec_dir: Path, cwd: str | None):
@@ -418,6 +430,16 @@ def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
             raise CannotRead(f"{run.label}: {exc.message}") from None
     for warning in _version_warnings(recorded):
         click.echo(f"warning: {warning}", err=True)
+    for run, _ in configs:
+        added = knobs_added_since(run.tracker)
+        if added:
+            where = f"{run.label}: " if len(configs) > 1 else ""
+            shown = ", ".join(f"{name}={value}" for name, value in added.items())
+            click.echo(
+                f"note: {where}recorded before {len(added)} knob(s) existed; replayed as the "
+                f"tracker ran then: {shown}",
+                err=True,
+            )
     shown = video if video is not None else sidecar_path
     click.echo(f"replaying {shown} ({len(configs)} run(s)) from {recording}", err=True)
     differ = False
