@@ -230,10 +230,11 @@ def test_a_trial_is_read_in_place_and_says_which_files(tree: Tree) -> None:
     assert clip.views[0].background_path == tree.background()
     assert "RCLO" in clip.notes[-1] and "120 Hz" in clip.notes[-1]
     assert "im_st 5, mc_st 1.5, mc_sc 2" in clip.notes[2]
-    assert not any("Background_1" in str(p) for p in clip.sha256().values())
     digest = {
         "video": hashlib.sha256(tree.video().read_bytes()).hexdigest(),
         "sidecar": hashlib.sha256(tree.c3d.read_bytes()).hexdigest(),
+        # The background video the foreground cue reads: a replay must see the same one.
+        "backgrounds": {"C1": hashlib.sha256(tree.background().read_bytes()).hexdigest()},
     }
     assert clip.sha256() == digest
     # The .c3d given as the sidecar (what a recording stores, so replay finds it): the same.
