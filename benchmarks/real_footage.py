@@ -6,7 +6,7 @@ with the robust defaults (or ``--set FIELD=VALUE`` changes), over several seeds,
 per configuration the mean 3D error of shoulder, elbow and wrist against the triangulated
 reference over frames 1-59 (frame 0 is given), the frames whose wrist is off by more than
 100 mm, and the median tracking time per frame. ``--ablate`` also runs the defaults with each
-cue of the robust preset turned off in turn; ``--per-frame FILE.csv`` writes each frame's
+cue of the robust preset turned off in turn and each part it leaves off turned on; ``--per-frame FILE.csv`` writes each frame's
 error (the first seed) for the error-over-time plot of docs/real-footage.md. ``--given
 JOINT,...`` also runs the defaults with those joints handed the reference every frame (the
 filter still draws, scores and resamples them, then its estimate is replaced and its cloud
@@ -44,6 +44,13 @@ CUES = {
     "moving root held (Eqn 13)": {"track_moving_root": False},
     "full resolution": {"max_image_side": 0},
     "look-ahead off": {"multi_view_lookahead": 0.0},
+}
+#: Parts the robust preset leaves off, or settings it departs from, each tried in an
+#: ablation row too.
+VARIANTS = {
+    "background known at 3 in 4 (share 0.75)": {"background_share": 0.75},
+    "root context on (weight 1)": {"root_context": 1.0},
+    "edges on (weight 0.03)": {"edge_weight": 0.03},
 }
 
 
@@ -117,7 +124,7 @@ def report(label: str, runs: list[dict]) -> None:
 
     each = " ".join(f"{r['right_wrist']:.1f}" for r in runs)
     print(
-        f"{label:<34} shoulder {mean('right_shoulder'):6.1f}  elbow {mean('right_elbow'):6.1f}"
+        f"{label:<44} shoulder {mean('right_shoulder'):6.1f}  elbow {mean('right_elbow'):6.1f}"
         f"  wrist {mean('right_wrist'):6.1f} ({each})  wrist > 100 mm "
         f"{sum(r['lost'] for r in runs)}/{sum(r['frames'] for r in runs)}"
         f"  {mean('ms'):5.1f} ms/frame tracking, {mean('total_ms'):5.1f} in all",
@@ -130,7 +137,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", default="0,1,2", help="Tracker seeds (0,1,2).")
     parser.add_argument("--frames", type=int, default=FRAMES)
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
-    parser.add_argument("--ablate", action="store_true", help="Each cue off in turn, too.")
+    parser.add_argument(
+        "--ablate", action="store_true", help="Each cue off (and each part left off, on), too."
+    )
     parser.add_argument("--single", action="store_true", help="Each view alone, too.")
     parser.add_argument("--per-frame", type=Path, metavar="FILE.csv")
     parser.add_argument(
@@ -149,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     base = {k: _value(v) for k, v in base.items()}
     rows = [("4 views, defaults" + (f" {args.set}" if args.set else ""), base, ())]
     if args.ablate:
-        rows += [(f"4 views, {name}", {**base, **change}, ()) for name, change in CUES.items()]
+        cues = {**CUES, **VARIANTS}
+        rows += [(f"4 views, {name}", {**base, **change}, ()) for name, change in cues.items()]
     for names in args.given:
         joints = tuple(name.strip() for name in names.split(","))
         rows.append(

@@ -206,7 +206,7 @@ class TrackerConfig:
         valid="[0, inf)", before=400.0,
     )  # fmt: skip
     root_context: float = knob(
-        1.0, "With several views, weight of the rectangle above a tracked root (its frame-0 look).",
+        0.0, "With several views, weight of the rectangle above a tracked root (its frame-0 look).",
         valid="[0, inf)", before=0.0,
     )  # fmt: skip
     root_step_bound: float = knob(
@@ -241,6 +241,12 @@ class TrackerConfig:
         "Frames, spread over the clip, whose median is the background.",
         valid="[1, 10000]",
         before=25,
+    )
+    background_share: float = knob(
+        0.3,
+        "A learnt background is known where at least this share of those frames agree with it.",
+        valid="(0, 1]",
+        before=0.75,
     )
     edge_weight: float = knob(
         0.0, "Weight of the edges along a limb's two borders (px of limb with an edge).",

@@ -8,8 +8,8 @@ scored at, the foreground of a static camera, and the edges along a limb.
   centre of the top-left pixel at both levels: ``u' = (u + 0.5) * s - 0.5``.
 * **Foreground.** A static camera sees the same background in every frame, so the per-pixel
   median of frames spread over the clip is the background wherever the person moves on
-  (:func:`learn_background`), known where three in four of those frames agree with it
-  (:data:`STABLE_SHARE`); a pixel
+  (:func:`learn_background`), known where a share of those frames agree with it (the
+  ``background_share`` knob; :data:`STABLE_SHARE` without it); a pixel
   whose colour differs from it by more than ``threshold`` in some channel, or where it is
   not known, is foreground.
   :class:`ForegroundBinner` gives every background pixel one extra histogram bin, so the
@@ -145,11 +145,17 @@ def median_frame(frames: Iterable[np.ndarray]) -> np.ndarray:
     return _median(_stack(frames))
 
 
-def learn_background(frames: Iterable[np.ndarray], threshold: float) -> Background:
+def learn_background(
+    frames: Iterable[np.ndarray], threshold: float, stable_share: float = STABLE_SHARE
+) -> Background:
     """The background of a static camera from BGR ``frames`` (all one size): their per-pixel
-    median (:func:`median_frame`), known where at least :data:`STABLE_SHARE` of the frames
-    are within ``threshold`` of it in every channel (elsewhere the person stayed too long
-    for the median to be the background)."""
+    median (:func:`median_frame`), known where at least ``stable_share`` of the frames are
+    within ``threshold`` of it in every channel (elsewhere the person stayed too long for
+    the median to be trusted). A lower share knows more of the scene, and takes for
+    background what rested that long: on the real footage 0.3 knows 98-99.5% of each view
+    against 91-95% at 0.75, and tracks better (docs/real-footage.md)."""
+    if not 0.0 < stable_share <= 1.0:
+        raise ValueError(f"stable_share must be in (0, 1], got {stable_share}")
     stack = _stack(frames)
     median = _median(stack)
     near = np.zeros(median.shape[:2], np.int32)
@@ -157,7 +163,7 @@ def learn_background(frames: Iterable[np.ndarray], threshold: float) -> Backgrou
         # |frame - median| in uint8 (exact), its largest channel: 15x numpy's int16 detour.
         b, g, r = cv2.split(cv2.absdiff(frame, median))
         near += cv2.max(cv2.max(b, g), r) <= threshold
-    return Background(median, near >= STABLE_SHARE * len(stack))
+    return Background(median, near >= stable_share * len(stack))
 
 
 class ForegroundBinner:

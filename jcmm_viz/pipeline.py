@@ -70,7 +70,8 @@ def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, .
     background file when the clip gives one (``View.background_path``: an image, known
     everywhere, or the median of ``config.background_frames`` frames of a video), else,
     when the clip's ground-truth root moves, the median of ``config.background_frames``
-    frames spread over the whole clip; else None (no foreground cue for that view: a body
+    frames spread over the whole clip, known where ``config.background_share`` of them agree
+    with it; else None (no foreground cue for that view: a body
     that stays put is in the median, and measured on the rendered clips the cue then costs
     accuracy). The views are read in parallel threads (OpenCV releases the GIL while it
     decodes)."""
@@ -89,6 +90,7 @@ def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, .
         return learn_background(
             (downscale(image, scale) for _, image in clip.sampled_frames(v, indices)),
             config.foreground_threshold,
+            config.background_share,
         )
 
     with ThreadPoolExecutor(len(clip.views), thread_name_prefix="jcmm-viz-bg") as pool:

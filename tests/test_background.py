@@ -64,7 +64,8 @@ def test_an_image_given_is_the_views_background(make_clip, tmp_path: Path) -> No
     assert plain.views[0].background_path is None
     (learnt,) = learn_backgrounds(plain, preset("robust"))
     frames = [image for _, image in plain.frames()]
-    expected = learn_background(frames, preset("robust").foreground_threshold)
+    robust = preset("robust")
+    expected = learn_background(frames, robust.foreground_threshold, robust.background_share)
     np.testing.assert_array_equal(learnt.image, expected.image)
     np.testing.assert_array_equal(learnt.known, expected.known)
     # ...and not at all from one whose body stays put (it would be in the median).

@@ -159,8 +159,9 @@ def test_foreground_is_the_background_bins_evidence(clip) -> None:
 def test_two_views_prefix_their_components_with_the_view_names(clip2) -> None:
     """Every view's cues, prefixed with its name (the still root is held: no particles)."""
     assert [v.name for v in clip2.views] == ["C1", "C2"]
-    config = preset("robust", particles=N, child_lookahead=0.0, multi_view_lookahead=0.0)
-    assert config.root_context > 0
+    config = preset(
+        "robust", particles=N, child_lookahead=0.0, multi_view_lookahead=0.0, root_context=1.0
+    )
     for event, _ in track(clip2, config, stop=3):
         for step in event.joints:
             if not step.n_particles:

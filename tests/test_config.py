@@ -22,7 +22,6 @@ EXPECTED_SWITCHES = {
     "track_moving_root",
     "max_image_side",
     "foreground",
-    "root_context",
     "multi_view_row_step",
 }
 

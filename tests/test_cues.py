@@ -208,6 +208,27 @@ def test_known_is_false_where_the_blob_stays_more_than_a_quarter(stays, known) -
         assert (background.image[blob] == (250, 240, 245)).all()
 
 
+@pytest.mark.parametrize("share, stays", [(0.75, 8), (0.3, 8), (0.75, 14), (0.3, 14)])
+def test_a_lower_share_knows_more_and_takes_what_rested_for_background(share, stays) -> None:
+    """20 frames, a blob in ``stays`` of them: the median is the scene while it stays under
+    10, the blob from then on. Known where ``ceil(20 share)`` agree with the median (15 at
+    0.75, 6 at 0.3): at 0.3 the scene is known under a blob of 8 frames, where 0.75 knows
+    nothing, and a blob of 14 is known as background (a ghost), where 0.75 knows nothing."""
+    scene = _scene(2)
+    frames = [_with_blob(scene, 8, 8) if i < stays else scene.copy() for i in range(20)]
+    background = learn_background(frames, threshold=25, stable_share=share)
+    blob = np.zeros(scene.shape[:2], bool)
+    blob[8:12, 8:12] = True
+    assert background.known[~blob].all()
+    assert (background.known[blob] == (share == 0.3)).all()
+    if share == 0.3:
+        ghost = stays >= 10
+        assert (background.image[blob] == (250, 240, 245)).all() == ghost
+        np.testing.assert_array_equal(background.image[~blob], scene[~blob])
+    with pytest.raises(ValueError, match="stable_share"):
+        learn_background(frames, threshold=25, stable_share=0.0)
+
+
 def test_known_allows_noise_up_to_the_threshold() -> None:
     scene = _scene(3).astype(np.int16)
     rng = np.random.default_rng(4)
