@@ -242,12 +242,14 @@ def check_views(recorded, bundle) -> None:
         background = view.background_path
         if background is None and want.background_sha256:
             wrong.append(f"view {view.name}'s background (recorded with one, the clip has none)")
+        elif background is not None and not want.background_sha256:
+            wrong.append(f"view {view.name}'s background {background} (recorded without one)")
         elif background is not None:
             got = _sha256(Path(background))
             if got != want.background_sha256:
                 wrong.append(
                     _differs(f"view {view.name}'s background", Path(background), got,
-                             want.background_sha256 or "none")
+                             want.background_sha256)
                 )  # fmt: skip
     _refuse(wrong)
 
