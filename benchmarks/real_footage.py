@@ -44,6 +44,7 @@ CUES = {
     "moving root held (Eqn 13)": {"track_moving_root": False},
     "full resolution": {"max_image_side": 0},
     "look-ahead off": {"multi_view_lookahead": 0.0},
+    "no view outvoted (trim 0)": {"multi_view_trim": 0},
 }
 #: Parts the robust preset leaves off, or settings it departs from, each tried in an
 #: ablation row too.

@@ -258,6 +258,13 @@ class TrackerConfig:
         valid="(0, inf)",
         before=60.0,
     )
+    multi_view_trim: int = knob(
+        1,
+        "With four views or more, each particle's this many worst-scoring views abstain "
+        "(three always count).",
+        valid="[0, 16]",
+        before=0,
+    )
     multi_view_row_step: int = knob(
         3, "With several views, score every n-th image row of a rectangle 15 px or higher.",
         valid="[1, 16]", before=1
@@ -372,6 +379,7 @@ _PAPER = TrackerConfig(
     track_moving_root=False,
     max_image_side=0,
     multi_view_row_step=1,
+    multi_view_trim=0,
     foreground=False,
     root_context=0.0,
 )

@@ -70,6 +70,8 @@ class ArmModel:
     #: Every view's name, in view order (``clip.views[i].name``): the prefixes of a
     #: multi-view likelihood's components; empty: ``C1``, ``C2``, ...
     view_names: tuple[str, ...] = ()
+    #: How many of each particle's worst-scoring views abstain (``multi_view_trim``).
+    trim: int = 0
 
     @classmethod
     def build(
@@ -119,6 +121,7 @@ class ArmModel:
             cameras[0], skeleton, lengths, start.copy(), appearances[0], others,
             scene_up(cameras), config.root_context if len(cameras) > 1 else 0.0,
             edges=(config.edge_weight, config.edge_threshold), view_names=names,
+            trim=config.multi_view_trim,
         )  # fmt: skip
 
     @property
@@ -128,7 +131,7 @@ class ArmModel:
 
     def likelihood(self) -> RectangleLikelihood | MultiViewLikelihood:
         """Section 3.2 on this model's camera and appearance; summed over the views of a
-        multi-view model."""
+        multi-view model (less each particle's ``trim`` worst views)."""
         first = RectangleLikelihood(
             self.camera, self.appearance, self.up, self.context_weight, *self.edges
         )
@@ -138,7 +141,7 @@ class ArmModel:
             RectangleLikelihood(cam, appearance, self.up, self.context_weight, *self.edges)
             for cam, appearance in self.other_views
         ]
-        return MultiViewLikelihood((first, *others), self.view_names or None)
+        return MultiViewLikelihood((first, *others), self.view_names or None, trim=self.trim)
 
 
 def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: int, background):

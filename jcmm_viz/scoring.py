@@ -198,6 +198,10 @@ class RectangleLikelihood:
         return rect_corners(np.broadcast_to(scores.parent_px, uv.shape), uv, self.arm_height)
 
 
+#: Views that always count for a particle, whatever ``multi_view_trim`` says.
+MIN_COUNTED_VIEWS = 3
+
+
 class MultiViewLikelihood:
     """The sum over calibrated views of their likelihoods (the views are independent given the
     pose): ``log P(z | x) = sum over the views that see x of log P_v(z_v | x)``.
@@ -211,14 +215,33 @@ class MultiViewLikelihood:
     particles gain nothing by leaving a view; with the paper's Bhattacharyya score every term
     is ``<= 0``, so leaving a view *raises* a particle's score: use log-odds with several views.
 
+    **Outvoted views** (``trim``, the ``multi_view_trim`` knob): for each particle seen by at
+    least ``trim + 3`` views, its ``trim`` lowest-scoring views abstain too (the lowest index
+    first on a tie), so at least three views always count. A view whose calibration, timing or
+    background misleads it about one particle then costs that particle nothing, instead of
+    dragging the sum: on the real footage one view in four (cam02) does (without it the
+    wrist is 37 mm, with it 43), and trimming one view per particle gives 36 mm without
+    knowing which (docs/real-footage.md). With two or three views nothing is trimmed: on the
+    rendered 3-view clips leaving two views cost 12.2 -> 14.6 mm at the wrist.
+
     The components of the scores are each view's, prefixed by its name (``names``, in view
     order; default ``C1``, ``C2``, ...): ``C1/colour``, ``C2/foreground``, ...; a view that
-    abstains for a particle contributes 0 to its components, as to its total.
+    abstains for a particle (unseen or outvoted) contributes 0 to its components, as to its
+    total.
     """
 
-    def __init__(self, views: tuple[RectangleLikelihood, ...], names: Sequence[str] | None = None):
+    def __init__(
+        self,
+        views: tuple[RectangleLikelihood, ...],
+        names: Sequence[str] | None = None,
+        *,
+        trim: int = 0,
+    ):
         if len(views) < 2:
             raise ValueError("a multi-view likelihood needs at least two views")
+        if trim < 0:
+            raise ValueError(f"trim must be >= 0, got {trim}")
+        self.trim = int(trim)
         self.views = tuple(views)
         names = tuple(f"C{i + 1}" for i in range(len(views))) if names is None else names
         if len(names) != len(self.views) or len(set(names)) != len(names):
@@ -249,19 +272,34 @@ class MultiViewLikelihood:
         every = [self.views[0].score(observation[0], joint, points, parent)]
         every += [future.result() for future in pending]
         first = every[0]
+        counted = np.stack([s.visible & np.isfinite(s.log_likelihoods) for s in every])
+        seen = counted.any(axis=0)
+        if self.trim:
+            counted = self._outvote(counted, every)
         total = np.zeros(len(points))
-        seen = np.zeros(len(points), bool)
         parts: dict[str, np.ndarray] = {}
-        for name, scores in zip(self.names, every, strict=True):
-            ll = scores.log_likelihoods
-            counted = scores.visible & np.isfinite(ll)
-            total += np.where(counted, ll, 0.0)
-            seen |= counted
+        for name, scores, counts in zip(self.names, every, counted, strict=True):
+            total += np.where(counts, scores.log_likelihoods, 0.0)
             for cue, part in scores.components.items():
-                parts[f"{name}/{cue}"] = np.where(counted, part, 0.0)
+                parts[f"{name}/{cue}"] = np.where(counts, part, 0.0)
         return JointScores(
             np.where(seen, total, -np.inf), seen, first.projected, first.parent_px, parts
         )
+
+    def _outvote(self, counted: np.ndarray, every: list[JointScores]) -> np.ndarray:
+        """``counted`` ``(V, M)`` less, for each particle counted by ``trim + 3`` views or
+        more, its ``trim`` lowest-scoring views (a stable sort: the lowest index first on a
+        tie)."""
+        eligible = counted.sum(axis=0) >= self.trim + MIN_COUNTED_VIEWS
+        if not eligible.any():
+            return counted
+        scores = np.stack([s.log_likelihoods for s in every])
+        ranked = np.argsort(np.where(counted, scores, np.inf), axis=0, kind="stable")
+        counted = counted.copy()
+        columns = np.flatnonzero(eligible)
+        for row in ranked[: self.trim]:
+            counted[row[columns], columns] = False
+        return counted
 
     def outline(self, joint: int, scores: JointScores) -> np.ndarray:
         return self.views[0].outline(joint, scores)

@@ -22,6 +22,7 @@ EXPECTED_SWITCHES = {
     "track_moving_root",
     "max_image_side",
     "foreground",
+    "multi_view_trim",
     "multi_view_row_step",
 }
 

@@ -3,6 +3,7 @@ view's own frame-0 appearance, the parts a multi-view model composes, and the dr
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,6 +79,73 @@ def test_a_view_that_cannot_see_abstains_instead_of_vetoing(clip) -> None:
     b = two.score(two.observe((image, image)), 2, points, parent)
     assert not blind.score(blind.observe(image), 2, points, parent).visible.any()
     np.testing.assert_array_equal(b.log_likelihoods, a.log_likelihoods)
+
+
+def _four_views(clip, trim: int):
+    image = next(clip.frames(0, 1))[1]
+    model, _ = _models(clip, [clip.camera] * 4, [image] * 4)
+    model = dataclasses.replace(model, trim=trim)
+    shifted = np.roll(image, 12, axis=1)  # the fourth view's frame is off by 12 px
+    return model.likelihood(), (image, image, image, shifted)
+
+
+def _elbows(clip, n: int = 60, seed: int = 5):
+    return clip.ground_truth_at(0)[1] + np.random.default_rng(seed).normal(0, 30, (n, 3))
+
+
+def test_a_views_worst_view_is_outvoted_per_particle(clip) -> None:
+    likelihood, images = _four_views(clip, trim=1)
+    assert likelihood.trim == 1
+    points, shoulder = _elbows(clip), clip.ground_truth_at(0)[0]
+    scores = likelihood.score(likelihood.observe(images), 1, points, shoulder)
+    alone = np.stack([
+        view.score(view.observe(image), 1, points, shoulder).log_likelihoods
+        for view, image in zip(likelihood.views, images, strict=True)
+    ])  # fmt: skip
+    assert np.isfinite(alone).all()
+    worst = np.argmin(alone, axis=0)  # argmin: the lowest index first on a tie, as trimmed
+    assert set(worst) >= {0, 3}  # the shifted view is the worst for some particles, not all
+    kept = np.ones_like(alone, bool)
+    kept[worst, np.arange(len(points))] = False
+    expected = np.zeros(len(points))
+    for v in range(4):  # summed in view order, as the likelihood does
+        expected += np.where(kept[v], alone[v], 0.0)
+    np.testing.assert_array_equal(scores.log_likelihoods, expected)
+    # The outvoted view abstains: its components are 0 for that particle, and they still sum.
+    for v, name in enumerate(likelihood.names):
+        colour = scores.components[f"{name}/colour"]
+        assert np.all(colour[~kept[v]] == 0.0)
+    total = sum(scores.components.values())
+    np.testing.assert_allclose(total, scores.log_likelihoods, rtol=1e-12, atol=1e-9)
+    untrimmed, _ = _four_views(clip, trim=0)
+    plain = untrimmed.score(untrimmed.observe(images), 1, points, shoulder).log_likelihoods
+    np.testing.assert_array_equal(plain, _summed(alone))
+
+
+def _summed(alone: np.ndarray) -> np.ndarray:
+    total = np.zeros(alone.shape[1])
+    for row in alone:
+        total += row
+    return total
+
+
+def test_three_views_always_count(clip) -> None:
+    """Three views (or four, one of them blind) trim nothing: a particle keeps every view
+    that sees it until at least three would be left."""
+    image = next(clip.frames(0, 1))[1]
+    model, _ = _models(clip, [clip.camera] * 3, [image] * 3)
+    three = dataclasses.replace(model, trim=1).likelihood()
+    points, shoulder = _elbows(clip), clip.ground_truth_at(0)[0]
+    one = three.views[0].score(three.views[0].observe(image), 1, points, shoulder)
+    got = three.score(three.observe((image,) * 3), 1, points, shoulder).log_likelihoods
+    np.testing.assert_array_equal(got, _summed(np.stack([one.log_likelihoods] * 3)))
+    likelihood, _ = _four_views(clip, trim=1)
+    blind = RectangleLikelihood(_behind(clip.camera), likelihood.views[0].appearance)
+    four = MultiViewLikelihood((*likelihood.views[:3], blind), trim=1)
+    seen = four.score(four.observe((image,) * 4), 1, points, shoulder).log_likelihoods
+    np.testing.assert_array_equal(seen, got)
+    with pytest.raises(ValueError, match="trim must be >= 0"):
+        MultiViewLikelihood(likelihood.views, trim=-1)
 
 
 def test_the_observation_needs_one_image_per_view(clip) -> None:

@@ -559,6 +559,7 @@ ADDED_SINCE = {
     "edge_weight": 0.0,
     "edge_threshold": 60.0,
     "multi_view_row_step": 1,
+    "multi_view_trim": 0,
     "multi_view_lookahead": 0.0,  # child_lookahead's
 }
 
@@ -608,4 +609,4 @@ def test_a_recording_made_before_the_knobs_replays_with_a_note(bundle, monkeypat
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines() == ["identical"]
     (note,) = [line for line in result.stderr.splitlines() if line.startswith("note:")]
-    assert "recorded before 13 knob(s) existed" in note and "max_image_side=0" in note
+    assert "recorded before 14 knob(s) existed" in note and "max_image_side=0" in note
