@@ -1,0 +1,113 @@
+"""The real four-camera footage (Pose2Sim's demo, ``../shared/data/real/pose2sim-demo``, or
+``$JCMM_REAL_DIR``): it loads as the README describes, the learnt backgrounds know the room,
+a short track of all four views follows the arm, the same seed gives the same bits, and the
+recording of it reads back. Skipped, saying where it looked, when the footage is absent; the
+full figures are benchmarks/real_footage.py's (docs/real-footage.md)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jcmm_viz.clip import load_clip
+from jcmm_viz.config import preset
+from jcmm_viz.pipeline import clip_config, learn_backgrounds, run
+
+DATA = Path(
+    os.environ.get("JCMM_REAL_DIR")
+    or Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real" / "pose2sim-demo"
+)
+SIDECAR = DATA / "demo.json"
+FRAMES = 15  # the arm hangs and starts to rise: the tracker holds it here
+N = 60
+
+pytestmark = pytest.mark.skipif(
+    not SIDECAR.is_file(),
+    reason=f"real footage not found: no {SIDECAR} (set JCMM_REAL_DIR to the pose2sim-demo folder)",
+)
+
+
+@pytest.fixture(scope="module")
+def clip():
+    return load_clip(SIDECAR)
+
+
+@pytest.fixture(scope="module")
+def config():
+    return preset("robust", particles=N)
+
+
+@pytest.fixture(scope="module")
+def backgrounds(clip, config):
+    return learn_backgrounds(clip, clip_config(config, clip))
+
+
+@pytest.fixture(scope="module")
+def tracked(clip, config, backgrounds):
+    return run(clip, config, stop=FRAMES, backgrounds=backgrounds)
+
+
+def test_the_demo_loads_as_its_readme_says(clip) -> None:
+    assert [v.name for v in clip.views] == ["cam01", "cam02", "cam03", "cam04"]
+    assert clip.frame_count == 100 and clip.fps == 60.0
+    assert [v.camera.image_size for v in clip.views] == [
+        (1080, 1920), (1080, 1920), (1088, 1920), (1088, 1920),
+    ]  # fmt: skip
+    known = np.isfinite(clip.ground_truth).all(axis=(1, 2))
+    assert known[:60].all() and not known[60:].any()
+    # "His right shoulder travels 1.25 m": the root moves, so it is tracked and a
+    # background is learnt.
+    assert clip_config(preset("robust"), clip).track_root
+
+
+def test_the_learnt_backgrounds_know_the_room(backgrounds) -> None:
+    assert len(backgrounds) == 4
+    for background in backgrounds:
+        assert background.image.shape[:2] in ((960, 540), (960, 544))  # the 540x960 level
+        assert background.known.mean() > 0.97
+
+
+def test_four_views_follow_the_arm_while_it_hangs(tracked) -> None:
+    errors = tracked.metrics.per_frame_3d()
+    joints = list(tracked.metrics.joints)
+    assert errors.shape == (FRAMES - 1, 3)
+    wrist = errors[:, joints.index("right_wrist")]
+    elbow = errors[:, joints.index("right_elbow")]
+    # Measured at N=60, seed 0: wrist 28.7 mm on average, at most 60 mm; elbow 29.9 mm.
+    assert wrist.mean() < 40.0 and wrist.max() < 90.0
+    assert elbow.mean() < 45.0
+    # The shoulder is tracked with the body (not held, Eqn 13), and every joint was judged.
+    judged = tracked.lost.summary()
+    assert list(judged) == joints and not judged["right_shoulder"].held
+    assert all(j.frames == FRAMES - 1 and j.median_ess > 1.0 for j in judged.values())
+
+
+def test_the_same_seed_gives_the_same_bits(clip, config, backgrounds, tracked) -> None:
+    again = run(clip, config, stop=FRAMES, backgrounds=backgrounds)
+    np.testing.assert_array_equal(again.metrics.per_frame_3d(), tracked.metrics.per_frame_3d())
+
+
+def test_a_recording_of_the_footage_reads_back(clip, tmp_path) -> None:
+    from click.testing import CliRunner
+
+    from jcmm_viz.cli.main import cli
+    from jcmm_viz.rrd import open_recording
+
+    out = tmp_path / "real.rrd"
+    args = [str(SIDECAR), "--frames", "0:4", "-n", "20", "--no-video", "-o", str(out)]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    recorded = open_recording(out)
+    assert [v.name for v in recorded.views] == ["cam01", "cam02", "cam03", "cam04"]
+    frames, estimates = recorded.estimates("")
+    assert list(frames) == [0, 1, 2, 3] and estimates.shape == (4, 3, 3)
+    # Each view's cues and the look-ahead of the wrist, per elbow particle.
+    parts = recorded.components("", "right_elbow", 2)
+    assert {"cam01/colour", "cam04/foreground", "lookahead"} <= set(parts)
+    assert all(len(values) == 20 for values in parts.values())
+    replayed = CliRunner().invoke(cli, ["replay", str(out)])
+    assert replayed.exit_code == 0, replayed.output
+    assert replayed.stdout.splitlines() == ["identical"]
