@@ -209,6 +209,14 @@ class TrackerConfig:
         0.0, "With several views, weight of the rectangle above a tracked root (its frame-0 look).",
         valid="[0, inf)", before=0.0,
     )  # fmt: skip
+    root_max_step: float = knob(
+        0.0, "A tracked root's estimate steps at most this far per frame (0: any).", unit="mm",
+        valid="[0, inf)", before=0.0,
+    )  # fmt: skip
+    moving_root_max_step: float = knob(
+        30.0, "The same for a root tracked because it moves (a lunge).", unit="mm",
+        valid="[0, inf)", before=0.0,
+    )  # fmt: skip
     root_step_bound: float = knob(
         150.0, "Most a tracked root's estimate moves per frame.", unit="mm", valid="(0, inf)"
     )
@@ -317,7 +325,8 @@ class TrackerConfig:
     def for_clip(self, root_moves: bool) -> TrackerConfig:
         """This configuration as it applies to a clip whose ground-truth root
         ``root_moves``: with ``track_moving_root``, a moving root is tracked
-        (``track_root`` on) with ``moving_root_sigma`` as its sigma. Applying it twice
+        (``track_root`` on) with ``moving_root_sigma`` as its sigma and
+        ``moving_root_max_step`` as its longest step. Applying it twice
         changes nothing more.
 
         Several views alone do not track a root that stays put: measured on the rendered
@@ -325,7 +334,11 @@ class TrackerConfig:
         17.4 mm (docs/benchmarks.md)."""
         if not (self.track_moving_root and root_moves):
             return self
-        return self.replace(track_root=True, root_sigma=self.moving_root_sigma)
+        return self.replace(
+            track_root=True,
+            root_sigma=self.moving_root_sigma,
+            root_max_step=self.moving_root_max_step,
+        )
 
     def arm_height_for(self, views: int) -> float:
         """ArmHeight for a clip of ``views`` views: ``arm_height`` for one, else

@@ -243,14 +243,28 @@ class RootStepBound:
     MIN_DEPTH_MM in front of it, or its pixel outside the image), or is not finite, is not
     plausible: the previous estimate is kept (so the speed model records no motion and stops
     feeding on its own extrapolation) and the cloud is moved with it (:meth:`recentre`).
-    Returns ``(estimate, bounded)``."""
+    Returns ``(estimate, bounded)``.
+
+    With a ``stride`` (``root_max_step``; a root tracked because it moves gets
+    ``moving_root_max_step``), a longer step is first shortened to that length along its
+    direction: the estimate goes towards the evidence, no faster; the cloud stays where the
+    evidence put it and ``bounded`` stays False. A torso does not jump: on the real footage a
+    shoulder's reference moves about 10 mm a frame, and a 30 mm stride keeps the estimate
+    from following a cloud that slides into the chest at the fast raise (no frame lost over
+    nine seeds, against 5 and 7 of 177 without; docs/real-footage.md)."""
 
     max_step: float
     camera: Camera
     other_cameras: tuple[Camera, ...] = ()
+    stride: float = 0.0
 
     def __call__(self, estimate: np.ndarray, previous: np.ndarray) -> tuple[np.ndarray, bool]:
         step = estimate - previous
+        if self.stride > 0 and np.isfinite(step).all():
+            length = float(np.sqrt(step @ step))
+            if length > self.stride:
+                step = step * (self.stride / length)
+                estimate = previous + step
         plausible = bool(np.isfinite(step).all()) and float(np.sqrt(step @ step)) <= self.max_step
         if plausible:
             plausible = any(self._sees(cam, estimate) for cam in (self.camera, *self.other_cameras))
@@ -355,7 +369,9 @@ def compose(
             else None
         ),
         estimate=estimate,
-        bound_root=RootStepBound(config.root_step_bound, cameras[0], cameras[1:]),
+        bound_root=RootStepBound(
+            config.root_step_bound, cameras[0], cameras[1:], stride=config.root_max_step
+        ),
         resample=ESSResampling(config.resample_threshold),
     )
 

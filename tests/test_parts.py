@@ -464,6 +464,39 @@ def test_root_step_bound_keeps_the_previous_estimate(estimate) -> None:
     assert bounded is True
 
 
+def test_root_stride_shortens_a_long_step_along_its_direction() -> None:
+    """stride 30: a step (0, 30, 40) of 50 mm becomes (0, 18, 24), 30 mm the same way, not
+    bounded (the cloud stays where it is); a step of 20 mm is left as it is; stride 0 leaves
+    every step; a step over max_step is still held, once shortened it is not."""
+    previous = np.array([0.0, 0.0, 1200.0])
+    part = RootStepBound(150.0, clip_camera(), stride=30.0)
+    out, bounded = part(previous + [0.0, 30.0, 40.0], previous)
+    np.testing.assert_allclose(out, previous + [0.0, 18.0, 24.0], atol=1e-12)
+    assert bounded is False
+    out, bounded = part(previous + [0.0, 12.0, 16.0], previous)
+    np.testing.assert_array_equal(out, previous + [0.0, 12.0, 16.0])
+    far = previous + [0.0, 180.0, 240.0]  # 300 mm: held without a stride, shortened with one
+    out, bounded = part(far, previous)
+    np.testing.assert_allclose(out, previous + [0.0, 18.0, 24.0], atol=1e-12)
+    assert bounded is False
+    out, bounded = RootStepBound(150.0, clip_camera(), stride=0.0)(far, previous)
+    assert bounded is True
+    out, bounded = part(np.array([np.nan, 0.0, 1200.0]), previous)  # non-finite: held
+    np.testing.assert_array_equal(out, previous)
+    assert bounded is True
+
+
+def test_a_moving_root_gets_its_stride() -> None:
+    config = preset("robust")
+    assert config.root_max_step == 0.0 and config.moving_root_max_step == 30.0
+    moving = config.for_clip(root_moves=True)
+    assert moving.track_root and moving.root_max_step == 30.0
+    assert moving.for_clip(root_moves=True) == moving
+    assert config.for_clip(root_moves=False).root_max_step == 0.0
+    parts = compose(moving, clip_camera(), None)
+    assert parts.bound_root.stride == 30.0
+
+
 def test_root_step_bound_short_step_outside_keeps_previous() -> None:
     """previous (1400, 0, 1200) projects to u = 31.5 + 60 * 1400 / 2500 = 65.1, already
     outside; a step (100, 0, 0) is short, but (1500, 0, 1200) at u = 67.5 is outside too, so

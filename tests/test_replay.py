@@ -549,6 +549,8 @@ def test_a_trial_with_its_camera_given_replays_identical(tree, tmp_path):
 ADDED_SINCE = {
     "track_moving_root": False,
     "moving_root_sigma": 400.0,
+    "root_max_step": 0.0,
+    "moving_root_max_step": 0.0,
     "root_context": 0.0,
     "multi_view_arm_height": 10.0,  # arm_height's
     "max_image_side": 0,
@@ -609,4 +611,4 @@ def test_a_recording_made_before_the_knobs_replays_with_a_note(bundle, monkeypat
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines() == ["identical"]
     (note,) = [line for line in result.stderr.splitlines() if line.startswith("note:")]
-    assert "recorded before 14 knob(s) existed" in note and "max_image_side=0" in note
+    assert "recorded before 16 knob(s) existed" in note and "max_image_side=0" in note
