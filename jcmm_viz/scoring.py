@@ -220,7 +220,7 @@ class MultiViewLikelihood:
     first on a tie), so at least three views always count. A view whose calibration, timing or
     background misleads it about one particle then costs that particle nothing, instead of
     dragging the sum: on the real footage one view in four (cam02) does (without it the
-    wrist is 37 mm, with it 43), and trimming one view per particle gives 36 mm without
+    wrist was 37 mm, with it 43), and trimming one view per particle gave 36 mm without
     knowing which (docs/real-footage.md). With two or three views nothing is trimmed: on the
     rendered 3-view clips leaving two views cost 12.2 -> 14.6 mm at the wrist.
 
