@@ -451,7 +451,11 @@ def test_for_clip_tracks_a_moving_root() -> None:
     assert robust.for_clip(False) is robust
     applied = robust.for_clip(True)
     assert applied.track_root and applied.root_sigma == robust.moving_root_sigma
-    assert applied == robust.replace(track_root=True, root_sigma=robust.moving_root_sigma)
+    assert applied == robust.replace(
+        track_root=True,
+        root_sigma=robust.moving_root_sigma,
+        root_max_step=robust.moving_root_max_step,
+    )
     assert applied.for_clip(True) == applied  # idempotent
     # The paper preset does not: unchanged whatever the clip.
     paper = preset("paper")

@@ -76,7 +76,7 @@ def test_four_views_follow_the_arm_while_it_hangs(tracked) -> None:
     assert errors.shape == (FRAMES - 1, 3)
     wrist = errors[:, joints.index("right_wrist")]
     elbow = errors[:, joints.index("right_elbow")]
-    # Measured at N=60, seed 0: wrist 28.7 mm on average, at most 60 mm; elbow 29.9 mm.
+    # Measured at N=60, seed 0: wrist 26.9 mm on average, at most 48 mm; elbow 27.4 mm.
     assert wrist.mean() < 40.0 and wrist.max() < 90.0
     assert elbow.mean() < 45.0
     # The shoulder is tracked with the body (not held, Eqn 13), and every joint was judged.
