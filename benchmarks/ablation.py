@@ -61,24 +61,14 @@ def _value(v) -> str:
 
 
 def parse_set(items: list[str]) -> dict:
-    """``FIELD=VALUE`` strings -> TrackerConfig overrides, typed like the field."""
-    from jcmm_viz.config import PRESETS
+    """``FIELD=VALUE`` strings -> TrackerConfig overrides, typed like the field
+    (:func:`jcmm_viz.config.parse_overrides`)."""
+    from jcmm_viz.config import ConfigError, parse_overrides
 
-    robust = PRESETS["robust"]
-    out: dict = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        if not sep or not hasattr(robust, name) or name == "preset":
-            raise SystemExit(f"--set {item!r}: expected FIELD=VALUE with a TrackerConfig field")
-        current = getattr(robust, name)
-        if isinstance(current, bool):
-            value = text.lower() in ("1", "on", "true", "yes")
-        elif isinstance(current, tuple):
-            value = tuple(int(v) for v in text.split(","))
-        else:
-            value = type(current)(text)
-        out[name] = value
-    return out
+    try:
+        return parse_overrides(items)
+    except ConfigError as exc:
+        raise SystemExit(f"--set {exc}") from None
 
 
 def configurations(add_one: bool, base: dict | None = None) -> list[tuple[str, str, dict]]:

@@ -28,12 +28,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--views", default="1,2,3")
     parser.add_argument(
         "--set", action="append", default=[], metavar="FIELD=VALUE",
-        help="Change a knob of the robust preset (numbers only), e.g. multi_view_arm_height=10.",
+        help="Change a knob of the robust preset, e.g. multi_view_arm_height=10.",
     )  # fmt: skip
     args = parser.parse_args(argv)
-    changes = {
-        k: int(v) if v.isdigit() else float(v) for k, v in (item.split("=", 1) for item in args.set)
-    }
+    from jcmm_viz.config import ConfigError, parse_overrides
+
+    try:
+        changes = parse_overrides(args.set)
+    except ConfigError as exc:
+        parser.error(f"--set {exc}")
     counts = [int(v) for v in args.views.split(",")]
 
     from jcmm_viz.clip import load_clip

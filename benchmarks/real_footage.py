@@ -56,15 +56,6 @@ VARIANTS = {
 }
 
 
-def _value(text: str):
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return {"on": True, "off": False}.get(text, text)
-
-
 def given_joints(clip, names: tuple[str, ...]):
     """A filter factory for :func:`jcmm_viz.pipeline.run`: the joint-chain filter, except
     that each joint in ``names`` ends every frame that has a reference at the reference (its
@@ -156,8 +147,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"skipped: {DATA} is not here (the real footage lives beside the project)")
         return 0
     seeds = [int(s) for s in args.seeds.split(",")]
-    base = dict(item.split("=", 1) for item in args.set)
-    base = {k: _value(v) for k, v in base.items()}
+    from jcmm_viz.config import ConfigError, parse_overrides
+
+    try:
+        base = parse_overrides(args.set)
+    except ConfigError as exc:
+        parser.error(f"--set {exc}")
     rows = [("4 views, defaults" + (f" {args.set}" if args.set else ""), base, ())]
     if args.ablate:
         cues = {**CUES, **VARIANTS}

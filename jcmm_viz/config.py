@@ -18,6 +18,7 @@ import math
 import numbers
 import re
 import typing
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -32,6 +33,7 @@ __all__ = [
     "ConfigError",
     "SameAs",
     "completed",
+    "parse_overrides",
 ]
 
 
@@ -425,6 +427,47 @@ def completed(stored: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
             before = stored[before.field]
         out[name] = filled[name] = before
     return out, filled
+
+
+_KIND_WORDS = {
+    "switch": "an on/off",
+    "pair": "a pair (HxS)",
+    "int": "a whole-number",
+    "float": "a number",
+    "choice": "a choice",
+}
+_SWITCH_WORDS = {"on": True, "off": False, "1": True, "0": False, "true": True, "false": False}
+
+
+def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
+    """``FIELD=VALUE`` texts (a benchmark's ``--set``) as TrackerConfig overrides, each typed
+    as its knob declares: a switch ``on``/``off`` (``1``/``0``, ``true``/``false``), a pair
+    ``12,4`` or ``12x4``, a choice as written, an int or a float. Ranges are checked when a
+    configuration is built. Raises ConfigError naming the item that is not one."""
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        declared = KNOBS.get(name.strip())
+        if not sep or declared is None or declared.name == "preset":
+            raise ConfigError(f"{item!r}: expected FIELD=VALUE with a TrackerConfig field")
+        text = text.strip()
+        try:
+            if declared.kind == "switch":
+                value: Any = _SWITCH_WORDS[text.lower()]
+            elif declared.kind == "pair":
+                value = tuple(int(v) for v in text.replace("x", ",").split(","))
+            elif declared.kind == "int":
+                value = int(text)
+            elif declared.kind == "float":
+                value = float(text)
+            else:
+                value = text
+        except (KeyError, ValueError):
+            raise ConfigError(
+                f"{item!r}: {declared.name} is {_KIND_WORDS[declared.kind]} knob"
+            ) from None
+        out[declared.name] = value
+    return out
 
 
 def preset(name: str, **overrides: Any) -> TrackerConfig:

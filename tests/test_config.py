@@ -213,3 +213,28 @@ def test_declared_ranges_refuse_with_the_knob_named(field, value, phrase) -> Non
 def test_seed_bounds_are_inclusive_below_and_exclusive_above() -> None:
     assert TrackerConfig(seed=0).seed == 0
     assert TrackerConfig(seed=2**63 - 1).seed == 2**63 - 1
+
+
+def test_parse_overrides_types_each_value_as_its_knob() -> None:
+    from jcmm_viz.config import ConfigError, parse_overrides
+
+    got = parse_overrides(
+        ["foreground=off", "edge_weight=0.03", "particles=300", "hs_bins=12x4",
+         "colour_space=rgb", "track_root=1", "background_share=0.4"]
+    )  # fmt: skip
+    assert got == {
+        "foreground": False, "edge_weight": 0.03, "particles": 300, "hs_bins": (12, 4),
+        "colour_space": "rgb", "track_root": True, "background_share": 0.4,
+    }  # fmt: skip
+    assert type(got["particles"]) is int and type(got["edge_weight"]) is float
+    assert parse_overrides(["hs_bins=6,2"]) == {"hs_bins": (6, 2)}
+    assert preset("robust", **parse_overrides(["root_context=1"])).root_context == 1.0
+    for bad, words in (
+        ("nonsense=1", "expected FIELD=VALUE"),
+        ("particles", "expected FIELD=VALUE"),
+        ("preset=paper", "expected FIELD=VALUE"),
+        ("foreground=maybe", "foreground is an on/off knob"),
+        ("particles=2.5", "particles is a whole-number knob"),
+    ):
+        with pytest.raises(ConfigError, match=words):
+            parse_overrides([bad])
