@@ -139,9 +139,6 @@ RADIUS_2D_PX = 2.5
 JPEG_QUALITY = 60
 #: BGR added (60%) to a background model's pixels that are not known.
 BACKGROUND_UNKNOWN_TINT = np.array([0.6 * 255, 0.0, 0.6 * 255])
-#: Whether each view's 2D particles carry the log-likelihood components too (the view's own
-#: and the look-ahead), beside the 3D particles (all of them).
-COMPONENTS_IN_2D = True
 
 
 class RecordingError(JcmmError):
@@ -1200,7 +1197,7 @@ class Recorder:
                 colors=style.colours,
             ).partition(style.counts)
             parts = _view_components(style.components, view, len(self._views))
-            if parts and COMPONENTS_IN_2D:
+            if parts:
                 columns = [*columns, *_components_columns(parts).partition(style.counts)]
             send(overlays.particles[j], every, columns)
             rects = np.concatenate([p.rects[j] for p in pixels])
