@@ -273,7 +273,7 @@ class MultiViewLikelihood:
         every += [future.result() for future in pending]
         first = every[0]
         counted = np.stack([s.visible & np.isfinite(s.log_likelihoods) for s in every])
-        seen = counted.any(axis=0)
+        seen = counted.any(axis=0)  # before outvoting: an outvoted view still saw it
         if self.trim:
             counted = self._outvote(counted, every)
         total = np.zeros(len(points))
@@ -289,13 +289,12 @@ class MultiViewLikelihood:
     def _outvote(self, counted: np.ndarray, every: list[JointScores]) -> np.ndarray:
         """``counted`` ``(V, M)`` less, for each particle counted by ``trim + 3`` views or
         more, its ``trim`` lowest-scoring views (a stable sort: the lowest index first on a
-        tie)."""
+        tie), in place."""
         eligible = counted.sum(axis=0) >= self.trim + MIN_COUNTED_VIEWS
         if not eligible.any():
             return counted
         scores = np.stack([s.log_likelihoods for s in every])
         ranked = np.argsort(np.where(counted, scores, np.inf), axis=0, kind="stable")
-        counted = counted.copy()
         columns = np.flatnonzero(eligible)
         for row in ranked[: self.trim]:
             counted[row[columns], columns] = False
