@@ -796,12 +796,17 @@ class AppearanceModel:
         return np.where(np.isfinite(ll), ll, 0.0)
 
     def frame_bins(self, bgr: np.ndarray) -> FrameBins | np.ndarray:
-        """A frame's bins for :meth:`log_likelihood`: binned on demand with numba, the whole
-        bin image with the numpy backend."""
+        """A full-size frame's bins for :meth:`log_likelihood`, at this model's level:
+        :meth:`level_bins` of the frame averaged down by ``scale``."""
+        return self.level_bins(downscale(bgr, self.scale))
+
+    def level_bins(self, bgr: np.ndarray) -> FrameBins | np.ndarray:
+        """The bins of a frame already at this model's level (a caller that needs the level
+        image for another cue too averages it down once): binned on demand with numba, the
+        whole bin image with the numpy backend."""
         backend = self.backend
         if backend == "auto":
             backend = "numba" if HAVE_NUMBA else "numpy"
-        bgr = downscale(bgr, self.scale)
         return self.binner.frame(bgr, self.bin_cache) if backend == "numba" else self.binner(bgr)
 
     def log_likelihood(

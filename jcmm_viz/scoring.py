@@ -114,12 +114,11 @@ class RectangleLikelihood:
         self.edge_threshold = float(edge_threshold)
 
     def observe(self, image: np.ndarray):
+        level = downscale(image, self.scale)  # once, for the colours and the edges
+        bins = self.appearance.level_bins(level)
         if self.edge_weight <= 0:
-            return self.appearance.frame_bins(image)
-        return _WithEdges(
-            self.appearance.frame_bins(image),
-            edge_bins(downscale(image, self.scale), self.edge_threshold),
-        )
+            return bins
+        return _WithEdges(bins, edge_bins(level, self.edge_threshold))
 
     def _visible(self, uv: np.ndarray, in_front: np.ndarray) -> np.ndarray:
         return in_front & self.camera.in_image(uv)
