@@ -807,6 +807,27 @@ def _count_frames(cap: cv2.VideoCapture, path: Path) -> int:
     return _count_by_grabbing(path)
 
 
+def _frames_at(
+    cap: cv2.VideoCapture, path: Path, indices: Sequence[int], total: int
+) -> Iterator[tuple[int, np.ndarray]]:
+    """``(index, BGR frame)`` for the ascending file frames ``indices`` of the video ``cap``
+    has just opened: the frames before each one are grabbed, not converted. ClipError naming
+    ``path`` and the frame that cannot be read or decoded (the video has ``total``)."""
+    position = 0  # the next file frame the capture gives
+    for wanted in indices:
+        for skipped in range(position, wanted):
+            if not cap.grab():
+                raise _fail(
+                    path,
+                    f"frame {skipped} cannot be read (while seeking to frame {wanted} of {total})",
+                )
+        ok, frame = cap.read()
+        position = wanted + 1
+        if not ok or frame is None:
+            raise _fail(path, f"frame {wanted} cannot be decoded (the video has {total} frames)")
+        yield wanted, _as_bgr(frame, path, wanted)
+
+
 # --------------------------------------------------------------------------------------------
 # Background images
 
@@ -902,21 +923,10 @@ def read_background(
         total = _count_frames(cap, path)
     finally:
         cap.release()
-    wanted = set(sample_indices(total, frames))
     cap = _open_background_video(path, where)
     images = []
     try:
-        for index in range(max(wanted) + 1):
-            if not cap.grab():
-                raise _fail(
-                    path, f"frame {index} of the background video cannot be read (it has {total})"
-                )
-            if index not in wanted:
-                continue
-            ok, frame = cap.retrieve()
-            if not ok or frame is None:
-                raise _fail(path, f"frame {index} of the background video cannot be decoded")
-            frame = _as_bgr(frame, path, index)
+        for index, frame in _frames_at(cap, path, sample_indices(total, frames), total):
             _background_size(frame, path, image_size, where, f" video's frame {index}")
             images.append(frame)
     finally:
@@ -1109,24 +1119,11 @@ class Clip:
         where = self._size_source(view)
         cap = _open_video(path)
         try:
-            position = 0  # the next file frame the capture gives
-            for index in indices:
-                wanted = index + offset
-                for skipped in range(position, wanted):
-                    if not cap.grab():
-                        raise _fail(
-                            path,
-                            f"frame {skipped} cannot be read (while seeking to frame {wanted} "
-                            f"of {total})",
-                        )
-                ok, frame = cap.read()
-                position = wanted + 1
-                if not ok or frame is None:
-                    raise _fail(
-                        path, f"frame {wanted} cannot be decoded (the video has {total} frames)"
-                    )
-                frame = _as_bgr(frame, path, wanted)
-                _check_size(frame, view.camera, path, wanted, where)
+            wanted = [index + offset for index in indices]
+            for index, (file_index, frame) in zip(
+                indices, _frames_at(cap, path, wanted, total), strict=True
+            ):
+                _check_size(frame, view.camera, path, file_index, where)
                 yield index, frame
         finally:
             cap.release()
