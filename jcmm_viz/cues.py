@@ -23,6 +23,7 @@ scored at, the foreground of a static camera, and the edges along a limb.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -116,33 +117,93 @@ class Background(NamedTuple):
         return Background(image, known)
 
 
-def _stack(frames: Iterable[np.ndarray]) -> np.ndarray:
+def _frames(frames: Iterable[np.ndarray]) -> list[np.ndarray]:
     arrays = [np.asarray(f) for f in frames]
     if not arrays:
         raise ValueError("expected one or more (H, W, 3) uint8 BGR frames of one size, got none")
     shapes = {a.shape for a in arrays}
     if len(shapes) > 1:
         raise ValueError(f"the frames must be of one size, got shapes {sorted(shapes)}")
-    stack = np.stack(arrays)
-    if stack.ndim != 4 or stack.shape[-1] != 3 or stack.dtype != np.uint8:
+    first = arrays[0]
+    if first.ndim != 3 or first.shape[-1] != 3 or any(a.dtype != np.uint8 for a in arrays):
+        dtypes = sorted({str(a.dtype) for a in arrays})
         raise ValueError(
-            f"expected (H, W, 3) uint8 BGR frames, got {stack.dtype} frames of shape "
-            f"{stack.shape[1:]}"
+            f"expected (H, W, 3) uint8 BGR frames, got {'/'.join(dtypes)} frames of shape "
+            f"{first.shape}"
         )
-    return stack
+    return [np.ascontiguousarray(a) for a in arrays]
 
 
-def _median(stack: np.ndarray) -> np.ndarray:
-    # The lower median of an even count, so the result is one of the frames' values exactly;
-    # a partition puts it in place as a full sort would, in a third less time.
-    k = (len(stack) - 1) // 2
-    return np.ascontiguousarray(np.partition(stack, k, axis=0)[k])
+#: Up to this many frames the median is taken by a selection network of ``cv2.min`` and
+#: ``cv2.max`` over whole images (25 frames: 202 of them, 13x a partition); more, by
+#: ``np.partition``. Both give the same bits.
+NETWORK_MAX_FRAMES = 64
+
+
+def _batcher_pairs(size: int) -> list[tuple[int, int]]:
+    """The comparators ``(i, j)``, ``i < j``, of Batcher's odd-even merge sort on ``size``
+    wires (a power of two), in the order they apply: afterwards wire ``i`` holds the
+    ``i``-th smallest input."""
+    pairs = []
+    p = 1
+    while p < size:
+        k = p
+        while k >= 1:
+            for j in range(k % p, size - k, 2 * k):
+                for i in range(min(k, size - j - k)):
+                    if (i + j) // (2 * p) == (i + j + k) // (2 * p):
+                        pairs.append((i + j, i + j + k))
+            k //= 2
+        p *= 2
+    return pairs
+
+
+@functools.cache
+def _selection_network(count: int) -> tuple[tuple[tuple[int, int, bool, bool], ...], int]:
+    """The lower median of ``count`` inputs by Batcher's network on the next power of two,
+    pruned to what the median needs: ``(comparators, out)``, each comparator ``(a, b,
+    keep_min, keep_max)`` setting input slot ``a`` to ``min`` and ``b`` to ``max`` of the two
+    (only what is kept), the median left in slot ``out``. The padding wires hold less than
+    any input, so their comparators are only a relabelling, done here."""
+    size = 1 << max(0, (count - 1).bit_length())
+    pad = size - count  # padding first: the median is wire pad + (count - 1) // 2
+    needed = {pad + (count - 1) // 2}
+    pruned = []
+    for i, j in reversed(_batcher_pairs(size)):
+        keep_min, keep_max = i in needed, j in needed
+        if keep_min or keep_max:
+            pruned.append((i, j, keep_min, keep_max))
+            needed |= {i, j}
+    slot = [None] * pad + list(range(count))  # a wire's input slot; None: padding
+    comparators = []
+    for i, j, keep_min, keep_max in reversed(pruned):
+        if slot[i] is not None and slot[j] is not None:
+            comparators.append((slot[i], slot[j], keep_min, keep_max))
+        elif slot[j] is None:  # min(pad, x) = pad, max(pad, x) = x: they trade places
+            slot[i], slot[j] = slot[j], slot[i]
+    return tuple(comparators), slot[pad + (count - 1) // 2]
+
+
+def _median(frames: list[np.ndarray]) -> np.ndarray:
+    # The lower median of an even count, so the result is one of the frames' values exactly.
+    k = (len(frames) - 1) // 2
+    if len(frames) > NETWORK_MAX_FRAMES:
+        # a partition puts it in place as a full sort would, in a third less time
+        return np.ascontiguousarray(np.partition(np.stack(frames), k, axis=0)[k])
+    comparators, out = _selection_network(len(frames))
+    slots: list[np.ndarray | None] = list(frames)
+    for a, b, keep_min, keep_max in comparators:
+        low, high = slots[a], slots[b]
+        slots[a] = cv2.min(low, high) if keep_min else None
+        slots[b] = cv2.max(low, high) if keep_max else None
+    median = slots[out]
+    return median.copy() if any(median is f for f in frames) else median
 
 
 def median_frame(frames: Iterable[np.ndarray]) -> np.ndarray:
     """The per-pixel, per-channel median of BGR ``frames`` (``(H, W, 3)`` uint8, one size):
     the lower median of an even count, so every value is one of the frames' own."""
-    return _median(_stack(frames))
+    return _median(_frames(frames))
 
 
 def learn_background(
@@ -156,14 +217,14 @@ def learn_background(
     against 91-95% at 0.75, and tracks better (docs/real-footage.md)."""
     if not 0.0 < stable_share <= 1.0:
         raise ValueError(f"stable_share must be in (0, 1], got {stable_share}")
-    stack = _stack(frames)
-    median = _median(stack)
+    frames = _frames(frames)
+    median = _median(frames)
     near = np.zeros(median.shape[:2], np.int32)
-    for frame in stack:
+    for frame in frames:
         # |frame - median| in uint8 (exact), its largest channel: 15x numpy's int16 detour.
         b, g, r = cv2.split(cv2.absdiff(frame, median))
         near += cv2.max(cv2.max(b, g), r) <= threshold
-    return Background(median, near >= stable_share * len(stack))
+    return Background(median, near >= stable_share * len(frames))
 
 
 class ForegroundBinner:

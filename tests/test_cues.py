@@ -23,9 +23,12 @@ from jcmm_viz import synth
 from jcmm_viz.clip import load_clip
 from jcmm_viz.config import preset
 from jcmm_viz.cues import (
+    NETWORK_MAX_FRAMES,
     STABLE_SHARE,
     Background,
     ForegroundBinner,
+    _batcher_pairs,
+    _selection_network,
     downscale,
     learn_background,
     level_size,
@@ -268,6 +271,34 @@ def test_learn_background_equals_the_plain_formulation(count, threshold) -> None
     assert learnt.image.tobytes() == image.tobytes() and learnt.image.dtype == np.uint8
     np.testing.assert_array_equal(learnt.known, known)
     assert 0 < known.sum() < known.size or count == 1
+
+
+@pytest.mark.parametrize("count", [*range(1, 34), NETWORK_MAX_FRAMES, NETWORK_MAX_FRAMES + 1])
+def test_median_frame_is_the_sorts_lower_median_for_every_count(count) -> None:
+    """The selection network (up to NETWORK_MAX_FRAMES frames) and the partition beyond it
+    give a full sort's lower median, bit for bit, with ties and the extremes 0 and 255; the
+    result is a new array even when it is one of the frames."""
+    rng = np.random.default_rng(100 + count)
+    frames = [rng.integers(0, 256, (5, 7, 3), dtype=np.uint8) for _ in range(count)]
+    for f in frames[::3]:
+        f[...] = f // 64 * 85  # ties: values 0, 85, 170, 255
+    wanted = np.sort(np.stack(frames), axis=0)[(count - 1) // 2]
+    before = [f.copy() for f in frames]
+    median = median_frame(frames)
+    assert median.dtype == np.uint8 and median.flags.c_contiguous
+    assert median.tobytes() == wanted.tobytes()
+    median[...] = 7
+    for f, b in zip(frames, before, strict=True):
+        np.testing.assert_array_equal(f, b)
+
+
+def test_the_selection_network_is_pruned_to_the_median() -> None:
+    """25 frames (the default): 202 image-wide min/max operations, where Batcher's full
+    sorting network on 32 wires has 191 comparators (382 operations)."""
+    comparators, out = _selection_network(25)
+    assert 0 <= out < 25
+    assert len(_batcher_pairs(32)) == 191
+    assert sum(keep_min + keep_max for _, _, keep_min, keep_max in comparators) == 202
 
 
 @pytest.mark.parametrize(
