@@ -30,6 +30,7 @@ first shares rectangles among threads.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 import operator
@@ -123,6 +124,19 @@ def _hsv_lut(hs_bins, v_bins, min_saturation, min_value) -> np.ndarray:
     return _read_only(np.where(is_grey, grey, coloured).astype(np.int32))
 
 
+@functools.cache
+def _bin_tables(colour_space, rgb_bins, hs_bins, v_bins, min_saturation, min_value) -> BinTables:
+    # Read-only, so every binner of the same parameters shares them: a run builds one binner
+    # per view, and an hsv table takes 40 ms.
+    rgb = _rgb_lut(rgb_bins)
+    if colour_space == "rgb":
+        return BinTables(0, rgb, _NO_HSV, *_HSV_DIV)
+    tables = BinTables(1, rgb, _hsv_lut(hs_bins, v_bins, min_saturation, min_value), *_HSV_DIV)
+    if not _hsv_replica_ok(tables):  # pragma: no cover - an OpenCV rounding otherwise
+        tables = tables._replace(mode=2)
+    return tables
+
+
 def _opencv_bins(bgr: np.ndarray, tables: BinTables) -> np.ndarray:
     """``(H, W)`` int32 bins of a whole ``(H, W, 3)`` uint8 BGR image, by numpy and OpenCV."""
     if tables.mode == 0:
@@ -155,14 +169,14 @@ class ColourBinner:
     tables: BinTables = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        rgb = _rgb_lut(self.rgb_bins)
-        if self.colour_space == "rgb":
-            tables = BinTables(0, rgb, _NO_HSV, *_HSV_DIV)
-        else:
-            hsv = _hsv_lut(self.hs_bins, self.v_bins, self.min_saturation, self.min_value)
-            tables = BinTables(1, rgb, hsv, *_HSV_DIV)
-            if not _hsv_replica_ok(tables):  # pragma: no cover - an OpenCV rounding otherwise
-                tables = tables._replace(mode=2)
+        tables = _bin_tables(
+            self.colour_space,
+            self.rgb_bins,
+            tuple(self.hs_bins),
+            self.v_bins,
+            self.min_saturation,
+            self.min_value,
+        )
         # A derived field of a frozen dataclass is set this way (dataclasses' own __init__
         # does the same), once, here.
         object.__setattr__(self, "tables", tables)

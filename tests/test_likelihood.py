@@ -395,6 +395,9 @@ def test_binner_is_a_value_whose_tables_are_fixed_when_built(colour_space) -> No
         binner.colour_space = "rgb"
     other = dataclasses.replace(binner, colour_space="hsv" if colour_space == "rgb" else "rgb")
     assert other.tables.mode != tables.mode
+    # Equal binners share their read-only tables (built once per parameters, not per view).
+    assert same.tables is tables
+    assert ColourBinner(colour_space, hs_bins=(6, 3), min_value=41).tables is not tables
 
 
 # ----------------------------------------------------------------------------- the model
