@@ -284,14 +284,14 @@ class ForegroundBinner:
         return bins
 
     def frame(self, bgr: np.ndarray, cache=None):
-        """The frame's bins for the kernel: the background marked now, the rest binned on
-        demand (a :class:`~jcmm_viz.likelihood.FrameBins`)."""
-        from jcmm_viz.likelihood import FrameBins, stamp_background
+        """The frame's bins for the kernel, each pixel binned on demand, the background test
+        first (a :class:`~jcmm_viz.likelihood.FrameBins`): only the pixels a rectangle
+        reaches are compared with the background."""
+        from jcmm_viz.likelihood import BackgroundTest, FrameBins
 
         self._check(bgr)
-        bins = FrameBins(self, bgr, cache)
-        stamp_background(bins, self.background, self.known, self.threshold, self.background_bin)
-        return bins
+        test = BackgroundTest(self.background, self.known, self.threshold, self.background_bin)
+        return FrameBins(self, bgr, cache, test)
 
 
 # ----------------------------------------------------------------------------- edges

@@ -49,6 +49,7 @@ __all__ = [
     "BinCache",
     "ColourBinner",
     "FrameBins",
+    "BackgroundTest",
     "AppearanceModel",
     "rect_corners",
     "rect_histograms",
@@ -227,11 +228,29 @@ class BinCache:
         return buffer, generation
 
 
+class BackgroundTest(NamedTuple):
+    """What the kernel needs to give a pixel the background bin when it first bins it: the
+    pixel is background where ``known`` and within ``threshold`` of ``image`` in each channel
+    (:class:`jcmm_viz.cues.ForegroundBinner`); ``bin`` -1: no background."""
+
+    image: np.ndarray  # (H, W, 3) uint8
+    known: np.ndarray  # (H, W) bool
+    threshold: int
+    bin: int
+
+
+_NO_BACKGROUND = BackgroundTest(
+    _read_only(np.zeros((1, 1, 3), np.uint8)), _read_only(np.zeros((1, 1), bool)), 0, -1
+)
+
+
 class FrameBins:
     """The bin image of one BGR frame, filled on demand.
 
-    The numba kernel bins a pixel (with the binner's exact rule) the first time a rectangle
-    reaches it and keeps it for the frame's later rectangles. The kept bins live in ``buffer``,
+    The numba kernel bins a pixel (with the binner's exact rule, the ``background`` test
+    first when there is one) the first time a rectangle reaches it and keeps it for the
+    frame's later rectangles: a frame's background is only compared where a rectangle
+    reaches, not over the whole image. The kept bins live in ``buffer``,
     the ``(H, W)`` int64 buffer of a :class:`BinCache` (reused from frame to frame), each entry
     stamped ``generation << 32 | bin``: an entry from another frame's generation is simply not
     known, so nothing is cleared per frame, and an older FrameBins still reads only its own
@@ -241,13 +260,22 @@ class FrameBins:
     buffer).
     """
 
-    __slots__ = ("binner", "bgr", "buffer", "generation", "_full")
+    __slots__ = ("binner", "bgr", "buffer", "generation", "background", "_full")
 
-    def __init__(self, binner: ColourBinner, bgr: np.ndarray, cache: BinCache | None = None):
+    def __init__(
+        self,
+        binner: ColourBinner,
+        bgr: np.ndarray,
+        cache: BinCache | None = None,
+        background: BackgroundTest | None = None,
+    ):
         if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
             raise ValueError("expected an (H, W, 3) uint8 BGR image")
         self.binner = binner
         self.bgr = np.ascontiguousarray(bgr)
+        self.background = _NO_BACKGROUND if background is None else background
+        if self.background.image.shape[:2] not in ((1, 1), bgr.shape[:2]):
+            raise ValueError("the background test must be of the frame's size")
         self._full = None
         cache = BinCache() if cache is None else cache
         self.buffer, self.generation = cache.take(bgr.shape[:2])
@@ -428,15 +456,25 @@ _KernelArgs = NamedTuple(
         ("h", float),  # half the rectangles' height
         ("out", np.ndarray),  # (M, n_bins) float64 zeros: the histograms
         ("row_step", int),  # only the image rows y with y % row_step == 0 are visited
+        # the BackgroundTest: a pixel binned on demand is first tested against it
+        ("background", np.ndarray),  # (H, W, 3) uint8
+        ("known", np.ndarray),  # (H, W) bool
+        ("threshold", int),
+        ("background_bin", int),  # -1: no background
     ],
 )
 
 
-def _kernel_args(buffer, generation, bgr, tables, a, b, h, n_bins, row_step=1) -> _KernelArgs:
+def _kernel_args(
+    buffer, generation, bgr, tables, a, b, h, n_bins, row_step=1, background=None
+) -> _KernelArgs:
     """The kernels' argument for the rectangles ``a -> b`` (``(M, 2)`` float64, C order)."""
     d, n, length = _frame(a, b)
     out = np.zeros((a.shape[0], n_bins))
-    return _KernelArgs(buffer, generation, bgr, *tables, a, d, n, length, h, out, row_step)
+    test = _NO_BACKGROUND if background is None else background
+    return _KernelArgs(
+        buffer, generation, bgr, *tables, a, d, n, length, h, out, row_step, *test
+    )  # fmt: skip
 
 
 if HAVE_NUMBA:
@@ -522,12 +560,21 @@ if HAVE_NUMBA:
                 elif (entry >> 32) == generation:
                     k = entry & 0xFFFFFFFF
                 else:
-                    # The bin ColourBinner.__call__ gives the pixel, written out here (a
+                    # The bin ForegroundBinner.__call__ gives the pixel, written out here (a
                     # call per pixel costs more than the binning).
                     cb = np.int64(bgr[py, px, 0])
                     cg = np.int64(bgr[py, px, 1])
                     cr = np.int64(bgr[py, px, 2])
-                    if args.mode == 0:
+                    near = args.background_bin >= 0 and args.known[py, px]
+                    if near:
+                        near = (
+                            abs(cb - np.int64(args.background[py, px, 0])) <= args.threshold
+                            and abs(cg - np.int64(args.background[py, px, 1])) <= args.threshold
+                            and abs(cr - np.int64(args.background[py, px, 2])) <= args.threshold
+                        )
+                    if near:
+                        k = np.int64(args.background_bin)
+                    elif args.mode == 0:
                         lut = args.rgb_lut
                         k = np.int64(lut[0, cb] + lut[1, cg] + lut[2, cr])
                     else:  # OpenCV's RGB2HSV_b (hue 0..179), integer for integer
@@ -563,33 +610,6 @@ if HAVE_NUMBA:
             weights = np.empty(args.buffer.shape[1] + 3)
             _one_rectangle(i, args, weights)
         return args.out
-
-    @numba.njit(cache=True, nogil=True)
-    def _stamp_background_numba(buffer, stamp, bgr, background, known, threshold):  # noqa: E501  # pragma: no cover
-        """Every pixel of ``bgr`` within ``threshold`` of ``background`` in each channel,
-        where it is ``known``, gets ``stamp`` (its generation and the background bin)."""
-        height, width = buffer.shape
-        for y in range(height):
-            for x in range(width):
-                near = known[y, x]
-                for c in range(3):
-                    if abs(np.int64(bgr[y, x, c]) - np.int64(background[y, x, c])) > threshold:
-                        near = False
-                        break
-                if near:
-                    buffer[y, x] = stamp
-
-
-def stamp_background(frame, background, known, threshold: int, bin_: int) -> None:
-    """Mark every pixel of ``frame`` (a :class:`FrameBins`) within ``threshold`` of
-    ``background`` (each channel) where it is ``known`` as binned into ``bin_``: the kernel
-    then never bins it by its colour."""
-    stamp = (frame.generation << 32) | bin_
-    if HAVE_NUMBA:
-        _stamp_background_numba(frame.buffer, stamp, frame.bgr, background, known, int(threshold))
-        return
-    diff = np.abs(frame.bgr.astype(np.int16) - background)  # pragma: no cover
-    frame.buffer[known & (diff.max(axis=2) <= threshold)] = stamp  # pragma: no cover
 
 
 #: Fewer rectangles than this are scored in the calling thread. A JCMMPF joint (N <= 1000)
@@ -644,11 +664,13 @@ def rect_histograms(
         return _stepped(_rect_histograms_numpy(full, n_bins, a, b, h, row_step), row_step)
     if backend != "numba" or not HAVE_NUMBA:
         raise ValueError(f"backend {backend!r} is not available")
+    background = None
     if isinstance(bins, FrameBins):
         source = (bins.buffer, bins.generation, bins.bgr, bins.binner.tables)
+        background = bins.background
     else:  # a whole bin image: generation 0, nothing to bin
         source = (np.ascontiguousarray(bins, dtype=np.int64), 0, _NO_BGR, _PLAIN_TABLES)
-    args = _kernel_args(*source, a, b, h, n_bins, row_step)
+    args = _kernel_args(*source, a, b, h, n_bins, row_step, background)
     # Many rectangles: shared among numba's threads (the same sums, bit for bit). One caller
     # at a time (numba's workqueue threading layer is not re-entrant); another caller
     # meanwhile runs the serial kernel.

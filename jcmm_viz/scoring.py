@@ -251,7 +251,7 @@ class MultiViewLikelihood:
     def observe(self, images) -> tuple:
         if len(images) != len(self.views):
             raise ValueError(f"{len(images)} images for {len(self.views)} views")
-        # Each view prepares its own frame (downscale, background stamps) in parallel, as
+        # Each view prepares its own frame (the downscale) in parallel, as
         # they score: nothing is shared between views.
         pending = [
             self._pool.submit(view.observe, image)

@@ -398,12 +398,19 @@ def test_numba_frame_bins_equal_the_numpy_bins() -> None:
     expected = binner(frame)
     lazy = binner.frame(frame)
     assert isinstance(lazy, FrameBins)
-    # The background is stamped before any rectangle: known there, nowhere else yet.
-    before = lazy.known_bins()
-    np.testing.assert_array_equal(before >= 0, ~binner.foreground(frame))
-    assert (before[before >= 0] == binner.background_bin).all()
-    # One rectangle over the whole image bins every other pixel, on demand.
+    # Nothing is binned, or compared with the background, before a rectangle reaches it.
+    assert (lazy.known_bins() == -1).all()
+    # A small rectangle over the arm's end bins its own pixels only, those of the
+    # background into the last bin, the arm's by colour.
     height, width = frame.shape[:2]
+    small = rect_histograms(
+        lazy, binner.n_bins, np.array([[7.0, 12.0]]), np.array([[16.0, 12.0]]), 6.0
+    )
+    known = lazy.known()
+    assert 0 < known.sum() < 100
+    np.testing.assert_array_equal(lazy.known_bins()[known], expected[known])
+    assert small[0, binner.background_bin] > 0 and small[0, : binner.background_bin].sum() > 0
+    # One rectangle over the whole image bins every other pixel, on demand.
     a = np.array([[-1.0, (height - 1) / 2]])
     b = np.array([[width + 1.0, (height - 1) / 2]])
     hist = rect_histograms(lazy, binner.n_bins, a, b, height + 2.0)
