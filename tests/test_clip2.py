@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import threading
 from dataclasses import dataclass, field
@@ -19,12 +20,20 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import ARM_JOINTS, ARM_PARENTS, ARM_POSITIONS, CLIP_SIZE
+from conftest import ARM_JOINTS, ARM_PARENTS, ARM_POSITIONS, CLIP_SIZE, two_view_sidecar
 
 from jcmm_viz import synth
 from jcmm_viz.camera import Camera
 from jcmm_viz.cli.main import cli
-from jcmm_viz.clip import CAL_NUMBERS, Clip, View, load_clip, parse_sidecar, read_cal
+from jcmm_viz.clip import (
+    CAL_NUMBERS,
+    Clip,
+    View,
+    _open_video,
+    load_clip,
+    parse_sidecar,
+    read_cal,
+)
 from jcmm_viz.errors import ClipError
 from jcmm_viz.readahead import THREAD_NAME
 
@@ -812,3 +821,51 @@ def test_parse_sidecar_keeps_the_cal_path_as_written(make_views):
     assert parsed.schema == "jcmm-clip/2" and parsed.camera is None
     assert parsed.views[0].camera == "C1.cal" and isinstance(parsed.views[1].camera, Camera)
     assert parsed.video == "trial_C1.avi"
+
+
+def test_views_decode_with_their_share_of_the_cores_and_the_same_frames(
+    make_clip, tmp_path: Path, monkeypatch
+) -> None:
+    """A multi-view clip asks FFmpeg for cores / views decoding threads per view (at least
+    one), a one-view clip leaves it FFmpeg's choice; the frames are the same either way."""
+    files = make_clip(frames=6)
+    one = load_clip(files.sidecar)
+    two = load_clip(two_view_sidecar(files, tmp_path))
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    assert one._decoder_threads() == 0 and two._decoder_threads() == 1
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    assert two._decoder_threads() == 4
+    monkeypatch.setattr(os, "cpu_count", lambda: None)
+    assert two._decoder_threads() == 1
+    alone = [image for _, image in one.frames()]
+    both = [images for _, images in two.view_frames(read_ahead=2)]
+    assert len(alone) == len(both) == 6
+    for image, (a, b) in zip(alone, both, strict=True):
+        np.testing.assert_array_equal(a, image)
+        np.testing.assert_array_equal(b, image)
+    # An MPEG-4 video (FFmpeg decodes it with threads): one thread gives the same frames.
+    mp4 = tmp_path / "threads.mp4"
+    writer = cv2.VideoWriter(str(mp4), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, CLIP_SIZE)
+    if not writer.isOpened():
+        pytest.skip("this OpenCV cannot write MPEG-4")
+    rng = np.random.default_rng(3)
+    for _ in range(8):
+        writer.write(rng.integers(0, 256, (CLIP_SIZE[1], CLIP_SIZE[0], 3), dtype=np.uint8))
+    writer.release()
+
+    def decoded(threads: int) -> list[np.ndarray]:
+        cap = _open_video(mp4, threads)
+        try:
+            frames = []
+            while True:
+                ok, frame = cap.read()
+                if not ok:
+                    return frames
+                frames.append(frame)
+        finally:
+            cap.release()
+
+    default, single = decoded(0), decoded(1)
+    assert len(default) == len(single) == 8
+    for a, b in zip(default, single, strict=True):
+        np.testing.assert_array_equal(a, b)
