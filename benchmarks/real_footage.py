@@ -5,18 +5,23 @@ Tracks ``demo.json`` (all four views) and, with ``--single``, each view's own ``
 with the robust defaults (or ``--set FIELD=VALUE`` changes), over several seeds, and prints
 per configuration the mean 3D error of shoulder, elbow and wrist against the triangulated
 reference over frames 1-59 (frame 0 is given), the frames whose wrist is off by more than
-100 mm, and the median tracking time per frame. ``--ablate`` also runs the defaults with each
+100 mm, and two times per frame, each the median over the seeds: tracking (a frame's step
+and the wait for its decoded views) and "in all" (the whole run, the one-off background pass
+included, over the frames tracked). A 5-frame run first loads numba's compiled kernels, which
+no figure counts. ``--ablate`` also runs the defaults with each
 cue of the robust preset turned off in turn and each part it leaves off turned on; ``--per-frame FILE.csv`` writes each frame's
 error (the first seed) for the error-over-time plot of docs/real-footage.md. ``--given
 JOINT,...`` also runs the defaults with those joints handed the reference every frame (the
 filter still draws, scores and resamples them, then its estimate is replaced and its cloud
-moved with it): how well the rest of the arm can do when those joints are exactly right.
+moved with it): how well the rest of the arm can do when those joints are exactly right;
+with ``--single`` each view alone too (MediaPipe's condition: it was handed the shoulder).
 
     python benchmarks/real_footage.py                         # 4 views, seeds 0,1,2
     python benchmarks/real_footage.py --ablate --seeds 0,1
     python benchmarks/real_footage.py --single --seeds 0
     python benchmarks/real_footage.py --set foreground_threshold=30 --set particles=300
-    python benchmarks/real_footage.py --given right_shoulder --given right_shoulder,right_elbow
+    python benchmarks/real_footage.py --given shoulder --given shoulder,elbow
+    python benchmarks/real_footage.py --single --given shoulder
 
 Every figure printed was measured by this run; the reference is MediaPipe triangulated over
 four views (a few centimetres of disagreement with a joint centre is nobody's error).
@@ -54,6 +59,19 @@ VARIANTS = {
     "root context on (weight 1)": {"root_context": 1.0},
     "edges on (weight 0.03)": {"edge_weight": 0.03},
 }
+
+
+#: The demo's tracked joints, root first (the clip's skeleton).
+JOINTS = ("right_shoulder", "right_elbow", "right_wrist")
+
+
+def _joint_name(name: str) -> str:
+    name = name.strip()
+    return name if name.startswith("right_") else f"right_{name}"
+
+
+def _short(joints: tuple[str, ...]) -> str:
+    return "+".join(j.removeprefix("right_") for j in joints)
 
 
 def given_joints(clip, names: tuple[str, ...]):
@@ -115,12 +133,15 @@ def report(label: str, runs: list[dict]) -> None:
     def mean(key):
         return float(np.mean([r[key] for r in runs]))
 
+    def median(key):
+        return float(np.median([r[key] for r in runs]))
+
     each = " ".join(f"{r['right_wrist']:.1f}" for r in runs)
     print(
         f"{label:<44} shoulder {mean('right_shoulder'):6.1f}  elbow {mean('right_elbow'):6.1f}"
         f"  wrist {mean('right_wrist'):6.1f} ({each})  wrist > 100 mm "
         f"{sum(r['lost'] for r in runs)}/{sum(r['frames'] for r in runs)}"
-        f"  {mean('ms'):5.1f} ms/frame tracking, {mean('total_ms'):5.1f} in all",
+        f"  {median('ms'):5.1f} ms/frame tracking, {median('total_ms'):5.1f} in all",
         flush=True,
     )
 
@@ -140,7 +161,8 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="JOINT,...",
-        help="Also run with these joints handed the reference every frame (repeatable).",
+        help="Also run with these joints (shoulder, elbow, wrist) handed the reference every"
+        " frame, each view alone too with --single (repeatable).",
     )
     args = parser.parse_args(argv)
     if not (DATA / "demo.json").is_file():
@@ -157,11 +179,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.ablate:
         cues = {**CUES, **VARIANTS}
         rows += [(f"4 views, {name}", {**base, **change}, ()) for name, change in cues.items()]
+    givens = []
     for names in args.given:
-        joints = tuple(name.strip() for name in names.split(","))
-        rows.append(
-            (f"4 views, given {'+'.join(j.removeprefix('right_') for j in joints)}", base, joints)
-        )
+        joints = tuple(_joint_name(name) for name in names.split(","))
+        unknown = [j for j in joints if j not in JOINTS]
+        if unknown:
+            parser.error(f"--given {names}: no joint {', '.join(unknown)} (one of {JOINTS})")
+        givens.append(joints)
+        rows.append((f"4 views, given {_short(joints)}", base, joints))
+    track(DATA / "demo.json", base, seeds[0], 5)  # numba's kernels loaded: no figure counts it
     first = None
     for label, changes, given in rows:
         runs = [track(DATA / "demo.json", changes, seed, args.frames, given) for seed in seeds]
@@ -171,6 +197,11 @@ def main(argv: list[str] | None = None) -> int:
         for cam in ("cam01", "cam02", "cam03", "cam04"):
             runs = [track(DATA / f"{cam}.json", base, seed, args.frames) for seed in seeds]
             report(f"{cam} alone", runs)
+            for joints in givens:
+                runs = [
+                    track(DATA / f"{cam}.json", base, seed, args.frames, joints) for seed in seeds
+                ]
+                report(f"{cam} alone, given {_short(joints)}", runs)
     if args.per_frame:
         with args.per_frame.open("w", newline="") as f:
             out = csv.writer(f)
