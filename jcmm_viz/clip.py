@@ -731,6 +731,11 @@ def _read_text(
 # Video
 
 
+#: Frames of at least this many pixels (1280x720 and up) decode with one FFmpeg thread per
+#: core and view when a clip has several views (:meth:`Clip._decoder_threads`).
+LARGE_FRAME_PIXELS = 1280 * 720
+
+
 def _open_video(path: Path, threads: int = 0) -> cv2.VideoCapture:
     """``path`` opened for decoding; ``threads`` > 0 asks FFmpeg for that many decoding
     threads (0: its own choice, one per core), falling back to any backend that opens it.
@@ -1118,11 +1123,14 @@ class Clip:
         """View ``v``'s frames for clip frames ``start .. stop - 1``."""
         return self._decode_at(v, range(start, stop))
 
-    def _decoder_threads(self) -> int:
+    def _decoder_threads(self, view: View) -> int:
         # The views decode in parallel, each in a thread of its own (view_frames, the
-        # background): FFmpeg's own threads per view would only contend for the same cores.
-        # On the real footage (4 views, 2 cores) one each saved 3-5 ms a frame end to end.
-        if len(self.views) == 1:
+        # background), so for large frames FFmpeg's own threads per view only contend for the
+        # same cores: on the real footage (4 views of 1080x1920 H.264, 2 cores) one each
+        # took end to end from 58-64 to 54-56 ms a frame. Small frames gain from FFmpeg's
+        # threads still (2 rendered 640x480 MJPG views: 5.6-5.8 ms with them, 6.0-6.3 with one).
+        width, height = view.camera.image_size
+        if len(self.views) == 1 or width * height < LARGE_FRAME_PIXELS:
             return 0
         return max(1, (os.cpu_count() or 1) // len(self.views))
 
@@ -1135,7 +1143,7 @@ class Clip:
         view = self.views[v]
         path, offset, total = view.video_path, view.frame_offset, view.frame_count
         where = self._size_source(view)
-        cap = _open_video(path, self._decoder_threads())
+        cap = _open_video(path, self._decoder_threads(view))
         try:
             wanted = [index + offset for index in indices]
             for index, (file_index, frame) in zip(

@@ -7,6 +7,7 @@ number (a flat grey level), so that which file frame a view delivered can be rea
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -27,6 +28,7 @@ from jcmm_viz.camera import Camera
 from jcmm_viz.cli.main import cli
 from jcmm_viz.clip import (
     CAL_NUMBERS,
+    LARGE_FRAME_PIXELS,
     Clip,
     View,
     _open_video,
@@ -826,17 +828,24 @@ def test_parse_sidecar_keeps_the_cal_path_as_written(make_views):
 def test_views_decode_with_their_share_of_the_cores_and_the_same_frames(
     make_clip, tmp_path: Path, monkeypatch
 ) -> None:
-    """A multi-view clip asks FFmpeg for cores / views decoding threads per view (at least
-    one), a one-view clip leaves it FFmpeg's choice; the frames are the same either way."""
+    """The views of a multi-view clip with large frames ask FFmpeg for cores / views
+    decoding threads each (at least one); a one-view clip, or small frames, leave it
+    FFmpeg's choice; the frames are the same either way."""
     files = make_clip(frames=6)
     one = load_clip(files.sidecar)
     two = load_clip(two_view_sidecar(files, tmp_path))
+    (small,) = {view.camera.image_size for view in two.views}
+    assert small[0] * small[1] < LARGE_FRAME_PIXELS
+    large = dataclasses.replace(
+        two.views[0], camera=dataclasses.replace(two.views[0].camera, image_size=(1080, 1920))
+    )
     monkeypatch.setattr(os, "cpu_count", lambda: 2)
-    assert one._decoder_threads() == 0 and two._decoder_threads() == 1
+    assert one._decoder_threads(one.views[0]) == 0 and two._decoder_threads(two.views[0]) == 0
+    assert two._decoder_threads(large) == 1
     monkeypatch.setattr(os, "cpu_count", lambda: 8)
-    assert two._decoder_threads() == 4
+    assert two._decoder_threads(large) == 4
     monkeypatch.setattr(os, "cpu_count", lambda: None)
-    assert two._decoder_threads() == 1
+    assert two._decoder_threads(large) == 1
     alone = [image for _, image in one.frames()]
     both = [images for _, images in two.view_frames(read_ahead=2)]
     assert len(alone) == len(both) == 6
