@@ -5,9 +5,13 @@ N=200, seed 0) over frames 0-59 and writes, with OpenCV only:
 
 * ``docs/images/real_footage_views.png``: each view around the arm at the frames given
   (reference green, estimate red, the shoulder's particles magenta, the wrist's cyan);
-* ``docs/images/real_footage_error.png``: the 3D error of each joint over time.
+* ``docs/images/real_footage_error.png``: the 3D error of each joint over time;
+* with ``--single FRAMES``, ``docs/images/real_footage_single_views.png``: each view tracked
+  alone with the reference's shoulder and elbow handed to it every frame
+  (``benchmarks/real_footage.py --given``), at those frames: what one view makes of the
+  forearm when everything above it is right.
 
-    python scripts/real_footage_figures.py [--frames 12,24,40] [--seed 0]
+    python scripts/real_footage_figures.py [--frames 12,24,40] [--seed 0] [--single 5,20,30,45]
 """
 
 from __future__ import annotations
@@ -88,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", default="12,24,40")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--single", metavar="FRAMES", help="Also the single views' picture.")
     args = parser.parse_args(argv)
     if not (DATA / "demo.json").is_file():
         print(f"skipped: {DATA} is not here")
@@ -114,7 +119,42 @@ def main(argv: list[str] | None = None) -> int:
     summary = metrics.summary()
     print(" ".join(f"{j} {summary[j].mean_3d:.1f} mm" for j in clip.skeleton.joints))
     print(f"wrote {OUT / 'real_footage_views.png'} and {OUT / 'real_footage_error.png'}")
+    if args.single:
+        single_views([int(f) for f in args.single.split(",")], args.seed)
     return 0
+
+
+def single_views(wanted: list[int], seed: int) -> None:
+    """Each view alone, its shoulder and elbow given, at the ``wanted`` frames: a row a view."""
+    from jcmm_viz.clip import load_clip
+    from jcmm_viz.config import preset
+    from jcmm_viz.metrics import MetricsCollector
+    from jcmm_viz.pipeline import track
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from real_footage import given_joints
+
+    rows = []
+    for cam in ("cam01", "cam02", "cam03", "cam04"):
+        clip = load_clip(DATA / f"{cam}.json")
+        metrics = MetricsCollector(clip.skeleton.joints)
+        make = given_joints(clip, ("right_shoulder", "right_elbow"))
+        config = preset("robust", particles=200, seed=seed)
+        tiles = []
+        for event, image in track(clip, config, stop=60, make=make):
+            metrics(event)
+            if event.frame in wanted:
+                tile = _draw(image, clip.camera, event)
+                wrist = np.linalg.norm(event.estimate[2] - event.ground_truth[2])
+                _label(tile, f"{cam} alone, f{event.frame}: wrist {wrist:.0f} mm")
+                tiles.append(tile)
+        rows.append(np.hstack(tiles))
+        print(
+            f"{cam} alone, shoulder and elbow given: wrist {metrics.summary()['right_wrist'].mean_3d:.1f} mm"
+        )
+    path = OUT / "real_footage_single_views.png"
+    cv2.imwrite(str(path), np.vstack(rows))
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
