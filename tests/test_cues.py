@@ -39,7 +39,12 @@ from jcmm_viz.cues import (
 )
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.filters import ArmModel
-from jcmm_viz.likelihood import ColourBinner, FrameBins, rect_histograms
+from jcmm_viz.likelihood import (
+    PARALLEL_MIN_RECTANGLES,
+    ColourBinner,
+    FrameBins,
+    rect_histograms,
+)
 from jcmm_viz.pipeline import ROOT_MOVES_MM, clip_config, learn_backgrounds, root_moves, run
 from jcmm_viz.skeleton import Skeleton
 
@@ -421,6 +426,36 @@ def test_numba_frame_bins_equal_the_numpy_bins() -> None:
         whole = rect_histograms(expected, binner.n_bins, a, b, height + 2.0, backend=backend)
         assert whole.tobytes() == hist.tobytes()
     assert hist[0, binner.background_bin] > 0
+
+
+@pytest.mark.parametrize("colour_space", ["hsv", "rgb"])
+def test_the_kernels_foreground_test_equals_the_whole_frame_bins(colour_space) -> None:
+    """Many random rectangles (serial and shared among threads) over a frame half of which
+    is its background give, with the foreground test done where each pixel is first binned,
+    the histograms of the whole-frame bins (ForegroundBinner.__call__), bit for bit, and each
+    touched pixel the whole frame's bin."""
+    rng = np.random.default_rng(11)
+    height, width = 96, 128
+    background = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+    noise = rng.integers(-40, 41, (height, width, 3))
+    frame = np.clip(background.astype(int) + noise, 0, 255).astype(np.uint8)
+    frame[:, width // 2 :] = rng.integers(0, 256, (height, width - width // 2, 3))
+    known = rng.random((height, width)) < 0.9
+    binner = ForegroundBinner(
+        ColourBinner(colour_space, 4, (8, 3), 3), Background(background, known), 30
+    )
+    whole = binner(frame)
+    assert 0.2 < (whole == binner.background_bin).mean() < 0.5
+    for m in (50, PARALLEL_MIN_RECTANGLES):
+        a = rng.uniform(-10, [width + 10, height + 10], (m, 2))
+        b = a + rng.uniform(-40, 40, (m, 2))
+        lazy = binner.frame(frame)
+        got = rect_histograms(lazy, binner.n_bins, a, b, 6.0, backend="numba")
+        want = rect_histograms(whole, binner.n_bins, a, b, 6.0, backend="numba")
+        assert got.tobytes() == want.tobytes()
+        touched = lazy.known()
+        assert 0 < touched.mean() <= 1
+        np.testing.assert_array_equal(lazy.known_bins()[touched], whole[touched])
 
 
 def test_foreground_binner_refusals() -> None:
