@@ -39,7 +39,7 @@ import time
 from pathlib import Path
 
 from jcmm_viz.clip import load_clip
-from jcmm_viz.config import preset
+from jcmm_viz.config import ConfigError, parse_overrides, preset
 from jcmm_viz.pipeline import run
 
 
@@ -97,10 +97,10 @@ def main(argv: list[str] | None = None) -> int:
     clip = load_clip(args.clip)
     stop = min(args.frames, clip.frame_count)
     presets = ["paper", "robust"] if args.preset == "both" else [args.preset]
-    overrides = {}
-    for item in args.set:
-        name, _, value = item.partition("=")
-        overrides[name] = json.loads(value) if value not in ("", None) else None
+    try:
+        overrides = parse_overrides(args.set)
+    except ConfigError as exc:
+        parser.error(f"--set {exc}")
 
     def config(name, alg, n):
         return preset(name, particles=n, algorithm=alg).replace(**overrides)
