@@ -32,6 +32,7 @@ __all__ = [
     "Figure",
     "FIGURES",
     "format_value",
+    "background_share_of_total",
     "format_joint_table",
     "format_joint_table_markdown",
     "figure_rows",
@@ -125,6 +126,13 @@ class MetricsCollector:
 # Rendering
 
 AXES = ("X", "Y", "Z")
+
+
+def background_share_of_total(seconds: float | None) -> str:
+    """``"1.35 s of it learning the backgrounds"`` for a run whose total time per frame holds
+    a background pass of ``seconds`` (:attr:`jcmm_viz.pipeline.RunResult.background_s`);
+    ``""`` when it holds none."""
+    return f"{seconds:.2f} s of it learning the backgrounds" if seconds and seconds > 0 else ""
 
 
 def format_value(value: float | None, digits: int, missing: str | None = "–") -> str:

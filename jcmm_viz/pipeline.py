@@ -171,6 +171,8 @@ class RunResult:
     total_s: float = 0.0
     interrupted: BaseException | None = None
     lost: LostDetector | None = None
+    #: Seconds spent learning the views' backgrounds before frame 0 (in ``total_s`` too).
+    background_s: float = 0.0
 
     @property
     def ms_per_frame(self) -> dict[str, float]:
@@ -201,6 +203,7 @@ class RunResult:
             "seed": cfg.seed,
             "per_joint": per_joint,
             "ms_per_frame": self.ms_per_frame,
+            "background_s": self.background_s,
             "config": cfg.as_dict(),
         }
         if self.lost is not None:
@@ -223,6 +226,7 @@ def run(
     read_ahead: int = READ_AHEAD,
     lost: LostDetector | None = None,
     backgrounds: tuple[Background | None, ...] | None = None,
+    background_s: float = 0.0,
     make: Callable[[ArmModel, TrackerConfig], JCMMPF | SPF] = make_filter,
 ) -> RunResult:
     """Track ``clip`` over ``[start, stop)``, feeding every observer.
@@ -234,17 +238,26 @@ def run(
     only in ``total_s``. Exceptions listed in ``catch`` (e.g. ``KeyboardInterrupt``) end the
     run early and are stored in ``interrupted``; others propagate after the observers saw
     every completed frame. ``read_ahead`` frames are decoded ahead in a background thread;
-    ``backgrounds`` and ``make`` go to :func:`track`.
+    ``backgrounds`` and ``make`` go to :func:`track`; without ``backgrounds`` the foreground
+    cue's are learnt here first (:func:`learn_backgrounds`), timed in ``background_s``.
+    ``background_s``: the seconds a caller spent learning the ``backgrounds`` it hands in (to
+    show them too), counted in ``total_s`` and ``background_s`` alike.
     """
     observers = list(observers)
     result = RunResult(config, MetricsCollector(clip.skeleton.joints))
     result.lost = LostDetector(config) if lost is None else lost
-    t0 = time.perf_counter()
-    stream = track(
-        clip, config, start=start, stop=stop, read_ahead=read_ahead, backgrounds=backgrounds,
-        make=make,
-    )  # fmt: skip
+    t0 = time.perf_counter() - background_s
+    result.background_s = background_s
+    stream = None
     try:
+        if backgrounds is None and clip_config(config, clip).foreground:
+            backgrounds = learn_backgrounds(clip, clip_config(config, clip))
+            if any(b is not None for b in backgrounds):
+                result.background_s = time.perf_counter() - t0
+        stream = track(
+            clip, config, start=start, stop=stop, read_ahead=read_ahead,
+            backgrounds=backgrounds, make=make,
+        )  # fmt: skip
         while True:
             tick = time.perf_counter()
             item = next(stream, None)
@@ -262,6 +275,7 @@ def run(
     except catch as exc:
         result.interrupted = exc
     finally:
-        stream.close()  # stops and joins the decoding thread now, not at garbage collection
+        if stream is not None:
+            stream.close()  # stops and joins the decoding thread now, not at collection
         result.total_s = time.perf_counter() - t0
     return result

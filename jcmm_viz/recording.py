@@ -42,7 +42,12 @@ from jcmm_viz.errors import JcmmError
 from jcmm_viz.events import FrameEvent
 from jcmm_viz.likelihood import rect_corners
 from jcmm_viz.lost import LostDetector, format_lost_markdown
-from jcmm_viz.metrics import LOST_THRESHOLD_MM, format_joint_table_markdown, format_value
+from jcmm_viz.metrics import (
+    LOST_THRESHOLD_MM,
+    background_share_of_total,
+    format_joint_table_markdown,
+    format_value,
+)
 from jcmm_viz.outputs import (
     FIFO,
     MISSING,
@@ -1249,6 +1254,7 @@ class Recorder:
             ms = result.ms_per_frame
             values["ms_tracking"] = float(ms["tracking"])
             values["ms_total"] = float(ms["total"])
+            values["background_s"] = float(getattr(result, "background_s", 0.0))
         self.rec.send_property(result_property(_root_name(self.root)), rr.AnyValues(**values))
 
     def close(self) -> Path | None:
@@ -1518,10 +1524,13 @@ def summary_markdown(
             format_joint_table_markdown(result.metrics.summary()),
         ]
         ms = result.ms_per_frame
+        share = background_share_of_total(getattr(result, "background_s", 0.0))
         lines += [
             "",
             f"Time per frame: {format_value(ms['tracking'], 2)} ms tracking (median), "
-            f"{format_value(ms['total'], 2)} ms in all (recording included).",
+            f"{format_value(ms['total'], 2)} ms in all (recording included"
+            + (f"; {share}" if share else "")
+            + ").",
             "",
         ]
     if lost is None:

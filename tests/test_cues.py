@@ -20,6 +20,7 @@ import pytest
 from conftest import CLIP_SIZE, two_view_sidecar
 
 from jcmm_viz import synth
+from jcmm_viz.cli.track import format_table
 from jcmm_viz.clip import load_clip
 from jcmm_viz.config import preset
 from jcmm_viz.cues import (
@@ -660,6 +661,7 @@ def test_two_views_track_with_the_foreground_on_and_off(two_views) -> None:
     config = preset("robust", particles=40, seed=3, multi_view_row_step=1)
     assert config.foreground and config.max_image_side == 1024
     assert learn_backgrounds(clip, config) == (None, None)
+    assert run(clip, config, stop=2).background_s == 0.0  # a still body: nothing learnt
     backdrop = tuple(_backdrop(clip, v) for v in range(len(clip.views)))
     given = dataclasses.replace(
         clip,
@@ -677,6 +679,15 @@ def test_two_views_track_with_the_foreground_on_and_off(two_views) -> None:
     ):
         result = run(which, cfg)
         assert result.frames == clip.frame_count
+        # The backgrounds' pass is timed, inside the total: given files are read then.
+        if cfg.foreground:
+            assert 0 < result.background_s < result.total_s
+            line = format_table(result, which).splitlines()[-1]
+            assert line.endswith(f"({result.background_s:.2f} s of it learning the backgrounds)")
+            assert result.as_dict()["background_s"] == result.background_s
+        else:
+            assert result.background_s == 0.0
+            assert "backgrounds" not in format_table(result, which)
         summary = result.metrics.summary()
         for joint in clip.skeleton.joints:
             assert np.isfinite(summary[joint].mean_3d) and np.isfinite(summary[joint].max_3d)

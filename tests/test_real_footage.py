@@ -108,6 +108,12 @@ def test_a_recording_of_the_footage_reads_back(clip, tmp_path) -> None:
     parts = recorded.components("", "right_elbow", 2)
     assert {"cam01/colour", "cam04/foreground", "lookahead"} <= set(parts)
     assert all(len(values) == 20 for values in parts.values())
+    # The background pass is timed, and said where the time per frame is.
+    said = [line for line in result.output.splitlines() if line.startswith("time per frame")]
+    assert len(said) == 1 and "s of it learning the backgrounds" in said[0]
+    inspected = CliRunner().invoke(cli, ["inspect", str(out)])
+    assert inspected.exit_code == 0, inspected.output
+    assert "s of it learning the backgrounds" in inspected.output
     replayed = CliRunner().invoke(cli, ["replay", str(out)])
     assert replayed.exit_code == 0, replayed.output
     assert replayed.stdout.splitlines() == ["identical"]

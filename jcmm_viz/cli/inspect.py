@@ -157,7 +157,11 @@ def describe(recorded) -> dict[str, Any]:
                 "interrupted": result.get("interrupted"),
                 "metrics": result.get("metrics"),
                 "ms_per_frame": (
-                    {"tracking": result.get("ms_tracking"), "total": result.get("ms_total")}
+                    {
+                        "tracking": result.get("ms_tracking"),
+                        "total": result.get("ms_total"),
+                        "background_s": result.get("background_s", 0.0),
+                    }
                     if "ms_tracking" in result
                     else None
                 ),
@@ -314,9 +318,13 @@ def format_text(info: dict[str, Any], summaries: dict[str, str | None]) -> str:
             lines += ["  " + line for line in _metrics_table(run["metrics"]).splitlines()]
             ms = run["ms_per_frame"]
             if ms and ms["tracking"] is not None:
+                from jcmm_viz.cli.track import _in_parentheses
+                from jcmm_viz.metrics import background_share_of_total
+
+                background = background_share_of_total(ms.get("background_s"))
                 lines.append(
                     f"  time per frame: {ms['tracking']:.2f} ms tracking (median), "
-                    f"{ms['total']:.2f} ms total"
+                    f"{ms['total']:.2f} ms total" + _in_parentheses(background)
                 )
         else:
             text = summaries.get(run["root"])

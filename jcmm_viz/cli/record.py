@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import stat
 import sys
+import time
 from pathlib import Path
 
 import click
@@ -151,9 +152,12 @@ def _record(
     detectors = [LostDetector(cfg) for _, cfg in configs]
     # Learnt once, for the tracker and for the recording that shows them (compare's two
     # algorithms share the configuration they come from).
+    started = time.perf_counter()
     backgrounds = (
         learn_backgrounds(bundle, clip_config(config, bundle)) if config.foreground else None
     )
+    learnt = backgrounds is not None and any(b is not None for b in backgrounds)
+    background_s = time.perf_counter() - started if learnt else 0.0
     writer = open_trajectory(trajectory, detectors[0])
 
     recording = Recording(
@@ -194,6 +198,8 @@ def _record(
                     catch=(KeyboardInterrupt, JcmmError),
                     lost=detectors[i],
                     backgrounds=backgrounds,
+                    # the first run's total holds the pass (compare's second shares it)
+                    background_s=background_s if i == 0 else 0.0,
                 )
                 if progress is not None:
                     progress.close()
