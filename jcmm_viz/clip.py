@@ -1127,7 +1127,7 @@ class Clip:
         # The views decode in parallel, each in a thread of its own (view_frames, the
         # background), so for large frames FFmpeg's own threads per view only contend for the
         # same cores: on the real footage (4 views of 1080x1920 H.264, 2 cores) one each
-        # took end to end from 58-64 to 54-56 ms a frame. Small frames gain from FFmpeg's
+        # took end to end from 61-64 to 54-56 ms a frame. Small frames gain from FFmpeg's
         # threads still (2 rendered 640x480 MJPG views: 5.6-5.8 ms with them, 6.0-6.3 with one).
         width, height = view.camera.image_size
         if len(self.views) == 1 or width * height < LARGE_FRAME_PIXELS:
