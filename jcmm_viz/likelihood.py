@@ -257,7 +257,9 @@ class FrameBins:
     entries (re-binning a pixel a newer frame took over). :meth:`full` gives the whole bin
     image (the numpy backend uses it). Either way a pixel's bin is the one ``binner(bgr)``
     gives it. ``cache``: the BinCache to take the buffer from; by default a new one (a new
-    buffer).
+    buffer). ``background``: the :class:`BackgroundTest` of a
+    :class:`~jcmm_viz.cues.ForegroundBinner` (its :meth:`~jcmm_viz.cues.ForegroundBinner.frame`
+    passes its own), of the frame's size; none by default.
     """
 
     __slots__ = ("binner", "bgr", "buffer", "generation", "background", "_full")
