@@ -42,6 +42,7 @@ from jcmm_viz.errors import TrackingError
 from jcmm_viz.filters import ArmModel
 from jcmm_viz.likelihood import (
     PARALLEL_MIN_RECTANGLES,
+    BackgroundTest,
     ColourBinner,
     FrameBins,
     rect_histograms,
@@ -478,6 +479,10 @@ def test_foreground_binner_refusals() -> None:
         ForegroundBinner(COLOUR, background, 0)
     # The background is frozen: the binner keeps what it was given.
     assert not binner.background.flags.writeable and not binner.known.flags.writeable
+    # A frame's background test is of the frame's size.
+    test = BackgroundTest(binner.background, binner.known, THRESHOLD, binner.background_bin)
+    with pytest.raises(ValueError, match="the background test must be of the frame's size"):
+        FrameBins(COLOUR, small, background=test)
 
 
 # ---------------------------------------------------------------------------------------------
