@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,13 +108,18 @@ class ArmModel:
         names = () if view_names is None else tuple(str(name) for name in view_names)
         if names and len(names) != len(cameras):
             raise ValueError(f"{len(cameras)} cameras but {len(names)} view names")
-        appearances = [
-            _learn_appearance(
-                cam, skeleton, image, reference_pose, config, view, len(cameras),
-                None if backgrounds is None else backgrounds[view],
-            )
-            for view, (cam, image) in enumerate(zip(cameras, images, strict=True))
-        ]  # fmt: skip
+
+        def learn(view: int):
+            return _learn_appearance(
+                cameras[view], skeleton, images[view], reference_pose, config, view,
+                len(cameras), None if backgrounds is None else backgrounds[view],
+            )  # fmt: skip
+
+        if len(cameras) == 1:
+            appearances = [learn(0)]
+        else:  # each view its own (OpenCV and numpy release the GIL); errors in view order
+            with ThreadPoolExecutor(len(cameras), thread_name_prefix="jcmm-viz-build") as pool:
+                appearances = list(pool.map(learn, range(len(cameras))))
         lengths = skeleton.bone_lengths(reference_pose)
         start = reference_pose if start_pose is None else np.asarray(start_pose, dtype=np.float64)
         others = tuple(zip(cameras[1:], appearances[1:], strict=True))

@@ -169,6 +169,11 @@ def test_each_view_must_see_the_arm_at_frame_zero(clip) -> None:
     image = next(clip.frames(0, 1))[1]
     with pytest.raises(TrackingError, match="view 2: a frame-0 joint is behind the camera"):
         _models(clip, [clip.camera, _behind(clip.camera)], [image, image])
+    # The views learn in parallel; the first view in order that cannot is the one named.
+    behind = _behind(clip.camera)
+    for _ in range(3):
+        with pytest.raises(TrackingError, match="view 2: a frame-0 joint is behind the camera"):
+            _models(clip, [clip.camera, behind, behind, behind], [image] * 4)
 
 
 def test_several_views_compose_no_depth_branch(clip) -> None:
