@@ -747,8 +747,9 @@ def _open_video(path: Path, threads: int = 0) -> cv2.VideoCapture:
     if not os.access(path, os.R_OK):
         raise _fail(path, "cannot read the video: permission denied")
     cap = None
-    if threads > 0:
-        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, int(threads)])
+    threads_property = getattr(cv2, "CAP_PROP_N_THREADS", None)  # not in every OpenCV
+    if threads > 0 and threads_property is not None:
+        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [threads_property, int(threads)])
         if not cap.isOpened():
             cap.release()
             cap = None
@@ -1127,7 +1128,7 @@ class Clip:
         # The views decode in parallel, each in a thread of its own (view_frames, the
         # background), so for large frames FFmpeg's own threads per view only contend for the
         # same cores: on the real footage (4 views of 1080x1920 H.264, 2 cores) one each
-        # took end to end from 61-64 to 54-56 ms a frame. Small frames gain from FFmpeg's
+        # saved 1-6 ms a frame end to end, in paired sittings. Small frames gain from FFmpeg's
         # threads still (2 rendered 640x480 MJPG views: 5.6-5.8 ms with them, 6.0-6.3 with one).
         width, height = view.camera.image_size
         if len(self.views) == 1 or width * height < LARGE_FRAME_PIXELS:

@@ -878,3 +878,7 @@ def test_views_decode_with_their_share_of_the_cores_and_the_same_frames(
     assert len(default) == len(single) == 8
     for a, b in zip(default, single, strict=True):
         np.testing.assert_array_equal(a, b)
+    # An OpenCV without the thread property opens the video as it always did.
+    monkeypatch.delattr(cv2, "CAP_PROP_N_THREADS")
+    for a, b in zip(default, decoded(1), strict=True):
+        np.testing.assert_array_equal(a, b)
