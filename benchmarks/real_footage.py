@@ -33,7 +33,6 @@ import argparse
 import csv
 import dataclasses
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -111,9 +110,7 @@ def track(
     clip = load_clip(sidecar)
     config = preset("robust", **{"particles": 200, **changes, "seed": seed})
     make = given_joints(clip, given) if given else make_filter
-    t0 = time.perf_counter()
     result = run(clip, config, stop=frames, make=make)
-    seconds = time.perf_counter() - t0
     errors = result.metrics.per_frame_3d()
     joints = list(result.metrics.joints)
     summary = result.metrics.summary()
@@ -123,7 +120,7 @@ def track(
         "lost": int(np.sum(wrist > LOST_MM)),
         "frames": int(np.isfinite(wrist).sum()),
         "ms": float(np.median(result.tracking_ms)),
-        "total_ms": 1000.0 * seconds / max(result.frames, 1),
+        "total_ms": result.ms_per_frame["total"],  # the background pass included
         "errors": errors,
         "joints": joints,
     }

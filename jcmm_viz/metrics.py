@@ -33,6 +33,7 @@ __all__ = [
     "FIGURES",
     "format_value",
     "background_share_of_total",
+    "format_time_per_frame",
     "format_joint_table",
     "format_joint_table_markdown",
     "figure_rows",
@@ -133,6 +134,15 @@ def background_share_of_total(seconds: float | None) -> str:
     a background pass of ``seconds`` (:attr:`jcmm_viz.pipeline.RunResult.background_s`);
     ``""`` when it holds none."""
     return f"{seconds:.2f} s of it learning the backgrounds" if seconds and seconds > 0 else ""
+
+
+def format_time_per_frame(tracking_ms: float, total_ms: float, background_s: float | None) -> str:
+    """The ``time per frame`` line of ``track``, ``record`` and ``inspect``: the median
+    tracking time, the total, and what the total holds of learning the backgrounds."""
+    share = background_share_of_total(background_s)
+    return f"time per frame: {tracking_ms:.2f} ms tracking (median), {total_ms:.2f} ms total" + (
+        f" ({share})" if share else ""
+    )
 
 
 def format_value(value: float | None, digits: int, missing: str | None = "–") -> str:

@@ -97,6 +97,19 @@ def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, .
         return tuple(pool.map(one, range(len(clip.views))))
 
 
+def timed_backgrounds(clip, config: TrackerConfig) -> tuple[tuple | None, float]:
+    """``(backgrounds, seconds)``: what the foreground cue of ``config`` uses on ``clip``
+    (:func:`learn_backgrounds`; None with the cue off) and the seconds it took to learn them
+    (0 when no view has one: nothing was read)."""
+    config = clip_config(config, clip)
+    if not config.foreground:
+        return None, 0.0
+    t0 = time.perf_counter()
+    backgrounds = learn_backgrounds(clip, config)
+    learnt = any(b is not None for b in backgrounds)
+    return backgrounds, time.perf_counter() - t0 if learnt else 0.0
+
+
 def track(
     clip,
     config: TrackerConfig,
@@ -143,8 +156,8 @@ def track(
                 f"frame {start} has no complete ground truth to start the track from"
             )
         cameras = tuple(view.camera for view in views) if multi else clip.camera
-        if backgrounds is None and config.foreground:
-            backgrounds = learn_backgrounds(clip, config)
+        if backgrounds is None:
+            backgrounds, _ = timed_backgrounds(clip, config)
         if backgrounds is not None and all(b is None for b in backgrounds):
             backgrounds = None
         model = ArmModel.build(
@@ -239,7 +252,7 @@ def run(
     run early and are stored in ``interrupted``; others propagate after the observers saw
     every completed frame. ``read_ahead`` frames are decoded ahead in a background thread;
     ``backgrounds`` and ``make`` go to :func:`track`; without ``backgrounds`` the foreground
-    cue's are learnt here first (:func:`learn_backgrounds`), timed in ``background_s``.
+    cue's are learnt here first (:func:`timed_backgrounds`), timed in ``background_s``.
     ``background_s``: the seconds a caller spent learning the ``backgrounds`` it hands in (to
     show them too), counted in ``total_s`` and ``background_s`` alike.
     """
@@ -247,13 +260,11 @@ def run(
     result = RunResult(config, MetricsCollector(clip.skeleton.joints))
     result.lost = LostDetector(config) if lost is None else lost
     t0 = time.perf_counter() - background_s
-    result.background_s = background_s
     stream = None
     try:
-        if backgrounds is None and clip_config(config, clip).foreground:
-            backgrounds = learn_backgrounds(clip, clip_config(config, clip))
-            if any(b is not None for b in backgrounds):
-                result.background_s = time.perf_counter() - t0
+        if backgrounds is None:
+            backgrounds, background_s = timed_backgrounds(clip, config)
+        result.background_s = background_s
         stream = track(
             clip, config, start=start, stop=stop, read_ahead=read_ahead,
             backgrounds=backgrounds, make=make,

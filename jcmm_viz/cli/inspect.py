@@ -318,14 +318,10 @@ def format_text(info: dict[str, Any], summaries: dict[str, str | None]) -> str:
             lines += ["  " + line for line in _metrics_table(run["metrics"]).splitlines()]
             ms = run["ms_per_frame"]
             if ms and ms["tracking"] is not None:
-                from jcmm_viz.cli.track import _in_parentheses
-                from jcmm_viz.metrics import background_share_of_total
+                from jcmm_viz.metrics import format_time_per_frame
 
-                background = background_share_of_total(ms.get("background_s"))
-                lines.append(
-                    f"  time per frame: {ms['tracking']:.2f} ms tracking (median), "
-                    f"{ms['total']:.2f} ms total" + _in_parentheses(background)
-                )
+                line = format_time_per_frame(ms["tracking"], ms["total"], ms.get("background_s"))
+                lines.append(f"  {line}")
         else:
             text = summaries.get(run["root"])
             section = _accuracy_section(text)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import stat
 import sys
-import time
 from pathlib import Path
 
 import click
@@ -131,7 +130,7 @@ def _record(
     fail_on_lost, config,
 ):  # fmt: skip
     from jcmm_viz.lost import LostDetector
-    from jcmm_viz.pipeline import clip_config, learn_backgrounds, run
+    from jcmm_viz.pipeline import run, timed_backgrounds
     from jcmm_viz.recording import Recorder, Recording, make_blueprint
 
     bundle, start, stop_frame = source.load(frame_range)
@@ -152,12 +151,7 @@ def _record(
     detectors = [LostDetector(cfg) for _, cfg in configs]
     # Learnt once, for the tracker and for the recording that shows them (compare's two
     # algorithms share the configuration they come from).
-    started = time.perf_counter()
-    backgrounds = (
-        learn_backgrounds(bundle, clip_config(config, bundle)) if config.foreground else None
-    )
-    learnt = backgrounds is not None and any(b is not None for b in backgrounds)
-    background_s = time.perf_counter() - started if learnt else 0.0
+    backgrounds, background_s = timed_backgrounds(bundle, config)
     writer = open_trajectory(trajectory, detectors[0])
 
     recording = Recording(

@@ -33,7 +33,7 @@ def format_table(result, clip=None) -> str:
     and the time. Without ground truth after the start frame the accuracy table would be
     empty: one line says so and the lost frames and ESS are what is printed."""
     from jcmm_viz.lost import format_lost_lines
-    from jcmm_viz.metrics import background_share_of_total, format_joint_table
+    from jcmm_viz.metrics import format_joint_table, format_time_per_frame
 
     cfg = result.config
     name = Path(clip.video_path).name if clip is not None else ""
@@ -52,14 +52,9 @@ def format_table(result, clip=None) -> str:
         lines.append("lost frames (found from the tracker's evidence, not the ground truth):")
         lines += ["  " + line for line in format_lost_lines(lost.summary())]
     lines.append(
-        f"time per frame: {ms['tracking']:.2f} ms tracking (median), {ms['total']:.2f} ms total"
-        + _in_parentheses(background_share_of_total(getattr(result, "background_s", 0.0)))
+        format_time_per_frame(ms["tracking"], ms["total"], getattr(result, "background_s", 0.0))
     )
     return "\n".join(lines)
-
-
-def _in_parentheses(text: str) -> str:
-    return f" ({text})" if text else ""
 
 
 def progress_observer(total: int, label: str = "tracking"):
