@@ -83,11 +83,32 @@ def _plot(errors: np.ndarray, names, width: int = 900, height: int = 320) -> np.
     return canvas
 
 
-def main(argv: list[str] | None = None) -> int:
-    from jcmm_viz.clip import load_clip
+def _tracked_tiles(clip, wanted, seed: int, label, make=None):
+    """Track ``clip`` (robust, N=200, frames 0-59): its metrics, and per frame in ``wanted``
+    one drawn tile per view, labelled ``label(view name, frame, wrist mm)``."""
     from jcmm_viz.config import preset
+    from jcmm_viz.filters import make_filter
     from jcmm_viz.metrics import MetricsCollector
     from jcmm_viz.pipeline import track
+
+    metrics = MetricsCollector(clip.skeleton.joints)
+    config = preset("robust", particles=200, seed=seed)
+    tiles = {}
+    for event, images in track(clip, config, stop=60, make=make or make_filter):
+        metrics(event)
+        if event.frame in wanted:
+            images = images if len(clip.views) > 1 else (images,)
+            wrist = np.linalg.norm(event.estimate[2] - event.ground_truth[2])
+            tiles[event.frame] = []
+            for view, image in zip(clip.views, images, strict=True):
+                tile = _draw(image, view.camera, event)
+                _label(tile, label(view.name, event.frame, wrist))
+                tiles[event.frame].append(tile)
+    return metrics, tiles
+
+
+def main(argv: list[str] | None = None) -> int:
+    from jcmm_viz.clip import load_clip
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", default="12,24,40")
@@ -99,20 +120,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     wanted = [int(f) for f in args.frames.split(",")]
     clip = load_clip(DATA / "demo.json")
-    metrics = MetricsCollector(clip.skeleton.joints)
-    rows = []
-    for event, images in track(clip, preset("robust", particles=200, seed=args.seed), stop=60):
-        metrics(event)
-        if event.frame in wanted:
-            tiles = []
-            for view, image in zip(clip.views, images, strict=True):
-                tile = _draw(image, view.camera, event)
-                wrist = np.linalg.norm(event.estimate[2] - event.ground_truth[2])
-                _label(tile, f"{view.name} frame {event.frame} wrist {wrist:.0f} mm")
-                tiles.append(tile)
-            rows.append(np.hstack(tiles))
+    metrics, tiles = _tracked_tiles(
+        clip, wanted, args.seed, lambda view, frame, mm: f"{view} frame {frame} wrist {mm:.0f} mm"
+    )
     OUT.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(OUT / "real_footage_views.png"), np.vstack(rows))
+    cv2.imwrite(
+        str(OUT / "real_footage_views.png"), np.vstack([np.hstack(tiles[f]) for f in wanted])
+    )
     cv2.imwrite(
         str(OUT / "real_footage_error.png"), _plot(metrics.per_frame_3d(), clip.skeleton.joints)
     )
@@ -127,9 +141,6 @@ def main(argv: list[str] | None = None) -> int:
 def single_views(wanted: list[int], seed: int) -> None:
     """Each view alone, its shoulder and elbow given, at the ``wanted`` frames: a row a view."""
     from jcmm_viz.clip import load_clip
-    from jcmm_viz.config import preset
-    from jcmm_viz.metrics import MetricsCollector
-    from jcmm_viz.pipeline import track
 
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from real_footage import given_joints
@@ -137,21 +148,14 @@ def single_views(wanted: list[int], seed: int) -> None:
     rows = []
     for cam in ("cam01", "cam02", "cam03", "cam04"):
         clip = load_clip(DATA / f"{cam}.json")
-        metrics = MetricsCollector(clip.skeleton.joints)
-        make = given_joints(clip, ("right_shoulder", "right_elbow"))
-        config = preset("robust", particles=200, seed=seed)
-        tiles = []
-        for event, image in track(clip, config, stop=60, make=make):
-            metrics(event)
-            if event.frame in wanted:
-                tile = _draw(image, clip.camera, event)
-                wrist = np.linalg.norm(event.estimate[2] - event.ground_truth[2])
-                _label(tile, f"{cam} alone, f{event.frame}: wrist {wrist:.0f} mm")
-                tiles.append(tile)
-        rows.append(np.hstack(tiles))
-        print(
-            f"{cam} alone, shoulder and elbow given: wrist {metrics.summary()['right_wrist'].mean_3d:.1f} mm"
-        )
+        metrics, tiles = _tracked_tiles(
+            clip, wanted, seed,
+            lambda view, frame, mm, cam=cam: f"{cam} alone, f{frame}: wrist {mm:.0f} mm",
+            make=given_joints(clip, ("right_shoulder", "right_elbow")),
+        )  # fmt: skip
+        rows.append(np.hstack([tiles[f][0] for f in wanted]))
+        wrist = metrics.summary()["right_wrist"].mean_3d
+        print(f"{cam} alone, shoulder and elbow given: wrist {wrist:.1f} mm")
     path = OUT / "real_footage_single_views.png"
     cv2.imwrite(str(path), np.vstack(rows))
     print(f"wrote {path}")
