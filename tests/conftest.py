@@ -1,20 +1,54 @@
-"""Shared fixtures: tiny clip bundles rendered on the fly."""
+"""Shared fixtures: tiny clip bundles rendered on the fly, and the machine's kind of pinned bits."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import cv2
 import numpy as np
 import pytest
 
 from jcmm_viz.camera import Camera
+
+T = TypeVar("T")
+
+
+def simd_kind() -> str | None:
+    """The kind of machine whose pinned bits this one gives: ``"avx512"`` or ``"avx2"``, by
+    the widest SIMD kernels OpenCV dispatches to here (None for any other kind).
+
+    The synthetic renderer's float ``cv2.resize`` and ``cv2.GaussianBlur`` round differently
+    in OpenCV's AVX-512 kernels than in its AVX2 ones, so a rendered clip, and so a run on it,
+    has other bits on an Intel Xeon with AVX-512 than on an AMD EPYC without (measured:
+    ``cv2.setUseOptimized(False)`` changes the rendered frames too). The tracker itself does
+    not care: on one video it gives the same bits with OpenCV's optimised kernels or without.
+    """
+    line = cv2.getCPUFeaturesLine()  # "SSE SSE2 ... *AVX2 *AVX512-SKX?": "?" is not available
+    available = {token.lstrip("*") for token in line.split() if not token.endswith("?")}
+    if "AVX512-SKX" in available:
+        return "avx512"
+    if "AVX2" in available:
+        return "avx2"
+    return None
+
+
+def pinned(pins: Mapping[str, T]) -> T:
+    """The pin of this machine's kind (:func:`simd_kind`); skips the test on a kind that has
+    none (its bits were never taken: re-pin there on purpose, as the test's module says)."""
+    kind = simd_kind()
+    if kind not in pins:
+        pytest.skip(
+            f"no pinned bits for this machine (OpenCV's kernels: {cv2.getCPUFeaturesLine()}); "
+            f"pinned kinds: {', '.join(sorted(pins))}"
+        )
+    return pins[kind]
+
 
 #: Image size of the test clips (width, height).
 CLIP_SIZE = (64, 48)

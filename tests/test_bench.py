@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import pinned, simd_kind
 
 from jcmm_viz import bench, filters, likelihood, pipeline
 from jcmm_viz.cli.main import cli
@@ -55,17 +56,29 @@ ROBUST_KNOBS = dict(
 )  # fmt: skip
 KNOBS = {"paper": PAPER_KNOBS, "robust": ROBUST_KNOBS}
 
-#: name -> (knobs, overrides, sha256[:16] of the run); measured on the code before the speed
-#: work (commit c4fa81b; spf-robust moved with the depth-branch hysteresis of 188e237), numba
-#: and numpy backends alike. After a deliberate change of behaviour, re-pin with
-#: ``python tests/test_bench.py`` (it prints the fingerprints).
+#: name -> (knobs, overrides, {machine kind: sha256[:16] of the run}); measured on the code
+#: before the speed work (commit c4fa81b; spf-robust moved with the depth-branch hysteresis of
+#: 188e237), numba and numpy backends alike. One digest per kind of machine
+#: (:func:`conftest.simd_kind`: the pin clip's rendered bits depend on OpenCV's SIMD kernels):
+#: "avx512" taken on the Intel Xeon of the earlier sessions, "avx2" on an AMD EPYC (Zen 3) from
+#: the same code (5d0239b), where the "avx512" digests all differ. After a deliberate change
+#: of behaviour, re-pin with ``python tests/test_bench.py`` (it prints the fingerprints and
+#: the machine's kind) on each kind.
 PINNED = {
-    "jcmm-paper": ("paper", dict(particles=40, algorithm="jcmm"), "9d919e1231b15c6e"),
-    "jcmm-robust": ("robust", dict(particles=40, algorithm="jcmm"), "2a31e5cc48726f47"),
+    "jcmm-paper": (
+        "paper",
+        dict(particles=40, algorithm="jcmm"),
+        {"avx512": "9d919e1231b15c6e", "avx2": "e2647d3fd0a416ad"},
+    ),
+    "jcmm-robust": (
+        "robust",
+        dict(particles=40, algorithm="jcmm"),
+        {"avx512": "2a31e5cc48726f47", "avx2": "47b0a040cdfaa4ff"},
+    ),
     "jcmm-robust-no-lookahead": (
         "robust",
         dict(particles=40, algorithm="jcmm", child_lookahead=0.0),
-        "397be3c3371fd9fa",
+        {"avx512": "397be3c3371fd9fa", "avx2": "74ed688492b6c5e2"},
     ),
     "jcmm-robust-cap-refine-root-rgb": (
         "robust",
@@ -77,19 +90,27 @@ PINNED = {
             track_root=True,
             colour_space="rgb",
         ),
-        "c5a5da900ab4083b",
+        {"avx512": "c5a5da900ab4083b", "avx2": "cb0c71d13dd471c4"},
     ),
     "jcmm-paper-hsv-cap": (
         "paper",
         dict(particles=30, algorithm="jcmm", colour_space="hsv", end_cap=True),
-        "102478a4b54d19f4",
+        {"avx512": "102478a4b54d19f4", "avx2": "4df2f8be71c54210"},
     ),
-    "spf-paper": ("paper", dict(particles=8, algorithm="spf"), "ee59bf63aba124ee"),
-    "spf-robust": ("robust", dict(particles=8, algorithm="spf"), "833ad9ce49d85da1"),
+    "spf-paper": (
+        "paper",
+        dict(particles=8, algorithm="spf"),
+        {"avx512": "ee59bf63aba124ee", "avx2": "2e5b87abe054f2e3"},
+    ),
+    "spf-robust": (
+        "robust",
+        dict(particles=8, algorithm="spf"),
+        {"avx512": "833ad9ce49d85da1", "avx2": "b56410faf9dffd18"},
+    ),
     "spf-robust-root": (
         "robust",
         dict(particles=4, algorithm="spf", track_root=True),
-        "c8046064c84702a0",
+        {"avx512": "c8046064c84702a0", "avx2": "75ca6483b0a9c437"},
     ),
 }
 
@@ -146,17 +167,37 @@ BACKENDS = [
 @pytest.mark.parametrize("name", sorted(PINNED))
 def test_runs_are_bit_identical_to_the_pinned_runs(pin_clip, name: str, backend: str) -> None:
     events = _events(pin_clip, pinned_config(name), backend)
-    expected = PINNED[name][2]
+    expected = pinned(PINNED[name][2])
     assert len(events) == 20
     assert _fingerprint(events) == expected
+
+
+@pytest.mark.parametrize(
+    ("line", "kind"),
+    [
+        ("SSE SSE2 SSE3 *SSE4.1 *SSE4.2 *AVX *FP16 *AVX2 *AVX_VNNI? *AVX512-SKX?", "avx2"),
+        ("SSE SSE2 SSE3 *SSE4.1 *SSE4.2 *AVX *FP16 *AVX2 *AVX512-SKX *AVX512-CLX", "avx512"),
+        ("NEON *NEON_DOTPROD *NEON_FP16?", None),
+    ],
+)
+def test_the_pins_are_chosen_by_the_machines_kernels(monkeypatch, line, kind) -> None:
+    monkeypatch.setattr(cv2, "getCPUFeaturesLine", lambda: line)
+    assert simd_kind() == kind
+    pins = {"avx2": "for AVX2", "avx512": "for AVX-512"}
+    if kind is None:
+        with pytest.raises(pytest.skip.Exception, match="no pinned bits for this machine"):
+            pinned(pins)
+    else:
+        assert pinned(pins) == pins[kind]
 
 
 @pytest.mark.parametrize("name", ["jcmm-robust", "spf-paper"])
 def test_decoding_in_line_or_ahead_gives_the_pinned_run(pin_clip, name: str) -> None:
     config = pinned_config(name)
+    expected = pinned(PINNED[name][2])
     for read_ahead in (0, 1):
         events = [e for e, _ in pipeline.track(pin_clip, config, read_ahead=read_ahead)]
-        assert _fingerprint(events) == PINNED[name][2]
+        assert _fingerprint(events) == expected
 
 
 # ----------------------------------------------------------------------------- fast kernels
@@ -619,6 +660,9 @@ if __name__ == "__main__":  # print the fingerprints of the pinned runs (to re-p
     with tempfile.TemporaryDirectory() as tmp:
         clip = load_clip(write_clip(tmp, frames=20, seed=0, motion="frontal")[0])
         backend = sys.argv[1] if len(sys.argv) > 1 else "auto"
+        from conftest import simd_kind
+
+        print(f"machine kind {simd_kind()}")
         for case in PINNED:
             print(f"{case} {_fingerprint(_events(clip, pinned_config(case), backend))}")
 

@@ -222,8 +222,11 @@ def test_the_driver_tracks_a_multi_view_clip(clip) -> None:
     assert np.isfinite(estimates).all()
     # Ground truth joined by the driver, pixels in the first view.
     np.testing.assert_array_equal(events[3][0].ground_truth, clip.ground_truth_at(3))
-    wrist = np.linalg.norm(estimates[1:, 2] - clip.ground_truth[1 : len(events), 2], axis=1)
-    assert wrist.mean() < 150.0
+    # Two copies of one camera see no depth, and with several views the estimator keeps no
+    # depth branch, so the 3D error says little (39-198 mm over seeds 0-7 here); in the image
+    # the wrist stays on the arm: 2.7-4.2 px over those seeds.
+    pixels = [np.linalg.norm(e.estimate_px[2] - e.ground_truth_px[2]) for e, _ in events[1:]]
+    assert np.mean(pixels) < 10.0
     again = np.array([e.estimate for e, _ in track(_TwoViewClip(clip), config)])
     assert again.tobytes() == estimates.tobytes()
 

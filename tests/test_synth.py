@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import pinned
 
 from jcmm_viz import synth
 from jcmm_viz.camera import Camera
@@ -303,16 +304,31 @@ def test_the_clip_reader_loads_a_written_bundle(tmp_path: Path) -> None:
 
 #: sha256 of the one-view bundles as written before multi-view clips existed (the commit
 #: before "synth: write_clip(views=N)"): views=1 must keep writing exactly these bytes. The
-#: video bytes are those of OpenCV's built-in MJPEG encoder (opencv-python 4.x/5.x here).
+#: video bytes are those of OpenCV's built-in MJPEG encoder (opencv-python 4.x/5.x here). One
+#: pair per kind of machine (:func:`conftest.simd_kind`): OpenCV's float kernels render other
+#: pixels with AVX-512 than with AVX2, and numpy's trigonometry moves the trajectory's last
+#: digits ("avx2" taken on an AMD EPYC from the code of 5d0239b, where "avx512" held on Intel).
 ONE_VIEW_PINS = {
-    ("frontal", 4, 2, 2.0, "pin"): (
-        "f81758a15f4ba0648b23e68b00a812256a079d0f3eddfd1cc7d0ca9443391d2f",
-        "76a329686c2495001d19dc3033b0352736542ef96e4b6ae6485f3ca4a2291a8d",
-    ),
-    ("mixed", 3, 7, 0.0, "pin2"): (
-        "d3e4a01487b844f4282472e5096a2961aee9027d211aaf16033eb7c1339257ad",
-        "fb688b53417df988a3839a04dd81a9110834f1c904b3af49046899559ab7dd62",
-    ),
+    ("frontal", 4, 2, 2.0, "pin"): {
+        "avx512": (
+            "f81758a15f4ba0648b23e68b00a812256a079d0f3eddfd1cc7d0ca9443391d2f",
+            "76a329686c2495001d19dc3033b0352736542ef96e4b6ae6485f3ca4a2291a8d",
+        ),
+        "avx2": (
+            "2c19999cda83a94785d5c86c9bf2c35c735d968bc2560981be5cf9da7d9cbe62",
+            "76a329686c2495001d19dc3033b0352736542ef96e4b6ae6485f3ca4a2291a8d",
+        ),
+    },
+    ("mixed", 3, 7, 0.0, "pin2"): {
+        "avx512": (
+            "d3e4a01487b844f4282472e5096a2961aee9027d211aaf16033eb7c1339257ad",
+            "fb688b53417df988a3839a04dd81a9110834f1c904b3af49046899559ab7dd62",
+        ),
+        "avx2": (
+            "1fda849cf0cc1102801287f2b736ef329902f6681f5247790fc045ebc8829d61",
+            "37c34d5e8f75db7bc18632a8adb9fc377f36657b5866ed661f371ef384aaa26d",
+        ),
+    },
 }
 
 
@@ -326,7 +342,7 @@ def test_one_view_clip_is_unchanged(tmp_path: Path, key: tuple, views: int | Non
     )
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"{name}.avi", f"{name}.json"]
     digests = tuple(hashlib.sha256(p.read_bytes()).hexdigest() for p in (video, sidecar))
-    assert digests == ONE_VIEW_PINS[key]
+    assert digests == pinned(ONE_VIEW_PINS[key])
 
 
 def test_multi_view_cameras_surround_the_arm() -> None:
