@@ -4,17 +4,20 @@ sideways and swings his right arm; ``../shared/data/real/pose2sim-demo``, its RE
 Tracks ``demo.json`` (all four views) and, with ``--single``, each view's own ``cam0N.json``,
 with the robust defaults (or ``--set FIELD=VALUE`` changes), over several seeds, and prints
 per configuration the mean 3D error of shoulder, elbow and wrist against the triangulated
-reference over frames 1-59 (frame 0 is given), the frames whose wrist is off by more than
-100 mm, and two times per frame, each the median over the seeds: tracking (a frame's step
-and the wait for its decoded views) and "in all" (the whole run, the one-off background pass
-included, over the frames tracked). A 5-frame run first loads numba's compiled kernels, which
-no figure counts. ``--ablate`` also runs the defaults with each
-cue of the robust preset turned off in turn and each part it leaves off turned on; ``--per-frame FILE.csv`` writes each frame's
+reference over frames 1-59 (frame 0 is given), the wrist's mean error in the (first) view's
+image in px, the frames whose wrist is off by more than 100 mm, and two times per frame, each
+the median over the seeds: tracking (a frame's step and the wait for its decoded views) and
+"in all" (the whole run, the one-off background pass included, over the frames tracked). A
+5-frame run first loads numba's compiled kernels, which no figure counts. ``--ablate`` also
+runs the defaults with each cue of the robust preset turned off in turn and each part it
+leaves off turned on; ``--per-frame FILE.csv`` writes each frame's
 error (the first seed) for the error-over-time plot of docs/real-footage.md. ``--given
 JOINT,...`` also runs the defaults with those joints handed the reference every frame (the
 filter still draws, scores and resamples them, then its estimate is replaced and its cloud
 moved with it): how well the rest of the arm can do when those joints are exactly right;
-with ``--single`` each view alone too (MediaPipe's condition: it was handed the shoulder).
+with ``--single`` each view alone too (MediaPipe was handed the shoulder). ``--mediapipe``
+with ``--single`` runs each view in MediaPipe's whole condition, the README's: the shoulder
+given, and the arm scored after the one rotation and scale about it that fit the clip best.
 
     python benchmarks/real_footage.py                         # 4 views, seeds 0,1,2
     python benchmarks/real_footage.py --ablate --seeds 0,1
@@ -22,6 +25,7 @@ with ``--single`` each view alone too (MediaPipe's condition: it was handed the 
     python benchmarks/real_footage.py --set foreground_threshold=30 --set particles=300
     python benchmarks/real_footage.py --given shoulder --given shoulder,elbow
     python benchmarks/real_footage.py --single --given shoulder
+    python benchmarks/real_footage.py --single --mediapipe
 
 Every figure printed was measured by this run; the reference is MediaPipe triangulated over
 four views (a few centimetres of disagreement with a joint centre is nobody's error).
@@ -99,8 +103,30 @@ def given_joints(clip, names: tuple[str, ...]):
     return make
 
 
+def aligned_arm_errors(estimates: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """``(F, K)`` 3D errors of ``estimates`` ``(F, K, 3)`` (joint 0 the shoulder, at the
+    reference) after the one rotation and scale about the shoulder that best fit the whole
+    clip's arm (least squares, Umeyama without translation; a proper rotation): MediaPipe's
+    condition in the data's README ("handed the true shoulder position every frame and the
+    best rotation and scale for the whole clip")."""
+    ours = (estimates[:, 1:] - estimates[:, :1]).reshape(-1, 3)
+    theirs = (reference[:, 1:] - reference[:, :1]).reshape(-1, 3)
+    u, singular, vt = np.linalg.svd(ours.T @ theirs)
+    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
+    rotation = vt.T @ d @ u.T
+    scale = np.trace(np.diag(singular) @ d) / np.sum(ours**2)
+    aligned = scale * ours @ rotation.T
+    errors = np.linalg.norm(aligned - theirs, axis=1).reshape(len(estimates), -1)
+    return np.concatenate([np.zeros((len(estimates), 1)), errors], axis=1)
+
+
 def track(
-    sidecar: Path, changes: dict, seed: int, frames: int, given: tuple[str, ...] = ()
+    sidecar: Path,
+    changes: dict,
+    seed: int,
+    frames: int,
+    given: tuple[str, ...] = (),
+    align: bool = False,
 ) -> dict:
     from jcmm_viz.clip import load_clip
     from jcmm_viz.config import preset
@@ -114,9 +140,17 @@ def track(
     errors = result.metrics.per_frame_3d()
     joints = list(result.metrics.joints)
     summary = result.metrics.summary()
+    means = {j: summary[j].mean_3d for j in joints}
+    if align:
+        reference = np.array([clip.ground_truth_at(f) for f in result.metrics.frames])
+        known = np.isfinite(reference).all(axis=(1, 2))
+        estimates = reference[known] + np.array(result.metrics.errors)[known]
+        errors = aligned_arm_errors(estimates, reference[known])
+        means = dict(zip(joints, errors.mean(axis=0), strict=True))
     wrist = errors[:, joints.index("right_wrist")]
     return {
-        **{j: summary[j].mean_3d for j in joints},
+        **means,
+        "wrist_px": summary["right_wrist"].mean_px,
         "lost": int(np.sum(wrist > LOST_MM)),
         "frames": int(np.isfinite(wrist).sum()),
         "ms": float(np.median(result.tracking_ms)),
@@ -136,7 +170,7 @@ def report(label: str, runs: list[dict]) -> None:
     each = " ".join(f"{r['right_wrist']:.1f}" for r in runs)
     print(
         f"{label:<44} shoulder {mean('right_shoulder'):6.1f}  elbow {mean('right_elbow'):6.1f}"
-        f"  wrist {mean('right_wrist'):6.1f} ({each})  wrist > 100 mm "
+        f"  wrist {mean('right_wrist'):6.1f} ({each}), {mean('wrist_px'):5.1f} px  wrist > 100 mm "
         f"{sum(r['lost'] for r in runs)}/{sum(r['frames'] for r in runs)}"
         f"  {median('ms'):5.1f} ms/frame tracking, {median('total_ms'):5.1f} in all",
         flush=True,
@@ -152,6 +186,12 @@ def main(argv: list[str] | None = None) -> int:
         "--ablate", action="store_true", help="Each cue off (and each part left off, on), too."
     )
     parser.add_argument("--single", action="store_true", help="Each view alone, too.")
+    parser.add_argument(
+        "--mediapipe",
+        action="store_true",
+        help="With --single, each view alone in MediaPipe's condition too: the shoulder given"
+        " and the arm scored after the best rotation and scale for the clip.",
+    )
     parser.add_argument("--per-frame", type=Path, metavar="FILE.csv")
     parser.add_argument(
         "--given",
@@ -199,6 +239,13 @@ def main(argv: list[str] | None = None) -> int:
                     track(DATA / f"{cam}.json", base, seed, args.frames, joints) for seed in seeds
                 ]
                 report(f"{cam} alone, given {_short(joints)}", runs)
+            if args.mediapipe:
+                shoulder = ("right_shoulder",)
+                runs = [
+                    track(DATA / f"{cam}.json", base, seed, args.frames, shoulder, align=True)
+                    for seed in seeds
+                ]
+                report(f"{cam} alone, MediaPipe's condition", runs)
     if args.per_frame:
         with args.per_frame.open("w", newline="") as f:
             out = csv.writer(f)

@@ -260,3 +260,27 @@ def test_given_joints_end_every_frame_at_the_reference(short_clip):
     assert np.all(errors[:, joints.index("right_wrist")] > 0.0)
     with pytest.raises(SystemExit, match="joint-chain filter"):
         run(short_clip, preset("robust", algorithm="spf", particles=5), stop=2, make=make)
+
+
+def test_mediapipes_condition_fits_one_rotation_and_scale_for_the_clip():
+    # benchmarks/real_footage.py --mediapipe: the data README's protocol for MediaPipe's figure.
+    aligned_arm_errors = _real_footage_benchmark().aligned_arm_errors
+    rng = np.random.default_rng(7)
+    reference = rng.normal(0.0, 300.0, size=(12, 3, 3))
+    angle = np.radians(35.0)
+    turn = np.array(
+        [[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0], [0, 0, 1]]
+    )
+    arms = reference[:, 1:] - reference[:, :1]
+    turned = reference.copy()
+    turned[:, 1:] = reference[:, :1] + 0.8 * arms @ turn.T
+    errors = aligned_arm_errors(turned, reference)
+    assert errors.shape == (12, 3)
+    np.testing.assert_allclose(errors, 0.0, atol=1e-9)  # undone exactly
+    mirrored = reference.copy()
+    mirrored[:, 1:, 0] = reference[:, :1, 0] - arms[..., 0]
+    errors = aligned_arm_errors(mirrored, reference)
+    assert np.all(errors[:, 0] == 0.0)
+    assert errors[:, 1:].mean() > 50.0  # a mirror is no rotation: it is not fitted away
+    frame = aligned_arm_errors(turned[:1] + [[0, 0, 0], [0, 0, 40.0], [0, 0, 0]], reference[:1])
+    assert frame[0, 1] > 0.0  # one frame off stays off
