@@ -150,8 +150,17 @@ class RecordingError(JcmmError):
     """The recording cannot be written (one line naming the path)."""
 
 
+def cpu_kernels() -> str:
+    """The SIMD extensions of this CPU that OpenCV dispatches kernels to, e.g. ``"SSE4.1
+    SSE4.2 AVX FP16 AVX2"``: machines that differ here can round floats differently (a
+    rendered clip's pixels differ between AVX2 and AVX-512 kernels, docs/bug-reports.md)."""
+    tokens = cv2.getCPUFeaturesLine().split()  # "*AVX2 *AVX512-SKX?": *, dispatched; ?, absent
+    return " ".join(t.lstrip("*") for t in tokens if t.startswith("*") and not t.endswith("?"))
+
+
 def versions() -> dict[str, str]:
-    """The versions that made a recording: jcmm-viz, rerun-sdk and the numeric stack."""
+    """The versions that made a recording: jcmm-viz, rerun-sdk and the numeric stack, and
+    the platform with the CPU's SIMD kernels."""
 
     def dist(name: str) -> str:
         try:
@@ -167,6 +176,7 @@ def versions() -> dict[str, str]:
         "numba": dist("numba"),
         "python": platform.python_version(),
         "platform": platform.platform(),
+        "cpu_kernels": cpu_kernels(),
     }
 
 

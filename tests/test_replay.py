@@ -9,6 +9,7 @@ import shutil
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import rerun as rr
@@ -238,6 +239,35 @@ def test_replay_identical(recorded):
     result = invoke("replay", recorded)
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines() == ["identical"]
+
+
+def test_replay_warns_of_other_versions_and_cpu_kernels(bundle, monkeypatch):
+    """A recording made under another OpenCV on a CPU with AVX-512 kernels, replayed here:
+    one warning each (their numbers may differ), then the verdict as usual."""
+    from jcmm_viz import recording
+
+    here = recording.versions()
+    assert here["cpu_kernels"] == recording.cpu_kernels()
+    assert set(here["cpu_kernels"].split()) <= {
+        t.strip("*?") for t in cv2.getCPUFeaturesLine().split()
+    }
+    elsewhere = dict(here, opencv="4.8.0", cpu_kernels="SSE4.1 SSE4.2 AVX FP16 AVX2 AVX512-SKX")
+    with monkeypatch.context() as patch:
+        patch.setattr(recording, "versions", lambda: elsewhere)
+        path = record(bundle)
+    info = invoke("inspect", path).stdout
+    assert "  cpu kernels SSE4.1 SSE4.2 AVX FP16 AVX2 AVX512-SKX" in info.splitlines()
+    result = invoke("replay", path)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.splitlines() == ["identical"]
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
+    assert warnings == [
+        f"warning: recorded with opencv 4.8.0, replaying with {here['opencv']}: a difference "
+        "may come from that",
+        f"warning: recorded with cpu_kernels SSE4.1 SSE4.2 AVX FP16 AVX2 AVX512-SKX, replaying "
+        f"with {here['cpu_kernels']}: a difference may come from that",
+    ]
+    assert "warning" not in invoke("replay", record(bundle)).stderr  # same machine: none
 
 
 def test_replay_finds_the_clip_beside_the_recording(recorded, tmp_path):

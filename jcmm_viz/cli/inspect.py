@@ -296,6 +296,8 @@ def format_text(info: dict[str, Any], summaries: dict[str, str | None]) -> str:
         lines.append("  " + ", ".join(f"{k} {software[k]}" for k in _SOFTWARE if k in software))
         if "platform" in software:
             lines.append(f"  platform {software['platform']}")
+        if "cpu_kernels" in software:
+            lines.append(f"  cpu kernels {software['cpu_kernels'] or 'none dispatched'}")
     else:
         lines.append("  not recorded")
     for run in info["runs"]:

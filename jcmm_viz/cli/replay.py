@@ -39,8 +39,9 @@ __all__ = [
     "compare_run",
 ]
 
-#: Versions that can change the tracker's numbers (a replay under others may differ).
-_NUMERIC = ("jcmm_viz", "numpy", "numba", "opencv", "python")
+#: Versions, and the CPU's SIMD kernels, that can change the numbers (a replay under others
+#: may differ).
+_NUMERIC = ("jcmm_viz", "numpy", "numba", "opencv", "python", "cpu_kernels")
 
 
 def config_from_recording(stored: dict):
