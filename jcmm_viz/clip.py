@@ -736,6 +736,15 @@ def _read_text(
 LARGE_FRAME_PIXELS = 1280 * 720
 
 
+def _usable_cores() -> int:
+    """The cores this process may run on: its affinity where the OS tells it (a container
+    or ``taskset`` may allow fewer than the machine has), else ``os.cpu_count()``."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # not on macOS or Windows
+        return os.cpu_count() or 1
+
+
 def _open_video(path: Path, threads: int = 0) -> cv2.VideoCapture:
     """``path`` opened for decoding; ``threads`` > 0 asks FFmpeg for that many decoding
     threads (0: its own choice, one per core), falling back to any backend that opens it.
@@ -1133,7 +1142,7 @@ class Clip:
         width, height = view.camera.image_size
         if len(self.views) == 1 or width * height < LARGE_FRAME_PIXELS:
             return 0
-        return max(1, (os.cpu_count() or 1) // len(self.views))
+        return max(1, _usable_cores() // len(self.views))
 
     def _decode_at(self, v: int, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
         """View ``v``'s frames at the ascending clip frames ``indices`` (its file frames

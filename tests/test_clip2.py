@@ -839,9 +839,13 @@ def test_views_decode_with_their_share_of_the_cores_and_the_same_frames(
     large = dataclasses.replace(
         two.views[0], camera=dataclasses.replace(two.views[0].camera, image_size=(1080, 1920))
     )
-    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)  # the machine's, not this process's
     assert one._decoder_threads(one.views[0]) == 0 and two._decoder_threads(two.views[0]) == 0
     assert two._decoder_threads(large) == 1
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(8)))
+    assert two._decoder_threads(large) == 4
+    monkeypatch.delattr(os, "sched_getaffinity")  # macOS, Windows: the machine's count
     monkeypatch.setattr(os, "cpu_count", lambda: 8)
     assert two._decoder_threads(large) == 4
     monkeypatch.setattr(os, "cpu_count", lambda: None)
