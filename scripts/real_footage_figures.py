@@ -6,12 +6,15 @@ N=200, seed 0) over frames 0-59 and writes, with OpenCV only:
 * ``docs/images/real_footage_views.png``: each view around the arm at the frames given
   (reference green, estimate red, the shoulder's particles magenta, the wrist's cyan);
 * ``docs/images/real_footage_error.png``: the 3D error of each joint over time;
+* with ``--late FRAMES``, ``docs/images/real_footage_late.png``: the four views at frames
+  past the reference (60-99; the estimate only, the particles as above);
 * with ``--single FRAMES``, ``docs/images/real_footage_single_views.png``: each view tracked
   alone with the reference's shoulder and elbow handed to it every frame
   (``benchmarks/real_footage.py --given``), at those frames: what one view makes of the
   forearm when everything above it is right.
 
     python scripts/real_footage_figures.py [--frames 12,24,40] [--seed 0] [--single 5,20,30,45]
+        [--late 62,70,78,86,94]
 """
 
 from __future__ import annotations
@@ -40,13 +43,17 @@ def _draw(image, camera, event, crop: int = 560, size: int = 280) -> np.ndarray:
         if step.n_particles:
             for p in camera.project(step.particles)[0][::3]:
                 cv2.circle(out, _px(p), 3, colour, -1)
-    for pose, colour in ((event.ground_truth, GREEN), (event.estimate, RED)):
+    poses = [(event.estimate, RED)]
+    if event.ground_truth is not None:
+        poses.insert(0, (event.ground_truth, GREEN))
+    for pose, colour in poses:
         uv = camera.project(pose)[0]
         for a, b in ((0, 1), (1, 2)):
             cv2.line(out, _px(uv[a]), _px(uv[b]), colour, 4, cv2.LINE_AA)
         for p in uv:
             cv2.circle(out, _px(p), 7, colour, -1)
-    centre = camera.project(event.ground_truth[1])[0]
+    shown = event.ground_truth if event.ground_truth is not None else event.estimate
+    centre = camera.project(shown[1])[0]
     x0 = int(np.clip(centre[0] - crop / 2, 0, image.shape[1] - crop))
     y0 = int(np.clip(centre[1] - crop / 2, 0, image.shape[0] - crop))
     return cv2.resize(out[y0 : y0 + crop, x0 : x0 + crop], (size, size))
@@ -83,9 +90,10 @@ def _plot(errors: np.ndarray, names, width: int = 900, height: int = 320) -> np.
     return canvas
 
 
-def _tracked_tiles(clip, wanted, seed: int, label, make=None):
-    """Track ``clip`` (robust, N=200, frames 0-59): its metrics, and per frame in ``wanted``
-    one drawn tile per view, labelled ``label(view name, frame, wrist mm)``."""
+def _tracked_tiles(clip, wanted, seed: int, label, make=None, stop: int = 60):
+    """Track ``clip`` (robust, N=200, frames 0 to ``stop`` - 1): its metrics, and per frame
+    in ``wanted`` one drawn tile per view, labelled ``label(view name, frame, wrist mm)``
+    (the wrist None past the reference)."""
     from jcmm_viz.config import preset
     from jcmm_viz.filters import make_filter
     from jcmm_viz.metrics import MetricsCollector
@@ -94,11 +102,12 @@ def _tracked_tiles(clip, wanted, seed: int, label, make=None):
     metrics = MetricsCollector(clip.skeleton.joints)
     config = preset("robust", particles=200, seed=seed)
     tiles = {}
-    for event, images in track(clip, config, stop=60, make=make or make_filter):
+    for event, images in track(clip, config, stop=stop, make=make or make_filter):
         metrics(event)
         if event.frame in wanted:
             images = images if len(clip.views) > 1 else (images,)
-            wrist = np.linalg.norm(event.estimate[2] - event.ground_truth[2])
+            known = event.ground_truth is not None
+            wrist = np.linalg.norm(event.estimate[2] - event.ground_truth[2]) if known else None
             tiles[event.frame] = []
             for view, image in zip(clip.views, images, strict=True):
                 tile = _draw(image, view.camera, event)
@@ -114,6 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", default="12,24,40")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--single", metavar="FRAMES", help="Also the single views' picture.")
+    parser.add_argument(
+        "--late", metavar="FRAMES", help="Also the picture of frames past the reference (60-99)."
+    )
     args = parser.parse_args(argv)
     if not (DATA / "demo.json").is_file():
         print(f"skipped: {DATA} is not here")
@@ -135,7 +147,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {OUT / 'real_footage_views.png'} and {OUT / 'real_footage_error.png'}")
     if args.single:
         single_views([int(f) for f in args.single.split(",")], args.seed)
+    if args.late:
+        late_frames(clip, [int(f) for f in args.late.split(",")], args.seed)
     return 0
+
+
+def late_frames(clip, wanted: list[int], seed: int) -> None:
+    """The four views at ``wanted`` frames past the reference (the whole clip tracked; the
+    estimate only, as nothing says where the arm is): a row a frame."""
+    _, tiles = _tracked_tiles(
+        clip, wanted, seed, lambda view, frame, mm: f"{view} frame {frame}", stop=None
+    )
+    path = OUT / "real_footage_late.png"
+    cv2.imwrite(str(path), np.vstack([np.hstack(tiles[f]) for f in wanted]))
+    print(f"wrote {path}")
 
 
 def single_views(wanted: list[int], seed: int) -> None:
