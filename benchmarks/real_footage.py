@@ -225,26 +225,23 @@ def main(argv: list[str] | None = None) -> int:
         givens.append(joints)
         rows.append((f"4 views, given {_short(joints)}", base, joints))
     track(DATA / "demo.json", base, seeds[0], 5)  # numba's kernels loaded: no figure counts it
+
+    def over_seeds(name: str, changes: dict, given=(), align: bool = False) -> list[dict]:
+        sidecar = DATA / f"{name}.json"
+        return [track(sidecar, changes, seed, args.frames, given, align) for seed in seeds]
+
     first = None
     for label, changes, given in rows:
-        runs = [track(DATA / "demo.json", changes, seed, args.frames, given) for seed in seeds]
+        runs = over_seeds("demo", changes, given)
         first = first or runs[0]
         report(label, runs)
     if args.single:
         for cam in ("cam01", "cam02", "cam03", "cam04"):
-            runs = [track(DATA / f"{cam}.json", base, seed, args.frames) for seed in seeds]
-            report(f"{cam} alone", runs)
+            report(f"{cam} alone", over_seeds(cam, base))
             for joints in givens:
-                runs = [
-                    track(DATA / f"{cam}.json", base, seed, args.frames, joints) for seed in seeds
-                ]
-                report(f"{cam} alone, given {_short(joints)}", runs)
+                report(f"{cam} alone, given {_short(joints)}", over_seeds(cam, base, joints))
             if args.mediapipe:
-                shoulder = ("right_shoulder",)
-                runs = [
-                    track(DATA / f"{cam}.json", base, seed, args.frames, shoulder, align=True)
-                    for seed in seeds
-                ]
+                runs = over_seeds(cam, base, ("right_shoulder",), align=True)
                 report(f"{cam} alone, MediaPipe's condition", runs)
     if args.per_frame:
         with args.per_frame.open("w", newline="") as f:

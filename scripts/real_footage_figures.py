@@ -29,6 +29,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "real" / "pose2sim-demo"
 OUT = ROOT / "docs" / "images"
+FRAMES = 60  # the reference covers frames 0-59
 GREEN, RED, MAGENTA, CYAN = (0, 200, 0), (0, 0, 255), (255, 0, 255), (255, 255, 0)
 JOINT_COLOURS = ((255, 128, 0), (0, 160, 255), (0, 0, 220))  # shoulder, elbow, wrist (BGR)
 
@@ -90,7 +91,7 @@ def _plot(errors: np.ndarray, names, width: int = 900, height: int = 320) -> np.
     return canvas
 
 
-def _tracked_tiles(clip, wanted, seed: int, label, make=None, stop: int = 60):
+def _tracked_tiles(clip, wanted, seed: int, label, make=None, stop: int | None = FRAMES):
     """Track ``clip`` (robust, N=200, frames 0 to ``stop`` - 1): its metrics, and per frame
     in ``wanted`` one drawn tile per view, labelled ``label(view name, frame, wrist mm)``
     (the wrist None past the reference)."""
@@ -131,9 +132,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"skipped: {DATA} is not here")
         return 0
     wanted = [int(f) for f in args.frames.split(",")]
+    late = [int(f) for f in args.late.split(",")] if args.late else []
     clip = load_clip(DATA / "demo.json")
+
+    def label(view, frame, mm):
+        return f"{view} frame {frame}" + ("" if mm is None else f" wrist {mm:.0f} mm")
+
+    # One run serves both pictures: the tracker is causal, and the metrics skip the frames
+    # past the reference, so frames 0-59 and the error plot are those of a 60-frame run.
     metrics, tiles = _tracked_tiles(
-        clip, wanted, args.seed, lambda view, frame, mm: f"{view} frame {frame} wrist {mm:.0f} mm"
+        clip, wanted + late, args.seed, label, stop=None if late else FRAMES
     )
     OUT.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(
@@ -147,20 +155,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {OUT / 'real_footage_views.png'} and {OUT / 'real_footage_error.png'}")
     if args.single:
         single_views([int(f) for f in args.single.split(",")], args.seed)
-    if args.late:
-        late_frames(clip, [int(f) for f in args.late.split(",")], args.seed)
+    if late:  # the estimate only past the reference: nothing says where the arm is
+        path = OUT / "real_footage_late.png"
+        cv2.imwrite(str(path), np.vstack([np.hstack(tiles[f]) for f in late]))
+        print(f"wrote {path}")
     return 0
-
-
-def late_frames(clip, wanted: list[int], seed: int) -> None:
-    """The four views at ``wanted`` frames past the reference (the whole clip tracked; the
-    estimate only, as nothing says where the arm is): a row a frame."""
-    _, tiles = _tracked_tiles(
-        clip, wanted, seed, lambda view, frame, mm: f"{view} frame {frame}", stop=None
-    )
-    path = OUT / "real_footage_late.png"
-    cv2.imwrite(str(path), np.vstack([np.hstack(tiles[f]) for f in wanted]))
-    print(f"wrote {path}")
 
 
 def single_views(wanted: list[int], seed: int) -> None:
