@@ -21,7 +21,8 @@ T = TypeVar("T")
 
 def simd_kind() -> str | None:
     """The kind of machine whose pinned bits this one gives: ``"avx512"`` or ``"avx2"``, by
-    the widest SIMD kernels OpenCV dispatches to here (None for any other kind).
+    the widest SIMD kernels OpenCV dispatches to here (None for any other kind, or one whose
+    OpenCV was built with them as its baseline).
 
     The synthetic renderer's float ``cv2.resize`` and ``cv2.GaussianBlur`` round differently
     in OpenCV's AVX-512 kernels than in its AVX2 ones, so a rendered clip, and so a run on it,
@@ -29,8 +30,9 @@ def simd_kind() -> str | None:
     ``cv2.setUseOptimized(False)`` changes the rendered frames too). The tracker itself does
     not care: on one video it gives the same bits with OpenCV's optimised kernels or without.
     """
-    line = cv2.getCPUFeaturesLine()  # "SSE SSE2 ... *AVX2 *AVX512-SKX?": "?" is not available
-    available = {token.lstrip("*") for token in line.split() if not token.endswith("?")}
+    from jcmm_viz.recording import cpu_kernels  # what a recording stores of this machine
+
+    available = set(cpu_kernels().split())
     if "AVX512-SKX" in available:
         return "avx512"
     if "AVX2" in available:
