@@ -286,6 +286,31 @@ class Camera:
             uv[~in_front] = np.nan
         return uv, in_front
 
+    def projection_jacobian(self, points: np.ndarray, step: float = 1.0) -> np.ndarray:
+        """``(..., 3)`` world points -> ``(..., 2, 3)``: ``d uv / d x`` at each point, distortion
+        included, by central differences of ``step`` mm along each world axis (the projection
+        is smooth where a point is in front; its error is ``O(step^2)``, far below a pixel's
+        millionth at a few metres). Without distortion it is ``fx / Z`` across and ``-fx X /
+        Z^2`` along the depth in camera axes, rotated into the world's. NaN for points less
+        than ``step`` + :data:`MIN_DEPTH_MM` in front of the camera.
+
+        It maps a small 3D step to its image motion, ``duv = J @ dx``: how a joint's image
+        motion in several views gives back its step in 3D (jcmm_viz.flow).
+        """
+        points = _as_points(points)
+        if not step > 0:
+            raise ValueError(f"step must be > 0, got {step}")
+        offsets = np.eye(3) * step  # (3 axes, 3)
+        ahead = points[..., None, :] + offsets
+        behind = points[..., None, :] - offsets
+        uv_ahead, front_ahead = self.project(ahead)  # (..., 3, 2)
+        uv_behind, front_behind = self.project(behind)
+        jacobian = np.swapaxes((uv_ahead - uv_behind) / (2.0 * step), -1, -2)
+        unseen = ~(front_ahead.all(axis=-1) & front_behind.all(axis=-1))
+        if unseen.any():
+            jacobian[unseen] = np.nan
+        return jacobian
+
     def in_front(self, points: np.ndarray) -> np.ndarray:
         """``(..., 3)`` world points -> ``(...)`` bool: at least :data:`MIN_DEPTH_MM` in front
         of the camera (the points :meth:`project` projects)."""

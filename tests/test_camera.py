@@ -400,3 +400,41 @@ def test_as_json_is_what_a_sidecar_holds_and_reads_back() -> None:
     for name in ("K", "R", "t", "dist"):
         np.testing.assert_array_equal(getattr(back, name), getattr(cam, name))
     assert back.image_size == cam.image_size
+
+
+# ----------------------------------------------------------------------------- jacobian
+
+
+def test_projection_jacobian_exact_values_without_distortion() -> None:
+    cam = rotated_camera(dist=np.zeros(5))
+    rng = np.random.default_rng(3)
+    points = points_in_front(cam, 20, rng)
+    x, y, z = cam.world_to_camera(points).T
+    fx, fy = cam.K[0, 0], cam.K[1, 1]
+    in_camera = np.zeros((20, 2, 3))
+    in_camera[:, 0, 0] = fx / z
+    in_camera[:, 0, 2] = -fx * x / z**2
+    in_camera[:, 1, 1] = fy / z
+    in_camera[:, 1, 2] = -fy * y / z**2
+    expected = in_camera @ cam.R  # d(cam)/d(world) = R
+    np.testing.assert_allclose(cam.projection_jacobian(points), expected, rtol=1e-5, atol=1e-9)
+
+
+def test_projection_jacobian_predicts_small_steps_with_distortion() -> None:
+    cam = rotated_camera()
+    rng = np.random.default_rng(4)
+    points = points_in_front(cam, 50, rng)
+    steps = rng.normal(0.0, 0.5, (50, 3))  # half a millimetre
+    moved = cam.project(points + steps)[0] - cam.project(points)[0]
+    predicted = np.einsum("mij,mj->mi", cam.projection_jacobian(points), steps)
+    np.testing.assert_allclose(predicted, moved, atol=2e-3)  # second order: ~(step / Z)^2 fx
+
+
+def test_projection_jacobian_keeps_the_batch_shape_and_is_nan_behind() -> None:
+    cam = rotated_camera()
+    points = points_in_front(cam, 6, np.random.default_rng(5)).reshape(2, 3, 3)
+    assert cam.projection_jacobian(points).shape == (2, 3, 2, 3)
+    behind = cam.camera_to_world(np.array([[0.0, 0.0, -100.0], [0.0, 0.0, MIN_DEPTH_MM + 0.5]]))
+    assert np.isnan(cam.projection_jacobian(behind)).all()
+    with pytest.raises(ValueError, match="step must be > 0"):
+        cam.projection_jacobian(points, step=0.0)
