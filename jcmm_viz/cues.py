@@ -37,6 +37,7 @@ __all__ = [
     "pyramid_scale",
     "downscale",
     "to_level",
+    "from_level",
     "learn_background",
     "median_frame",
     "Background",
@@ -79,6 +80,14 @@ def to_level(uv: np.ndarray, scale: float) -> np.ndarray:
     if scale == 1.0:
         return uv
     return (np.asarray(uv, np.float64) + 0.5) * scale - 0.5
+
+
+def from_level(uv: np.ndarray, scale: float) -> np.ndarray:
+    """The inverse of :func:`to_level`: pixels ``(..., 2)`` of the level of ``scale`` at full
+    resolution, ``(uv + 0.5) / s - 0.5``."""
+    if scale == 1.0:
+        return uv
+    return (np.asarray(uv, np.float64) + 0.5) / scale - 0.5
 
 
 def sample_indices(frame_count: int, count: int) -> tuple[int, ...]:
@@ -276,6 +285,21 @@ class ForegroundBinner:
         self._check(bgr)
         diff = np.abs(bgr.astype(np.int16) - self.background.astype(np.int16))
         return ~self.known | (diff.max(axis=2) > self.threshold)
+
+    def foreground_in(self, bgr: np.ndarray, window: tuple[int, int, int, int]) -> np.ndarray:
+        """:meth:`foreground` of the pixels ``x0 <= u < x1``, ``y0 <= v < y1`` of ``bgr`` only
+        (``window = (x0, y0, x1, y1)``, inside the image): ``(y1 - y0, x1 - x0)`` bool."""
+        self._check(bgr)
+        x0, y0, x1, y1 = (int(c) for c in window)
+        height, width = self.known.shape
+        if not (0 <= x0 <= x1 <= width and 0 <= y0 <= y1 <= height):
+            raise ValueError(f"window {window} is not inside the {width}x{height} image")
+        known = self.known[y0:y1, x0:x1]
+        if not known.size:
+            return np.zeros(known.shape, bool)
+        diff = cv2.absdiff(bgr[y0:y1, x0:x1], self.background[y0:y1, x0:x1])
+        b, g, r = cv2.split(diff)
+        return ~known | (cv2.max(cv2.max(b, g), r) > self.threshold)
 
     def __call__(self, bgr: np.ndarray) -> np.ndarray:
         """``(H, W, 3)`` uint8 BGR -> ``(H, W)`` int64 bins, background pixels in the last."""

@@ -10,11 +10,15 @@ with the parts a view may add: the foreground bin (in the colours, jcmm_viz.cues
 root's context (the rectangle above it, :data:`ROOT_CONTEXT_MM`) and the edges along a limb's
 borders. Each part's share of every particle's score is in ``JointScores.components``. A sum
 over several camera views is :class:`MultiViewLikelihood`; the filters do not change.
+
+What else may read a frame as the likelihood sees it (a tracked root's image motion,
+jcmm_viz.flow) asks :meth:`Likelihood.frames` for each view's :class:`ViewFrame`: its camera,
+the frame at its scoring level and its foreground test, with no second downscale.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple, Protocol
@@ -36,7 +40,13 @@ from jcmm_viz.likelihood import AppearanceModel, rect_axes, rect_corners, rect_h
 #: shoulder has background and the side of the head above it, never the chest.
 ROOT_CONTEXT_MM = (40.0, 160.0)
 
-__all__ = ["JointScores", "Likelihood", "RectangleLikelihood", "MultiViewLikelihood"]
+__all__ = [
+    "JointScores",
+    "Likelihood",
+    "ViewFrame",
+    "RectangleLikelihood",
+    "MultiViewLikelihood",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,12 +88,32 @@ class Likelihood(Protocol):
     def outline(self, joint: int, scores: JointScores) -> np.ndarray:
         """``(M, 4, 2)`` corners of what was scored, for display."""
 
+    def frames(self, observation: Any) -> tuple[ViewFrame, ...]:
+        """Each view's frame as :meth:`observe` prepared it, in view order."""
 
-class _WithEdges(NamedTuple):
-    """A view's observation with the edge cue: its colour bins and its edge bins."""
+
+class ViewFrame(NamedTuple):
+    """One view's frame as its likelihood scores it.
+
+    ``level``: the BGR frame at the view's pyramid level, ``scale`` times full size
+    (jcmm_viz.cues: a full-size pixel ``u`` is ``(u + 0.5) * scale - 0.5`` there).
+    ``foreground``: a window ``(x0, y0, x1, y1)`` of ``level`` -> ``(y1 - y0, x1 - x0)``
+    bool, its pixels that are not the view's background; None when the view has no
+    background model."""
+
+    camera: Camera
+    scale: float
+    level: np.ndarray
+    foreground: Callable[[np.ndarray], np.ndarray] | None
+
+
+class _ViewObservation(NamedTuple):
+    """What one view's :meth:`RectangleLikelihood.observe` prepares: the colour bins, the
+    edge bins (None without the edge cue) and the frame at the scoring level."""
 
     bins: Any
-    edges: np.ndarray
+    edges: np.ndarray | None
+    level: np.ndarray
 
 
 class RectangleLikelihood:
@@ -113,12 +143,18 @@ class RectangleLikelihood:
         self.edge_weight = float(edge_weight)
         self.edge_threshold = float(edge_threshold)
 
-    def observe(self, image: np.ndarray):
-        level = downscale(image, self.scale)  # once, for the colours and the edges
+    def observe(self, image: np.ndarray) -> _ViewObservation:
+        level = downscale(image, self.scale)  # once, for the colours, edges and frames()
         bins = self.appearance.level_bins(level)
-        if self.edge_weight <= 0:
-            return bins
-        return _WithEdges(bins, edge_bins(level, self.edge_threshold))
+        edges = edge_bins(level, self.edge_threshold) if self.edge_weight > 0 else None
+        return _ViewObservation(bins, edges, level)
+
+    def frames(self, observation: _ViewObservation) -> tuple[ViewFrame, ...]:
+        binner = self.appearance.binner
+        level = observation.level
+        test = getattr(binner, "foreground_in", None)
+        foreground = None if test is None else (lambda window: test(level, window))
+        return (ViewFrame(self.camera, self.scale, level, foreground),)
 
     def _visible(self, uv: np.ndarray, in_front: np.ndarray) -> np.ndarray:
         return in_front & self.camera.in_image(uv)
@@ -129,9 +165,7 @@ class RectangleLikelihood:
         uv, in_front = self.camera.project(points)
         visible = self._visible(uv, in_front)
         level_uv = to_level(uv, self.scale)
-        edges = None
-        if isinstance(observation, _WithEdges):
-            observation, edges = observation
+        observation, edges, _ = observation
         if parent is None:
             ll, parts = self.appearance.log_likelihood_parts(
                 observation, joint, level_uv, level_uv, visible, root=True
@@ -259,6 +293,13 @@ class MultiViewLikelihood:
         ]
         first = self.views[0].observe(images[0])
         return (first, *(future.result() for future in pending))
+
+    def frames(self, observation) -> tuple[ViewFrame, ...]:
+        return tuple(
+            frame
+            for view, obs in zip(self.views, observation, strict=True)
+            for frame in view.frames(obs)
+        )
 
     def score(self, observation, joint, points, parent) -> JointScores:
         # The views score in parallel (the histogram kernel releases the GIL), the calling

@@ -120,7 +120,7 @@ def test_one_view_components_sum_to_the_log_likelihood(clip, score, foreground, 
         # the total is what log_likelihood gives, bit for bit
         level = likelihood.camera.project(points)[0]
         alone = appearance.log_likelihood(
-            observation,
+            observation.bins,
             joint,
             level if parent is None else likelihood.camera.project(parent)[0],
             level,
