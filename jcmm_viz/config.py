@@ -207,6 +207,18 @@ class TrackerConfig:
         400.0, "Sigma of a root tracked because it moves (a lunge).", unit="mm^2",
         valid="[0, inf)", before=400.0,
     )  # fmt: skip
+    root_flow: bool = knob(
+        True, "A tracked root steps as the body's pixels around it move in the views (KLT).",
+        before=False,
+    )  # fmt: skip
+    root_flow_sigma: float = knob(
+        64.0, "Sigma of that root around the step its image motion gives.", unit="mm^2",
+        valid="[0, inf)", before=64.0,
+    )  # fmt: skip
+    root_flow_radius: float = knob(
+        150.0, "Radius of the region around the root whose image motion it follows.",
+        unit="mm", valid="(0, inf)", before=150.0,
+    )  # fmt: skip
     root_context: float = knob(
         0.0, "With several views, weight of the rectangle above a tracked root (its frame-0 look).",
         valid="[0, inf)", before=0.0,
@@ -392,6 +404,7 @@ _PAPER = TrackerConfig(
     multi_view_lookahead=0.0,
     multi_view_arm_height=10.0,
     track_moving_root=False,
+    root_flow=False,
     max_image_side=0,
     multi_view_row_step=1,
     multi_view_trim=0,

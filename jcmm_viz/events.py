@@ -57,7 +57,8 @@ class JointStep:
         sphere_radius: bone length from frame 0 in mm (NaN for a root).
         estimate: (3,) Eqn 7 estimate (after the preset's post-processing, see docs/tracker.md).
         estimate_px: (2,) its projection.
-        speed: (3,) mm/frame, the mean mu of the motion model used at this frame.
+        speed: (3,) mm/frame, the mean mu of the motion model used at this frame: Eqn 11/12's,
+            or for a root predicted from its image motion (``root_flow``) the step it gave.
         ess: effective sample size of ``weights`` (before resampling).
         resampled: whether the particles were resampled after this frame.
         fallback: whether every particle scored zero and the fallback fired (weights kept
@@ -68,6 +69,9 @@ class JointStep:
             ``C1/colour`` per view with several, ``lookahead``): where a particle scored they
             sum to its log-likelihood (up to float rounding), elsewhere they are 0; a
             read-only mapping of read-only arrays, empty for a held root.
+        image_motion: view index -> (M, 2, 2) px, the tracks ``[start, end]`` (last frame's
+            pixel, this frame's; full resolution) that gave a root's image-motion step, one
+            entry per view that saw its region move; empty when ``speed`` is Eqn 11/12's.
     """
 
     joint: int
@@ -90,9 +94,15 @@ class JointStep:
     fallback: bool
     bounded: bool = False
     log_likelihood_components: Mapping[str, np.ndarray] = field(default_factory=dict)
+    image_motion: Mapping[int, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         _freeze(self)
+
+    @property
+    def predicted_from_image(self) -> bool:
+        """Whether ``speed`` is the root's image-motion step (``image_motion``)."""
+        return bool(self.image_motion)
 
     @property
     def n_particles(self) -> int:

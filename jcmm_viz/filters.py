@@ -33,7 +33,7 @@ from jcmm_viz.errors import TrackingError
 from jcmm_viz.events import CombinationStep, FrameEvent, JointStep
 from jcmm_viz.likelihood import AppearanceModel, ColourBinner
 from jcmm_viz.motion import effective_sample_size, systematic_resample
-from jcmm_viz.parts import Parts, check_combinations, compose, tracked_joints
+from jcmm_viz.parts import Parts, RootMotion, check_combinations, compose, tracked_joints
 from jcmm_viz.scoring import (
     ROOT_CONTEXT_MM,
     JointScores,
@@ -252,6 +252,10 @@ class _FilterBase:
         self.estimate = model.start_pose.copy()
         self.velocity = np.zeros_like(self.estimate)
         self.t = 0  # frames since the start
+        # The last frame as the likelihood saw it, and each tracked root's image motion
+        # since then (RootFlow; empty without it and at the start frame).
+        self._previous_frames = None
+        self.root_motion: dict[int, RootMotion] = {}
         n = config.particles
         self.particles = {j: np.repeat(model.start_pose[j][None], n, axis=0) for j in self.tracked}
         sk = model.skeleton
@@ -263,6 +267,22 @@ class _FilterBase:
         }
 
     # -- stages shared by both filters --------------------------------------------------
+    def _observe(self, image) -> object:
+        """The likelihood's observation of ``image``, and each tracked root's image motion
+        from the last frame to this one (RootFlow, before anything is predicted)."""
+        likelihood = self.parts.likelihood
+        observation = likelihood.observe(image)
+        if self.parts.root_flow is None:
+            return observation
+        frames = likelihood.frames(observation)
+        previous, self._previous_frames = self._previous_frames, frames
+        self.root_motion = {}
+        if previous is not None:
+            for j in self.tracked:
+                if self.model.skeleton.parents[j] < 0:
+                    self.root_motion[j] = self.parts.root_flow(previous, frames, self.estimate[j])
+        return observation
+
     def _sphere(self, joint: int, estimate: np.ndarray) -> tuple[np.ndarray, float]:
         """The constraint sphere of ``joint`` at this frame: centre and radius (NaN for a root)."""
         p = self.model.skeleton.parents[joint]
@@ -271,9 +291,17 @@ class _FilterBase:
         return estimate[p], float(self.model.bone_lengths[joint])
 
     def _predict(self, joint: int, parent_speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Eqn 9 with Eqn 11-12's mu: ``(predicted particles, mu)``."""
-        mu = self.speed[joint].predict(parent_speed) if self.t > 0 else np.zeros(3)
+        """Eqn 9 with Eqn 11-12's mu, or a root's image-motion step (RootFlow) where it
+        found one: ``(predicted particles, mu)``."""
         root = self.model.skeleton.parents[joint] < 0
+        motion = self.root_motion.get(joint) if root else None
+        if motion is not None and motion.found:
+            mu = motion.step
+            predicted = self.parts.predict(
+                self.particles[joint], mu, root=True, rng=self.rng, flow=True
+            )
+            return predicted, mu
+        mu = self.speed[joint].predict(parent_speed) if self.t > 0 else np.zeros(3)
         predicted = self.parts.predict(self.particles[joint], mu, root=root, rng=self.rng)
         return predicted, mu
 
@@ -336,7 +364,18 @@ class _FilterBase:
             fallback=fallback,
             bounded=bounded,
             log_likelihood_components=scores.components,
+            image_motion=self._image_motion(j),
         )
+
+    def _image_motion(self, joint: int) -> dict[int, np.ndarray]:
+        """What a root's image-motion step was measured from: view -> its ``(M, 2, 2)``
+        tracks; empty where the step was not used (none found, or not a root)."""
+        motion = self.root_motion.get(joint)
+        if motion is None or not motion.found:
+            return {}
+        return {
+            v: np.stack([m.starts, m.ends], axis=1) for v, m in enumerate(motion.views) if m.found
+        }
 
     def _event(self, frame, time, steps, estimate, combinations=None) -> FrameEvent:
         k = len(self.model.skeleton.joints)
@@ -366,7 +405,7 @@ class JCMMPF(_FilterBase):
         self.weights = {j: np.full(n, 1.0 / n) for j in self.tracked}
 
     def step(self, frame: int, image: np.ndarray, *, time: float = 0.0) -> FrameEvent:
-        observation = self.parts.likelihood.observe(image)
+        observation = self._observe(image)
         estimate = self.estimate.copy()
         velocity = np.zeros_like(estimate)  # this frame's, for the children's Eqn 12
         steps: dict[int, JointStep] = {}
@@ -465,7 +504,7 @@ class SPF(_FilterBase):
         self.axis = {j: a for a, j in enumerate(self.tracked)}
 
     def step(self, frame: int, image: np.ndarray, *, time: float = 0.0) -> FrameEvent:
-        observation = self.parts.likelihood.observe(image)
+        observation = self._observe(image)
         predicted, mus = {}, {}
         for j in self.tracked:
             p = self.model.skeleton.parents[j]

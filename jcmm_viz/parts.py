@@ -1,7 +1,8 @@
 """The parts a filter step is made of, one job each, and :func:`compose`, the one place that
 turns a :class:`~jcmm_viz.config.TrackerConfig` into parts.
 
-A step of either filter reads: **predict** (Eqn 9 with the speed model of Eqn 11-12) ->
+A step of either filter reads: **predict** (Eqn 9 with the speed model of Eqn 11-12, or for a
+tracked root the step its image motion implies, :class:`RootFlow`) ->
 **constrain** (Eqn 10) -> **weigh** (Eqn 6 with a :class:`~jcmm_viz.scoring.Likelihood`) ->
 [**refine**] -> **estimate** (Eqn 7) -> **resample** (the ESS policy). Every part is chosen at
 construction; a variant of a stage is another part, never a flag tested inside the step.
@@ -16,12 +17,15 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from jcmm_viz.camera import Camera
 from jcmm_viz.config import TrackerConfig
+from jcmm_viz.cues import from_level, to_level
 from jcmm_viz.errors import TrackingError
+from jcmm_viz.flow import RegionMotion, region_motion, step_from_motions
 from jcmm_viz.motion import (
     LeastSquaresSpeed,
     RidgeSpeed,
@@ -31,11 +35,13 @@ from jcmm_viz.motion import (
     sphere_push,
     systematic_resample,
 )
-from jcmm_viz.scoring import Likelihood
+from jcmm_viz.scoring import Likelihood, ViewFrame
 from jcmm_viz.skeleton import Skeleton
 
 __all__ = [
     "Prediction",
+    "RootFlow",
+    "RootMotion",
     "SphereConstraint",
     "Unconstrained",
     "BayesWeighting",
@@ -69,13 +75,88 @@ class Prediction:
     std: float
     root_std: float
     new_speed_model: Callable[[], LeastSquaresSpeed | RidgeSpeed]
+    #: The std of a root predicted from its image motion (:class:`RootFlow`) instead.
+    flow_std: float = 0.0
 
     def __call__(
-        self, particles: np.ndarray, mu: np.ndarray, *, root: bool, rng: np.random.Generator
+        self,
+        particles: np.ndarray,
+        mu: np.ndarray,
+        *,
+        root: bool,
+        rng: np.random.Generator,
+        flow: bool = False,
     ) -> np.ndarray:
-        std = self.root_std if root else self.std
+        std = (self.flow_std if flow else self.root_std) if root else self.std
         noise = rng.standard_normal(particles.shape) * std
         return particles + mu + noise
+
+
+class RootMotion(NamedTuple):
+    """What :class:`RootFlow` measured at one frame: the 3D ``step`` ``(3,)`` mm (NaN when
+    fewer than :attr:`RootFlow.min_views` views saw the region move) and each view's
+    :class:`~jcmm_viz.flow.RegionMotion`, at full-resolution pixels, in view order."""
+
+    step: np.ndarray
+    views: tuple[RegionMotion, ...]
+
+    @property
+    def found(self) -> bool:
+        return bool(np.isfinite(self.step).all())
+
+
+@dataclass(frozen=True)
+class RootFlow:
+    """A tracked root's step from the image (not in the paper): how the body's pixels within
+    ``radius`` mm of the root's last estimate moved from the last frame to this one in each
+    view (the foreground's only where a view has a background model; jcmm_viz.flow), as the
+    one 3D step that best explains those motions. The root is then predicted around that step
+    (Eqn 9 with it as ``mu``, :attr:`Prediction.flow_std`) instead of around Eqn 11-12's
+    extrapolated speed.
+
+    Why: a shoulder has almost no evidence of its own in the rectangles, so the speed model
+    only extrapolates where its children's look-ahead pulled it, and at the real footage's
+    fast raise it pulled it into the chest. The body's pixels around it say where the torso
+    went: followed on its own from frame 0 this step stays within 90-110 mm of the
+    reference's shoulder over the 60 frames (docs/real-footage.md).
+
+    With fewer than ``min_views`` views seeing the region move, there is no step (the speed
+    model predicts as before). One view sees no depth: its step is the least-norm one, across
+    its ray."""
+
+    radius: float
+    min_views: int = 1
+
+    def __call__(
+        self,
+        previous: Sequence[ViewFrame],
+        current: Sequence[ViewFrame],
+        root: np.ndarray,
+    ) -> RootMotion:
+        """``previous`` and ``current``: every view's frame (:meth:`Likelihood.frames`) at the
+        last frame and at this one; ``root`` ``(3,)``, the root's last estimate."""
+        jacobians, shifts, motions = [], [], []
+        for before, after in zip(previous, current, strict=True):
+            camera, scale = after.camera, after.scale
+            uv, in_front = camera.project(root)
+            depth = float(camera.world_to_camera(root)[2])
+            if not (bool(in_front) and camera.in_image(uv)):
+                motions.append(RegionMotion(np.full(2, np.nan), np.zeros((0, 2)), np.zeros((0, 2))))
+                continue
+            radius_px = scale * float(camera.K[0, 0]) * self.radius / depth
+            found = region_motion(
+                before.level, after.level, to_level(uv, scale), radius_px,
+                foreground=before.foreground,
+            )  # fmt: skip
+            full = RegionMotion(
+                found.shift / scale, from_level(found.starts, scale), from_level(found.ends, scale)
+            )
+            motions.append(full)
+            if full.found:
+                jacobians.append(camera.projection_jacobian(root))
+                shifts.append(full.shift)
+        step = step_from_motions(jacobians, shifts) if len(shifts) >= self.min_views else None
+        return RootMotion(np.full(3, np.nan) if step is None else step, tuple(motions))
 
 
 # ----------------------------------------------------------------------------- constrain
@@ -312,6 +393,7 @@ class Parts:
     """The parts of one filter, chosen by :func:`compose`."""
 
     predict: Prediction
+    root_flow: RootFlow | None
     constrain: SphereConstraint
     constrain_root: Unconstrained
     likelihood: Likelihood
@@ -357,7 +439,15 @@ def compose(
     if config.estimate_on_sphere:
         estimate = OnSphere(estimate)
     return Parts(
-        predict=Prediction(std, float(np.sqrt(config.root_sigma)), new_speed_model),
+        predict=Prediction(
+            std,
+            float(np.sqrt(config.root_sigma)),
+            new_speed_model,
+            float(np.sqrt(config.root_flow_sigma)),
+        ),  # fmt: skip
+        root_flow=(
+            RootFlow(config.root_flow_radius) if config.root_flow and config.track_root else None
+        ),
         constrain=SphereConstraint(),
         constrain_root=Unconstrained(),
         likelihood=likelihood,

@@ -47,7 +47,7 @@ PAPER_KNOBS = dict(
     likelihood_lambda=20.0, end_cap=False, end_cap_length=8.0, end_cap_weight=20.0,
     speed_model="lsq", speed_window=10, ridge=5.0, max_speed=60.0, depth_branch=False,
     estimate_on_sphere=False, child_lookahead=0.0, refine_layers=0, refine_shrink=0.5,
-    resample_threshold=0.5,
+    resample_threshold=0.5, root_flow=False,
 )  # fmt: skip
 ROBUST_KNOBS = dict(
     PAPER_KNOBS, preset="robust", sigma=1600.0, colour_space="hsv", score="log_odds",
@@ -111,6 +111,18 @@ PINNED = {
         "robust",
         dict(particles=4, algorithm="spf", track_root=True),
         {"avx512": "c8046064c84702a0", "avx2": "75ca6483b0a9c437"},
+    ),
+    # The root predicted from its image motion (root_flow, later than the pins above): taken
+    # on the AMD EPYC only, so skipped on an AVX-512 machine until re-pinned there.
+    "jcmm-robust-root-flow": (
+        "robust",
+        dict(particles=20, algorithm="jcmm", track_root=True, root_flow=True),
+        {"avx2": "6f2cb06d726364d3"},
+    ),
+    "spf-robust-root-flow": (
+        "robust",
+        dict(particles=4, algorithm="spf", track_root=True, root_flow=True),
+        {"avx2": "1f0f3214af0b99e6"},
     ),
 }
 

@@ -24,6 +24,7 @@ EXPECTED_SWITCHES = {
     "foreground",
     "multi_view_trim",
     "multi_view_row_step",
+    "root_flow",
 }
 
 

@@ -678,9 +678,10 @@ def test_compose_paper_preset() -> None:
     assert parts.resample == ESSResampling(0.5)
     assert parts.bound_root.max_step == 150.0 and parts.bound_root.camera is camera
     assert set(parts.describe()) == {
-        "predict", "constrain", "constrain_root", "likelihood", "weigh", "lookahead",
-        "refine", "estimate", "bound_root", "resample",
+        "predict", "root_flow", "constrain", "constrain_root", "likelihood", "weigh",
+        "lookahead", "refine", "estimate", "bound_root", "resample",
     }  # fmt: skip
+    assert parts.root_flow is None  # the paper's root is held, and has no image motion
 
 
 def test_compose_robust_preset() -> None:

@@ -14,7 +14,8 @@ import pytest
 
 from jcmm_viz.clip import load_clip
 from jcmm_viz.config import preset
-from jcmm_viz.pipeline import clip_config, learn_backgrounds, run
+from jcmm_viz.flow import MIN_TRACKS
+from jcmm_viz.pipeline import clip_config, learn_backgrounds, run, track
 
 DATA = Path(
     os.environ.get("JCMM_REAL_DIR")
@@ -76,13 +77,39 @@ def test_four_views_follow_the_arm_while_it_hangs(tracked) -> None:
     assert errors.shape == (FRAMES - 1, 3)
     wrist = errors[:, joints.index("right_wrist")]
     elbow = errors[:, joints.index("right_elbow")]
-    # Measured at N=60, seed 0: wrist 26.9 mm on average, at most 48 mm; elbow 27.4 mm.
+    # Measured at N=60, seed 0: wrist 29.7 mm on average, at most 48 mm; elbow 26.9 mm
+    # (26.9, 48 and 27.4 before the root followed its image motion).
     assert wrist.mean() < 40.0 and wrist.max() < 90.0
     assert elbow.mean() < 45.0
     # The shoulder is tracked with the body (not held, Eqn 13), and every joint was judged.
     judged = tracked.lost.summary()
     assert list(judged) == joints and not judged["right_shoulder"].held
     assert all(j.frames == FRAMES - 1 and j.median_ess > 1.0 for j in judged.values())
+
+
+def test_the_shoulder_follows_the_bodys_image_motion(clip, config, backgrounds) -> None:
+    """The root is predicted from the image motion around it on every frame after the
+    first, and that step points where the reference's shoulder went (measured, seed 0,
+    frames 1-14: cosine 0.77-1.00 with the reference's step, its length 0.57-1.52 times
+    the reference's; two or three of the four views see the region move)."""
+    gt = clip.ground_truth
+    cosines, ratios, views = [], [], []
+    for event, _ in track(clip, config, stop=FRAMES, backgrounds=backgrounds):
+        root = event.joints[0]
+        if event.frame == 0:
+            assert not root.predicted_from_image
+            continue
+        assert root.predicted_from_image
+        reference = gt[event.frame, 0] - gt[event.frame - 1, 0]
+        step = np.asarray(root.speed)
+        cosines.append(step @ reference / (np.linalg.norm(step) * np.linalg.norm(reference)))
+        ratios.append(np.linalg.norm(step) / np.linalg.norm(reference))
+        views.append(len(root.image_motion))
+        for tracks in root.image_motion.values():
+            assert tracks.ndim == 3 and tracks.shape[1:] == (2, 2) and len(tracks) >= MIN_TRACKS
+    assert min(cosines) > 0.6 and np.median(cosines) > 0.85
+    assert 0.5 < np.median(ratios) < 1.5
+    assert min(views) >= 1 and np.median(views) >= 2
 
 
 def test_the_same_seed_gives_the_same_bits(clip, config, backgrounds, tracked) -> None:

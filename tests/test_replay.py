@@ -593,6 +593,9 @@ ADDED_SINCE = {
     "multi_view_row_step": 1,
     "multi_view_trim": 0,
     "multi_view_lookahead": 0.0,  # child_lookahead's
+    "root_flow": False,
+    "root_flow_sigma": 64.0,
+    "root_flow_radius": 150.0,
 }
 
 
@@ -641,4 +644,4 @@ def test_a_recording_made_before_the_knobs_replays_with_a_note(bundle, monkeypat
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines() == ["identical"]
     (note,) = [line for line in result.stderr.splitlines() if line.startswith("note:")]
-    assert "recorded before 16 knob(s) existed" in note and "max_image_side=0" in note
+    assert "recorded before 19 knob(s) existed" in note and "max_image_side=0" in note
