@@ -10,7 +10,10 @@ the median over the seeds: tracking (a frame's step and the wait for its decoded
 "in all" (the whole run, the one-off background pass included, over the frames tracked). A
 5-frame run first loads numba's compiled kernels, which no figure counts. ``--ablate`` also
 runs the defaults with each cue of the robust preset turned off in turn and each part it
-leaves off turned on; ``--per-frame FILE.csv`` writes each frame's
+leaves off turned on; ``--late`` tracks the whole clip (100 frames) and also prints how
+many of frames 60-99, past the reference, the lost-frame detector (which never reads the
+reference) flags the wrist on: the frames 0-59 figures are those of a 60-frame run (the
+tracker is causal), the times are over the 100 frames; ``--per-frame FILE.csv`` writes each frame's
 error (the first seed) for the error-over-time plot of docs/real-footage.md. ``--given
 JOINT,...`` also runs the defaults with those joints handed the reference every frame (the
 filter still draws, scores and resamples them, then its estimate is replaced and its cloud
@@ -21,6 +24,7 @@ given, and the arm scored after the one rotation and scale about it that fit the
 
     python benchmarks/real_footage.py                         # 4 views, seeds 0,1,2
     python benchmarks/real_footage.py --ablate --seeds 0,1
+    python benchmarks/real_footage.py --late --seeds 0,1
     python benchmarks/real_footage.py --single --seeds 0
     python benchmarks/real_footage.py --set foreground_threshold=30 --set particles=300
     python benchmarks/real_footage.py --given shoulder --given shoulder,elbow
@@ -48,6 +52,7 @@ LOST_MM = 100.0
 
 #: The cues of the robust preset, each set to its paper value (off) in an ablation row.
 CUES = {
+    "root's image motion off (root_flow off)": {"root_flow": False},
     "foreground off": {"foreground": False},
     "moving root held (Eqn 13)": {"track_moving_root": False},
     "full resolution": {"max_image_side": 0},
@@ -127,6 +132,7 @@ def track(
     frames: int,
     given: tuple[str, ...] = (),
     align: bool = False,
+    late: bool = False,
 ) -> dict:
     from jcmm_viz.clip import load_clip
     from jcmm_viz.config import preset
@@ -136,7 +142,7 @@ def track(
     clip = load_clip(sidecar)
     config = preset("robust", **{"particles": 200, **changes, "seed": seed})
     make = given_joints(clip, given) if given else make_filter
-    result = run(clip, config, stop=frames, make=make)
+    result = run(clip, config, stop=None if late else frames, make=make)
     errors = result.metrics.per_frame_3d()
     joints = list(result.metrics.joints)
     summary = result.metrics.summary()
@@ -148,7 +154,10 @@ def track(
         errors = aligned_arm_errors(estimates, reference[known])
         means = dict(zip(joints, errors.mean(axis=0), strict=True))
     wrist = errors[:, joints.index("right_wrist")]
+    flagged = result.lost.lost_frames.get("right_wrist", [])
     return {
+        "late": sum(f >= FRAMES for f in flagged) if late else None,
+        "late_frames": max(0, result.frames - FRAMES) if late else None,
         **means,
         "wrist_px": summary["right_wrist"].mean_px,
         "lost": int(np.sum(wrist > LOST_MM)),
@@ -168,11 +177,15 @@ def report(label: str, runs: list[dict]) -> None:
         return float(np.median([r[key] for r in runs]))
 
     each = " ".join(f"{r['right_wrist']:.1f}" for r in runs)
+    late = ""
+    if runs[0]["late"] is not None:
+        flags = " / ".join(str(r["late"]) for r in runs)
+        late = f"  late wrist flags {flags} of {runs[0]['late_frames']}"
     print(
         f"{label:<44} shoulder {mean('right_shoulder'):6.1f}  elbow {mean('right_elbow'):6.1f}"
         f"  wrist {mean('right_wrist'):6.1f} ({each}), {mean('wrist_px'):5.1f} px  wrist > 100 mm "
         f"{sum(r['lost'] for r in runs)}/{sum(r['frames'] for r in runs)}"
-        f"  {median('ms'):5.1f} ms/frame tracking, {median('total_ms'):5.1f} in all",
+        f"  {median('ms'):5.1f} ms/frame tracking, {median('total_ms'):5.1f} in all{late}",
         flush=True,
     )
 
@@ -191,6 +204,11 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="With --single, each view alone in MediaPipe's condition too: the shoulder given"
         " and the arm scored after the best rotation and scale for the clip.",
+    )
+    parser.add_argument(
+        "--late",
+        action="store_true",
+        help="Track all 100 frames; also count the wrist frames 60-99 the detector flags.",
     )
     parser.add_argument("--per-frame", type=Path, metavar="FILE.csv")
     parser.add_argument(
@@ -228,7 +246,9 @@ def main(argv: list[str] | None = None) -> int:
 
     def over_seeds(name: str, changes: dict, given=(), align: bool = False) -> list[dict]:
         sidecar = DATA / f"{name}.json"
-        return [track(sidecar, changes, seed, args.frames, given, align) for seed in seeds]
+        return [
+            track(sidecar, changes, seed, args.frames, given, align, args.late) for seed in seeds
+        ]
 
     first = None
     for label, changes, given in rows:

@@ -117,6 +117,8 @@ JOINT_COLOURS = np.array(
 #: Per-axis error series (hidden at first; click them in the legend); the 3D series takes
 #: the joint's colour.
 _AXIS_COLOURS = [(240, 110, 110), (110, 210, 110), (120, 150, 255)]
+#: The tracks a root's image-motion step came from (``JointStep.image_motion``), in each view.
+IMAGE_MOTION_COLOUR = (255, 210, 0)
 
 
 def _weight_lut() -> np.ndarray:
@@ -673,6 +675,7 @@ class Recorder:
         #: they first came (a name once recorded is recorded at every later frame).
         self._components: list[list[str]] = [[] for _ in sk.joints]
         self._series_logged: set[tuple[int, str]] = set()
+        self._styled: set[str] = set()  # entities whose static style is logged (lazily)
         self._tracked: list[int] | None = None
         try:
             if self.recording.digests is None:
@@ -1223,6 +1226,32 @@ class Recorder:
                     strips=_closed_strips(rects), colors=style.strip_colours
                 ).partition(style.counts),
             )
+        self._send_image_motion(view, overlays, kept, every)
+
+    def _send_image_motion(self, view, overlays, kept, every) -> None:
+        """The tracks each kept frame's tracked roots took their image-motion step from in
+        this view (``JointStep.image_motion``), one 2-point strip per track, last frame's pixel
+        to this frame's; a frame without any clears them. Nothing until a frame has some."""
+        tracks = [
+            [m for s in r.event.joints for v, m in s.image_motion.items() if v == view.index]
+            for r in kept
+        ]
+        counts = [sum(len(m) for m in frame) for frame in tracks]
+        if not any(counts) and overlays.image_motion not in self._styled:
+            return
+        if overlays.image_motion not in self._styled:
+            self._styled.add(overlays.image_motion)
+            self.rec.log(
+                overlays.image_motion,
+                rr.LineStrips2D.from_fields(radii=[-1.0], colors=[IMAGE_MOTION_COLOUR]),
+                static=True,
+            )
+        strips = np.concatenate([m for frame in tracks for m in frame] or [np.zeros((0, 2, 2))])
+        self.rec.send_columns(
+            overlays.image_motion,
+            every,
+            rr.LineStrips2D.columns(strips=_strips(strips)).partition(counts),
+        )
 
     # -- the end -----------------------------------------------------------------------------
     def finish(self, result=None, *, error: BaseException | None = None) -> None:
@@ -1374,14 +1403,15 @@ def _index(rows: list[_Frame]) -> list[rr.TimeColumn]:
 
 class _Overlays:
     """One root's 2D entities under a view's image: the estimate, per joint the particles and
-    the rectangles."""
+    the rectangles, and the tracks of a tracked root's image motion."""
 
-    __slots__ = ("estimate", "particles", "rects")
+    __slots__ = ("estimate", "particles", "rects", "image_motion")
 
     def __init__(self, image: str, root: str, joints: Sequence[str]) -> None:
         self.estimate = f"{image}/{root}estimate"
         self.particles = [f"{image}/{root}particles/{j}" for j in joints]
         self.rects = [f"{image}/{root}rects/{j}" for j in joints]
+        self.image_motion = f"{image}/{root}image_motion"
 
 
 class _Style(NamedTuple):
@@ -1473,6 +1503,15 @@ def _view_components(parts: dict[str, np.ndarray], view: CameraView, views: int)
 
 
 _STRIP_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+
+
+def _strips(points: np.ndarray) -> pa.Array:
+    """(M, P, 2) -> M strips of P points each as one Arrow array."""
+    m, p = points.shape[:2]
+    flat = np.ascontiguousarray(points, np.float32).reshape(-1)
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(flat), type=_STRIP_TYPE.value_type)
+    offsets = pa.array(np.arange(0, p * m + 1, p, dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, inner, type=_STRIP_TYPE)
 
 
 def _closed_strips(rects: np.ndarray) -> pa.Array:

@@ -20,7 +20,7 @@ from jcmm_viz.clip import load_clip
 from jcmm_viz.config import preset
 from jcmm_viz.likelihood import rect_corners
 from jcmm_viz.pipeline import run
-from jcmm_viz.recording import Recorder, camera_views
+from jcmm_viz.recording import IMAGE_MOTION_COLOUR, Recorder, camera_views
 from jcmm_viz.synth import write_clip
 
 FRAMES = 6
@@ -270,3 +270,37 @@ def test_each_views_frames_are_aligned_on_the_clip_frame(clip, tmp_path):
         decoded = cv2.imdecode(np.frombuffer(bytes(blob), np.uint8), cv2.IMREAD_COLOR)
         patch = decoded[5:35, 5:35].astype(float).mean()
         assert abs(patch - 20 * (f + 2)) < 6.0, (f, patch)
+
+
+def test_a_tracked_roots_image_motion_is_drawn_in_each_view(clip, tmp_path):
+    """The tracks a root's image-motion step came from (``JointStep.image_motion``) are one
+    2-point strip each under the view's image, frame by frame; a frame where a view has none
+    holds none; the style is static."""
+    config = preset("robust", particles=N, seed=5, track_root=True)
+    path = tmp_path / "flow.rrd"
+    seen = {}
+    with Recorder(path, clip, config) as recorder:
+        result = run(
+            clip, config, observers=[recorder, lambda e, images: seen.__setitem__(e.frame, e)]
+        )
+        recorder.finish(result)
+    store = load(path)
+    drawn = 0
+    for view_index, name in enumerate(NAMES):
+        entity = f"/world/cameras/{name}/image/image_motion"
+        frames = [f for f in range(FRAMES) if view_index in seen[f].joints[0].image_motion]
+        if not frames:
+            continue
+        assert static(store, entity)[f"{entity}:LineStrips2D:colors"] == [
+            int.from_bytes(bytes((*IMAGE_MOTION_COLOUR, 255)), "big")
+        ]
+        for f in range(1, FRAMES):
+            strips = row(store, entity, f)[f"{entity}:LineStrips2D:strips"] or []
+            tracks = seen[f].joints[0].image_motion.get(view_index)
+            if tracks is None:
+                assert strips == []
+                continue
+            drawn += 1
+            np.testing.assert_allclose(np.array(strips), tracks, rtol=1e-6)
+    assert drawn >= FRAMES - 1  # the rendered body has corners in at least one view a frame
+    assert not seen[0].joints[0].image_motion  # nothing to follow at the start frame
