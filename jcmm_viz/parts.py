@@ -135,28 +135,36 @@ class RootFlow:
     ) -> RootMotion:
         """``previous`` and ``current``: every view's frame (:meth:`Likelihood.frames`) at the
         last frame and at this one; ``root`` ``(3,)``, the root's last estimate."""
-        jacobians, shifts, motions = [], [], []
-        for before, after in zip(previous, current, strict=True):
-            camera, scale = after.camera, after.scale
-            uv, in_front = camera.project(root)
-            depth = float(camera.world_to_camera(root)[2])
-            if not (bool(in_front) and camera.in_image(uv)):
-                motions.append(RegionMotion(np.full(2, np.nan), np.zeros((0, 2)), np.zeros((0, 2))))
-                continue
-            radius_px = scale * float(camera.K[0, 0]) * self.radius / depth
-            found = region_motion(
-                before.level, after.level, to_level(uv, scale), radius_px,
-                foreground=before.foreground,
-            )  # fmt: skip
-            full = RegionMotion(
-                found.shift / scale, from_level(found.starts, scale), from_level(found.ends, scale)
-            )
-            motions.append(full)
-            if full.found:
-                jacobians.append(camera.projection_jacobian(root))
-                shifts.append(full.shift)
+        # One view after the other: in parallel threads it measured no faster on the real
+        # footage (2 cores, already busy decoding and scoring).
+        motions = [
+            self._view_motion(before, after, root)
+            for before, after in zip(previous, current, strict=True)
+        ]
+        jacobians, shifts = [], []
+        for after, motion in zip(current, motions, strict=True):
+            if motion.found:
+                jacobians.append(after.camera.projection_jacobian(root))
+                shifts.append(motion.shift)
         step = step_from_motions(jacobians, shifts) if len(shifts) >= self.min_views else None
         return RootMotion(np.full(3, np.nan) if step is None else step, tuple(motions))
+
+    def _view_motion(self, before: ViewFrame, after: ViewFrame, root: np.ndarray) -> RegionMotion:
+        """One view's motion of the region around ``root``, at full-resolution pixels (no
+        motion when the root is behind the camera or outside its image)."""
+        camera, scale = after.camera, after.scale
+        uv, in_front = camera.project(root)
+        if not (bool(in_front) and camera.in_image(uv)):
+            return RegionMotion(np.full(2, np.nan), np.zeros((0, 2)), np.zeros((0, 2)))
+        depth = float(camera.world_to_camera(root)[2])
+        radius_px = scale * float(camera.K[0, 0]) * self.radius / depth
+        found = region_motion(
+            before.level, after.level, to_level(uv, scale), radius_px,
+            foreground=before.foreground,
+        )  # fmt: skip
+        return RegionMotion(
+            found.shift / scale, from_level(found.starts, scale), from_level(found.ends, scale)
+        )
 
 
 # ----------------------------------------------------------------------------- constrain
