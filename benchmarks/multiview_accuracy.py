@@ -6,6 +6,9 @@ its first 1, 2 and 3 views (robust preset, N particles per joint), and prints th
 error of the wrist and the elbow and the frames lost (> 100 mm), per clip and view count.
 
     python benchmarks/multiview_accuracy.py [--particles 100] [--frames 150] [--seeds 0,1]
+    python benchmarks/multiview_accuracy.py --seeds 0 --set track_root=on --set root_flow=off
+
+``--set FIELD=VALUE`` (repeatable) changes a knob of the robust preset for every run.
 
 The issue's goals: three views at N=100, wrist and elbow at most 20 mm and no frame lost;
 two views at most 30 mm. Every figure printed was measured by this run.
@@ -58,7 +61,7 @@ def render(out: Path, frames: int, seeds: list[int], views: int) -> list[tuple[s
     return clips
 
 
-def track(sidecar: Path, views: int, particles: int, seed: int) -> dict:
+def track(sidecar: Path, views: int, particles: int, seed: int, changes=None) -> dict:
     from jcmm_viz.clip import load_clip
     from jcmm_viz.config import preset
     from jcmm_viz.pipeline import run
@@ -66,7 +69,9 @@ def track(sidecar: Path, views: int, particles: int, seed: int) -> dict:
     clip = load_clip(sidecar)
     clip = clip.with_views([v.name for v in clip.views[:views]])
     t0 = time.perf_counter()
-    result = run(clip, preset("robust", particles=particles, seed=seed))
+    result = run(
+        clip, preset("robust", **{**(changes or {}), "particles": particles, "seed": seed})
+    )
     seconds = time.perf_counter() - t0
     summary = result.metrics.summary()
     errors = result.metrics.per_frame_3d()
@@ -88,7 +93,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", default="0", help="Clip seeds, comma-separated (0).")
     parser.add_argument("--views", default="1,2,3", help="View counts to compare (1,2,3).")
     parser.add_argument("--keep", type=Path, help="Render the clips here and keep them.")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
     args = parser.parse_args(argv)
+    from jcmm_viz.config import ConfigError, parse_overrides
+
+    try:
+        changes = parse_overrides(args.set)
+    except ConfigError as exc:
+        parser.error(f"--set {exc}")
     seeds = [int(s) for s in args.seeds.split(",")]
     counts = [int(v) for v in args.views.split(",")]
     with tempfile.TemporaryDirectory(prefix="multiview_") as tmp:
@@ -98,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, sidecar in clips:
             row = {"clip": name}
             for k in counts:
-                row[k] = track(sidecar, k, args.particles, 0)
+                row[k] = track(sidecar, k, args.particles, 0, changes)
             rows.append(row)
             cells = "  ".join(
                 f"{k} views: wrist {row[k]['wrist']:6.1f} elbow {row[k]['elbow']:6.1f} "
@@ -130,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         + " |"
     )
-    print(f"\nrobust preset, N={args.particles}, seeds {args.seeds}, {args.frames} frames")
+    changed = f", {' '.join(args.set)}" if args.set else ""
+    print(f"\nrobust preset{changed}, N={args.particles}, seeds {args.seeds}, {args.frames} frames")
     return 0
 
 

@@ -8,13 +8,17 @@ N=200, seed 0) over frames 0-59 and writes, with OpenCV only:
 * ``docs/images/real_footage_error.png``: the 3D error of each joint over time;
 * with ``--late FRAMES``, ``docs/images/real_footage_late.png``: the four views at frames
   past the reference (60-99; the estimate only, the particles as above);
+* with ``--motion FRAMES``, ``docs/images/real_footage_motion.png``: each view around the
+  shoulder at those frames, with the corner tracks its image-motion step came from
+  (``JointStep.image_motion``, yellow, drawn 4 times as long as they are), the shoulder's
+  estimate (red) and its reference (green);
 * with ``--single FRAMES``, ``docs/images/real_footage_single_views.png``: each view tracked
   alone with the reference's shoulder and elbow handed to it every frame
   (``benchmarks/real_footage.py --given``), at those frames: what one view makes of the
   forearm when everything above it is right.
 
     python scripts/real_footage_figures.py [--frames 12,24,40] [--seed 0] [--single 5,20,30,45]
-        [--late 62,70,78,86,94]
+        [--late 62,70,78,86,94] [--motion 10,20,70]
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ DATA = ROOT.parent / "shared" / "data" / "real" / "pose2sim-demo"
 OUT = ROOT / "docs" / "images"
 FRAMES = 60  # the reference covers frames 0-59
 GREEN, RED, MAGENTA, CYAN = (0, 200, 0), (0, 0, 255), (255, 0, 255), (255, 255, 0)
+YELLOW = (0, 210, 255)
+MOTION_GAIN = 4.0  # the tracks are drawn this many times as long as they are
 JOINT_COLOURS = ((255, 128, 0), (0, 160, 255), (0, 0, 220))  # shoulder, elbow, wrist (BGR)
 
 
@@ -58,6 +64,28 @@ def _draw(image, camera, event, crop: int = 560, size: int = 280) -> np.ndarray:
     x0 = int(np.clip(centre[0] - crop / 2, 0, image.shape[1] - crop))
     y0 = int(np.clip(centre[1] - crop / 2, 0, image.shape[0] - crop))
     return cv2.resize(out[y0 : y0 + crop, x0 : x0 + crop], (size, size))
+
+
+def _draw_motion(image, camera, event, view: int, crop: int = 360, size: int = 280):
+    """The view around the shoulder: the corner tracks of its image-motion step (yellow,
+    MOTION_GAIN times their length, from each corner's last-frame pixel), its estimate (red),
+    its reference (green). Returns the tile and how many tracks the view had."""
+    out = image.copy()
+    root = event.joints[0]
+    tracks = root.image_motion.get(view, np.zeros((0, 2, 2)))
+    for start, end in tracks:
+        tip = start + MOTION_GAIN * (end - start)
+        cv2.circle(out, _px(start), 2, YELLOW, -1)
+        cv2.line(out, _px(start), _px(tip), YELLOW, 2, cv2.LINE_AA)
+    points = [(event.estimate[0], RED)]
+    if event.ground_truth is not None:
+        points.insert(0, (event.ground_truth[0], GREEN))
+    for point, colour in points:
+        cv2.circle(out, _px(camera.project(point)[0]), 6, colour, -1)
+    centre = camera.project(event.estimate[0])[0]
+    x0 = int(np.clip(centre[0] - crop / 2, 0, image.shape[1] - crop))
+    y0 = int(np.clip(centre[1] - crop / 2, 0, image.shape[0] - crop))
+    return cv2.resize(out[y0 : y0 + crop, x0 : x0 + crop], (size, size)), len(tracks)
 
 
 def _label(tile: np.ndarray, text: str) -> None:
@@ -91,10 +119,11 @@ def _plot(errors: np.ndarray, names, width: int = 900, height: int = 320) -> np.
     return canvas
 
 
-def _tracked_tiles(clip, wanted, seed: int, label, make=None, stop: int | None = FRAMES):
-    """Track ``clip`` (robust, N=200, frames 0 to ``stop`` - 1): its metrics, and per frame
-    in ``wanted`` one drawn tile per view, labelled ``label(view name, frame, wrist mm)``
-    (the wrist None past the reference)."""
+def _tracked_tiles(clip, wanted, seed: int, label, make=None, stop: int | None = FRAMES, motion=()):
+    """Track ``clip`` (robust, N=200, frames 0 to ``stop`` - 1): its metrics, per frame in
+    ``wanted`` one drawn tile per view, labelled ``label(view name, frame, wrist mm)`` (the
+    wrist None past the reference), and per frame in ``motion`` one image-motion tile per
+    view (:func:`_draw_motion`)."""
     from jcmm_viz.config import preset
     from jcmm_viz.filters import make_filter
     from jcmm_viz.metrics import MetricsCollector
@@ -102,9 +131,15 @@ def _tracked_tiles(clip, wanted, seed: int, label, make=None, stop: int | None =
 
     metrics = MetricsCollector(clip.skeleton.joints)
     config = preset("robust", particles=200, seed=seed)
-    tiles = {}
+    tiles, motions = {}, {}
     for event, images in track(clip, config, stop=stop, make=make or make_filter):
         metrics(event)
+        if event.frame in motion:
+            motions[event.frame] = []
+            for v, (view, image) in enumerate(zip(clip.views, images, strict=True)):
+                tile, count = _draw_motion(image, view.camera, event, v)
+                _label(tile, f"{view.name} frame {event.frame}: {count} tracks")
+                motions[event.frame].append(tile)
         if event.frame in wanted:
             images = images if len(clip.views) > 1 else (images,)
             known = event.ground_truth is not None
@@ -114,7 +149,7 @@ def _tracked_tiles(clip, wanted, seed: int, label, make=None, stop: int | None =
                 tile = _draw(image, view.camera, event)
                 _label(tile, label(view.name, event.frame, wrist))
                 tiles[event.frame].append(tile)
-    return metrics, tiles
+    return metrics, tiles, motions
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -127,12 +162,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--late", metavar="FRAMES", help="Also the picture of frames past the reference (60-99)."
     )
+    parser.add_argument(
+        "--motion", metavar="FRAMES", help="Also the picture of the shoulder's image motion."
+    )
     args = parser.parse_args(argv)
     if not (DATA / "demo.json").is_file():
         print(f"skipped: {DATA} is not here")
         return 0
     wanted = [int(f) for f in args.frames.split(",")]
     late = [int(f) for f in args.late.split(",")] if args.late else []
+    motion = [int(f) for f in args.motion.split(",")] if args.motion else []
     clip = load_clip(DATA / "demo.json")
 
     def label(view, frame, mm):
@@ -140,9 +179,10 @@ def main(argv: list[str] | None = None) -> int:
 
     # One run serves both pictures: the tracker is causal, and the metrics skip the frames
     # past the reference, so frames 0-59 and the error plot are those of a 60-frame run.
-    metrics, tiles = _tracked_tiles(
-        clip, wanted + late, args.seed, label, stop=None if late else FRAMES
-    )
+    metrics, tiles, motions = _tracked_tiles(
+        clip, wanted + late, args.seed, label,
+        stop=None if late or max(motion, default=0) >= FRAMES else FRAMES, motion=motion,
+    )  # fmt: skip
     OUT.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(
         str(OUT / "real_footage_views.png"), np.vstack([np.hstack(tiles[f]) for f in wanted])
@@ -155,6 +195,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {OUT / 'real_footage_views.png'} and {OUT / 'real_footage_error.png'}")
     if args.single:
         single_views([int(f) for f in args.single.split(",")], args.seed)
+    if motion:
+        path = OUT / "real_footage_motion.png"
+        cv2.imwrite(str(path), np.vstack([np.hstack(motions[f]) for f in motion]))
+        print(f"wrote {path}")
     if late:  # the estimate only past the reference: nothing says where the arm is
         path = OUT / "real_footage_late.png"
         cv2.imwrite(str(path), np.vstack([np.hstack(tiles[f]) for f in late]))
@@ -172,7 +216,7 @@ def single_views(wanted: list[int], seed: int) -> None:
     rows = []
     for cam in ("cam01", "cam02", "cam03", "cam04"):
         clip = load_clip(DATA / f"{cam}.json")
-        metrics, tiles = _tracked_tiles(
+        metrics, tiles, _ = _tracked_tiles(
             clip, wanted, seed,
             lambda view, frame, mm, cam=cam: f"{cam} alone, f{frame}: wrist {mm:.0f} mm",
             make=given_joints(clip, ("right_shoulder", "right_elbow")),
