@@ -284,3 +284,20 @@ def test_mediapipes_condition_fits_one_rotation_and_scale_for_the_clip():
     assert errors[:, 1:].mean() > 50.0  # a mirror is no rotation: it is not fitted away
     frame = aligned_arm_errors(turned[:1] + [[0, 0, 0], [0, 0, 40.0], [0, 0, 0]], reference[:1])
     assert frame[0, 1] > 0.0  # one frame off stays off
+
+
+def test_the_late_count_is_the_detectors_wrist_frames_past_the_reference(tmp_path, monkeypatch):
+    # benchmarks/real_footage.py --late: the frames from FRAMES on that the detector flags
+    # the wrist on, the whole clip tracked; the errors are of every frame with a reference
+    # (on the real footage, frames 0-59 only).
+    bench = _real_footage_benchmark()
+    monkeypatch.setattr(bench, "FRAMES", 6)
+    _, sidecar = synth.write_clip(tmp_path, frames=14, seed=2, motion="fast", name="late")
+    changes = {"particles": 8, "sigma": 40.0}  # few particles, small steps: lost often
+    late = bench.track(sidecar, changes, 0, 6, late=True)
+    plain = bench.track(sidecar, changes, 0, 6)
+    assert plain["late"] is None and plain["late_frames"] is None and plain["frames"] == 5
+    assert late["late_frames"] == 14 - 6 and late["frames"] == 13
+    detector = run(load_clip(sidecar), preset("robust", **changes, seed=0)).lost
+    flagged = detector.lost_frames["right_wrist"]
+    assert late["late"] == sum(f >= 6 for f in flagged) and late["late"] > 0
