@@ -117,8 +117,9 @@ class RootFlow:
     Why: a shoulder has almost no evidence of its own in the rectangles, so the speed model
     only extrapolates where its children's look-ahead pulled it, and at the real footage's
     fast raise it pulled it into the chest. The body's pixels around it say where the torso
-    went: followed on its own from frame 0 this step stays within 90-110 mm of the
-    reference's shoulder over the 60 frames (docs/real-footage.md).
+    went: followed on its own from frame 0, with no likelihood at all, this step stays 57.5
+    mm from the reference's shoulder on average over the 60 frames (127 mm at most), where
+    the tracked shoulder was 115 mm off without it (docs/real-footage.md).
 
     With fewer than ``min_views`` views seeing the region move, there is no step (the speed
     model predicts as before). One view sees no depth: its step is the least-norm one, across
