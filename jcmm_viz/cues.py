@@ -282,9 +282,8 @@ class ForegroundBinner:
 
     def foreground(self, bgr: np.ndarray) -> np.ndarray:
         """``(H, W)`` bool: the pixels of ``bgr`` that are not the background."""
-        self._check(bgr)
-        diff = np.abs(bgr.astype(np.int16) - self.background.astype(np.int16))
-        return ~self.known | (diff.max(axis=2) > self.threshold)
+        height, width = self.known.shape
+        return self.foreground_in(bgr, (0, 0, width, height))
 
     def foreground_in(self, bgr: np.ndarray, window: tuple[int, int, int, int]) -> np.ndarray:
         """:meth:`foreground` of the pixels ``x0 <= u < x1``, ``y0 <= v < y1`` of ``bgr`` only

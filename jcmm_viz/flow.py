@@ -75,12 +75,19 @@ class RegionMotion(NamedTuple):
     def found(self) -> bool:
         return bool(np.isfinite(self.shift).all())
 
+    @classmethod
+    def none(cls, starts: np.ndarray | None = None, ends: np.ndarray | None = None):
+        """No motion (``shift`` NaN), with the tracks that were kept, if any."""
+        empty = np.zeros((0, 2))
+        return cls(
+            np.full(2, np.nan),
+            empty if starts is None else starts,
+            empty if ends is None else ends,
+        )
 
-def _none(starts: np.ndarray | None = None, ends: np.ndarray | None = None) -> RegionMotion:
-    empty = np.zeros((0, 2))
-    return RegionMotion(
-        np.full(2, np.nan), empty if starts is None else starts, empty if ends is None else ends
-    )
+
+#: The structuring element that keeps a corner only where its whole window is foreground.
+_WINDOW = np.ones((LK_WINDOW_PX, LK_WINDOW_PX), np.uint8)
 
 
 def _grey(image: np.ndarray) -> np.ndarray:
@@ -111,14 +118,14 @@ def region_motion(
     if centre.shape != (2,):
         raise ValueError(f"centre must be (2,), got {centre.shape}")
     if not (np.isfinite(centre).all() and np.isfinite(radius) and radius > 0):
-        return _none()
+        return RegionMotion.none()
     height, width = previous.shape[:2]
     reach = radius + CROP_MARGIN_PX
     x0, y0 = (max(0, int(np.floor(c - reach))) for c in centre)
     x1 = min(width, int(np.ceil(centre[0] + reach)) + 1)
     y1 = min(height, int(np.ceil(centre[1] + reach)) + 1)
     if x1 - x0 < LK_WINDOW_PX or y1 - y0 < LK_WINDOW_PX:
-        return _none()
+        return RegionMotion.none()
     before = _grey(previous[y0:y1, x0:x1])
     after = _grey(current[y0:y1, x0:x1])
     disc = np.zeros(before.shape, np.uint8)
@@ -128,16 +135,16 @@ def region_motion(
         # A corner's whole window on the body: one on the silhouette's border is half
         # static background, and its track lags the body's.
         body = np.asarray(foreground((x0, y0, x1, y1)), bool).astype(np.uint8) * 255
-        body = cv2.erode(body, np.ones((LK_WINDOW_PX, LK_WINDOW_PX), np.uint8))
+        body = cv2.erode(body, _WINDOW)
         disc &= body
     corners = cv2.goodFeaturesToTrack(
         before, MAX_CORNERS, CORNER_QUALITY, MIN_CORNER_DISTANCE_PX, mask=disc
     )
     if corners is None:
-        return _none()
+        return RegionMotion.none()
     corners = corners.reshape(-1, 2)
     if len(corners) < MIN_TRACKS:
-        return _none()
+        return RegionMotion.none()
     corners = np.ascontiguousarray(corners, np.float32).reshape(-1, 1, 2)
     lk = dict(winSize=(LK_WINDOW_PX, LK_WINDOW_PX), maxLevel=LK_LEVELS, criteria=_LK_CRITERIA)
     ahead, status, _ = cv2.calcOpticalFlowPyrLK(before, after, corners, None, **lk)
@@ -147,7 +154,7 @@ def region_motion(
     starts = corners.reshape(-1, 2)[kept].astype(np.float64) + (x0, y0)
     ends = ahead.reshape(-1, 2)[kept].astype(np.float64) + (x0, y0)
     if len(starts) < MIN_TRACKS:
-        return _none(starts, ends)
+        return RegionMotion.none(starts, ends)
     similarity, _ = cv2.estimateAffinePartial2D(starts, ends, method=cv2.LMEDS)
     if similarity is None:  # degenerate tracks (all on a line): their median motion
         return RegionMotion(np.median(ends - starts, axis=0), starts, ends)

@@ -156,7 +156,7 @@ class RootFlow:
         camera, scale = after.camera, after.scale
         uv, in_front = camera.project(root)
         if not (bool(in_front) and camera.in_image(uv)):
-            return RegionMotion(np.full(2, np.nan), np.zeros((0, 2)), np.zeros((0, 2)))
+            return RegionMotion.none()
         depth = float(camera.world_to_camera(root)[2])
         radius_px = scale * float(camera.K[0, 0]) * self.radius / depth
         found = region_motion(

@@ -1233,7 +1233,7 @@ class Recorder:
         this view (``JointStep.image_motion``), one 2-point strip per track, last frame's pixel
         to this frame's; a frame without any clears them. Nothing until a frame has some."""
         tracks = [
-            [m for s in r.event.joints for v, m in s.image_motion.items() if v == view.index]
+            [s.image_motion[view.index] for s in r.event.joints if view.index in s.image_motion]
             for r in kept
         ]
         counts = [sum(len(m) for m in frame) for frame in tracks]
@@ -1516,11 +1516,7 @@ def _strips(points: np.ndarray) -> pa.Array:
 
 def _closed_strips(rects: np.ndarray) -> pa.Array:
     """(M, 4, 2) corners -> M closed 5-point strips as one Arrow array (no per-strip loop)."""
-    m = len(rects)
-    closed = np.concatenate([rects, rects[:, :1]], axis=1).astype(np.float32).reshape(-1)
-    inner = pa.FixedSizeListArray.from_arrays(pa.array(closed), type=_STRIP_TYPE.value_type)
-    offsets = pa.array(np.arange(0, 5 * m + 1, 5, dtype=np.int32))
-    return pa.ListArray.from_arrays(offsets, inner, type=_STRIP_TYPE)
+    return _strips(np.concatenate([rects, rects[:, :1]], axis=1))
 
 
 # ---------------------------------------------------------------------------------------------

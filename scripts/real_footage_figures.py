@@ -60,10 +60,14 @@ def _draw(image, camera, event, crop: int = 560, size: int = 280) -> np.ndarray:
         for p in uv:
             cv2.circle(out, _px(p), 7, colour, -1)
     shown = event.ground_truth if event.ground_truth is not None else event.estimate
-    centre = camera.project(shown[1])[0]
+    return _crop(out, camera.project(shown[1])[0], crop, size)
+
+
+def _crop(image: np.ndarray, centre, crop: int, size: int) -> np.ndarray:
+    """The ``crop`` px square of ``image`` around ``centre`` (kept inside it), at ``size``."""
     x0 = int(np.clip(centre[0] - crop / 2, 0, image.shape[1] - crop))
     y0 = int(np.clip(centre[1] - crop / 2, 0, image.shape[0] - crop))
-    return cv2.resize(out[y0 : y0 + crop, x0 : x0 + crop], (size, size))
+    return cv2.resize(image[y0 : y0 + crop, x0 : x0 + crop], (size, size))
 
 
 def _draw_motion(image, camera, event, view: int, crop: int = 360, size: int = 280):
@@ -82,10 +86,7 @@ def _draw_motion(image, camera, event, view: int, crop: int = 360, size: int = 2
         points.insert(0, (event.ground_truth[0], GREEN))
     for point, colour in points:
         cv2.circle(out, _px(camera.project(point)[0]), 6, colour, -1)
-    centre = camera.project(event.estimate[0])[0]
-    x0 = int(np.clip(centre[0] - crop / 2, 0, image.shape[1] - crop))
-    y0 = int(np.clip(centre[1] - crop / 2, 0, image.shape[0] - crop))
-    return cv2.resize(out[y0 : y0 + crop, x0 : x0 + crop], (size, size)), len(tracks)
+    return _crop(out, camera.project(event.estimate[0])[0], crop, size), len(tracks)
 
 
 def _label(tile: np.ndarray, text: str) -> None:

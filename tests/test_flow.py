@@ -230,6 +230,9 @@ def test_the_foreground_test_is_the_binners_own() -> None:
     frame[10:30, 5:25] = rng.integers(0, 256, (20, 20, 3)).astype(np.uint8)
     binner = ForegroundBinner(ColourBinner("rgb", 4), Background(background, known), 12)
     whole = binner.foreground(frame)
+    # by hand: not known, or some channel farther than the threshold from the background
+    diff = np.abs(frame.astype(np.int16) - background.astype(np.int16)).max(axis=2)
+    np.testing.assert_array_equal(whole, ~known | (diff > 12))
     np.testing.assert_array_equal(binner.foreground_in(frame, (3, 7, 41, 33)), whole[7:33, 3:41])
     np.testing.assert_array_equal(binner.foreground_in(frame, (0, 0, 50, 40)), whole)
     assert binner.foreground_in(frame, (4, 4, 4, 9)).shape == (5, 0)
