@@ -7,7 +7,10 @@ per configuration the mean 3D error of shoulder, elbow and wrist against the tri
 reference over frames 1-59 (frame 0 is given), the wrist's mean error in the (first) view's
 image in px, the frames whose wrist is off by more than 100 mm, and two times per frame, each
 the median over the seeds: tracking (a frame's step and the wait for its decoded views) and
-"in all" (the whole run, the one-off background pass included, over the frames tracked). A
+"in all" (the whole run, the one-off background pass included, over the frames tracked; as
+``jcmm-viz track`` runs, each view is decoded once, the tracker scoring the frames the
+background pass kept at their scoring level, ``pipeline.run(level_frames=True)``;
+``--full-frames`` decodes each view again for tracking, as ``jcmm-viz record`` does). A
 5-frame run first loads numba's compiled kernels, which no figure counts. ``--ablate`` also
 runs the defaults with each cue of the robust preset turned off in turn and each part it
 leaves off turned on; ``--late`` tracks the whole clip (100 frames) and also prints how
@@ -25,6 +28,7 @@ given, and the arm scored after the one rotation and scale about it that fit the
     python benchmarks/real_footage.py                         # 4 views, seeds 0,1,2
     python benchmarks/real_footage.py --ablate --seeds 0,1
     python benchmarks/real_footage.py --late --seeds 0,1
+    python benchmarks/real_footage.py --full-frames           # each view decoded twice
     python benchmarks/real_footage.py --single --seeds 0
     python benchmarks/real_footage.py --set foreground_threshold=30 --set particles=300
     python benchmarks/real_footage.py --given shoulder --given shoulder,elbow
@@ -133,6 +137,7 @@ def track(
     given: tuple[str, ...] = (),
     align: bool = False,
     late: bool = False,
+    full_frames: bool = False,
 ) -> dict:
     from jcmm_viz.clip import load_clip
     from jcmm_viz.config import preset
@@ -142,7 +147,9 @@ def track(
     clip = load_clip(sidecar)
     config = preset("robust", **{"particles": 200, **changes, "seed": seed})
     make = given_joints(clip, given) if given else make_filter
-    result = run(clip, config, stop=None if late else frames, make=make)
+    result = run(
+        clip, config, stop=None if late else frames, make=make, level_frames=not full_frames
+    )
     errors = result.metrics.per_frame_3d()
     joints = list(result.metrics.joints)
     summary = result.metrics.summary()
@@ -210,6 +217,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="Track all 100 frames; also count the wrist frames 60-99 the detector flags.",
     )
+    parser.add_argument(
+        "--full-frames",
+        action="store_true",
+        help="Track the full-size frames, decoding each view again after the background pass"
+        " (as jcmm-viz record does, which shows the video): the time that costs.",
+    )
     parser.add_argument("--per-frame", type=Path, metavar="FILE.csv")
     parser.add_argument(
         "--given",
@@ -247,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
     def over_seeds(name: str, changes: dict, given=(), align: bool = False) -> list[dict]:
         sidecar = DATA / f"{name}.json"
         return [
-            track(sidecar, changes, seed, args.frames, given, align, args.late) for seed in seeds
+            track(sidecar, changes, seed, args.frames, given, align, args.late, args.full_frames)
+            for seed in seeds
         ]
 
     first = None

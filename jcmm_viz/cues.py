@@ -38,6 +38,7 @@ __all__ = [
     "downscale",
     "to_level",
     "from_level",
+    "at_level",
     "learn_background",
     "median_frame",
     "Background",
@@ -72,6 +73,24 @@ def downscale(bgr: np.ndarray, scale: float) -> np.ndarray:
         return bgr
     height, width = bgr.shape[:2]
     return cv2.resize(bgr, level_size((width, height), scale), interpolation=cv2.INTER_AREA)
+
+
+def at_level(bgr: np.ndarray, image_size: tuple[int, int], scale: float) -> np.ndarray:
+    """A frame of a camera of ``image_size`` ``(width, height)`` at the level of ``scale``:
+    averaged down (:func:`downscale`) when it is of the camera's full size, itself when it is
+    already of the level's (a frame the background pass kept, ``pipeline.background_pass``).
+    ValueError for any other size."""
+    height, width = bgr.shape[:2]
+    if (width, height) == level_size(image_size, scale):
+        return bgr
+    if (width, height) == tuple(int(v) for v in image_size):
+        return downscale(bgr, scale)
+    full_w, full_h = (int(v) for v in image_size)
+    level_w, level_h = level_size(image_size, scale)
+    raise ValueError(
+        f"a {width}x{height} frame is neither the camera's {full_w}x{full_h} nor its scoring "
+        f"level's {level_w}x{level_h}"
+    )
 
 
 def to_level(uv: np.ndarray, scale: float) -> np.ndarray:

@@ -24,7 +24,7 @@ from jcmm_viz.config import TrackerConfig
 from jcmm_viz.cues import (
     Background,
     ForegroundBinner,
-    downscale,
+    at_level,
     level_size,
     pyramid_scale,
     to_level,
@@ -172,8 +172,9 @@ def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: i
     if background is not None:
         background = _at_level(background, camera.image_size, scale, where)
         binner = ForegroundBinner(binner, background, config.foreground_threshold)
+    level = at_level(image, camera.image_size, scale)
     model = AppearanceModel.from_frame(
-        downscale(image, scale),
+        level,
         to_level(pixels, scale),
         skeleton.parents,
         binner=binner,
@@ -199,7 +200,7 @@ def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: i
             if p < 0:
                 a, b = (camera.project(pose[j] + d * up)[0] for d in (lo, hi))
                 contexts[j] = (to_level(a, scale), to_level(b, scale))
-        model = model.with_context(downscale(image, scale), contexts)
+        model = model.with_context(level, contexts)
     return model
 
 

@@ -21,7 +21,15 @@ import numpy as np
 from jcmm_viz.camera import Camera
 from jcmm_viz.clip import read_background
 from jcmm_viz.config import TrackerConfig
-from jcmm_viz.cues import Background, downscale, learn_background, pyramid_scale, sample_indices
+from jcmm_viz.cues import (
+    Background,
+    at_level,
+    downscale,
+    learn_background,
+    level_size,
+    pyramid_scale,
+    sample_indices,
+)
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.events import FrameEvent
 from jcmm_viz.filters import JCMMPF, SPF, ArmModel, make_filter
@@ -75,39 +83,99 @@ def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, .
     that stays put is in the median, and measured on the rendered clips the cue then costs
     accuracy). The views are read in parallel threads (OpenCV releases the GIL while it
     decodes)."""
+    return background_pass(clip, config)[0]
+
+
+#: The most bytes of scoring-level frames :func:`background_pass` keeps for the tracker; the
+#: frames past them are decoded again. A 1080x1920 view scored at 540x960 is 1.5 MB a frame:
+#: 1 GiB keeps 172 frames of the real footage's four views.
+KEEP_BYTES = 1 << 30
+
+
+@dataclass(frozen=True)
+class KeptFrames:
+    """Clip frames ``start .. stop - 1`` at each view's scoring level, as the background pass
+    decoded them: ``images[i]`` holds frame ``start + i``'s BGR images, one per view in view
+    order. Tracking them decodes no view twice (:func:`track`'s ``kept``)."""
+
+    start: int
+    images: tuple[tuple[np.ndarray, ...], ...]
+
+    @property
+    def stop(self) -> int:
+        return self.start + len(self.images)
+
+    def __iter__(self) -> Iterator[tuple[int, tuple[np.ndarray, ...]]]:
+        return iter(enumerate(self.images, self.start))
+
+
+def background_pass(
+    clip, config: TrackerConfig, *, keep: tuple[int, int] | None = None
+) -> tuple[tuple[Background | None, ...], KeptFrames | None]:
+    """``(backgrounds, kept)``: :func:`learn_backgrounds`, and, with ``keep = (start,
+    stop)``, the frames of that range at their scoring level as the pass decoded them, from
+    ``start`` on and within :data:`KEEP_BYTES` (None when nothing is kept). Frames are kept
+    only when every view's background is learnt from the clip (only then are every view's
+    frames decoded here). The backgrounds are the same with or without ``keep``."""
     indices = sample_indices(clip.frame_count, config.background_frames)
     moving = root_moves(clip)
+    views = clip.views
+    scales = [pyramid_scale(view.camera.image_size, config.max_image_side) for view in views]
+    kept_range = range(0)
+    if keep is not None and moving and all(view.background_path is None for view in views):
+        first, stop = keep
+        sizes = [level_size(v.camera.image_size, s) for v, s in zip(views, scales, strict=True)]
+        frame_bytes = sum(3 * width * height for width, height in sizes)
+        kept_range = range(first, first + min(max(0, stop - first), KEEP_BYTES // frame_bytes))
 
-    def one(v: int) -> Background | None:
-        view = clip.views[v]
-        scale = pyramid_scale(view.camera.image_size, config.max_image_side)
+    def one(v: int) -> tuple[Background | None, list[np.ndarray]]:
+        view, scale = views[v], scales[v]
         given = view.background_path
         if given is not None:
             image = read_background(given, view.camera.image_size, config.background_frames)
-            return Background.of_image(image).scaled(scale)
+            return Background.of_image(image).scaled(scale), []
         if not moving:
-            return None
-        return learn_background(
-            (downscale(image, scale) for _, image in clip.sampled_frames(v, indices)),
-            config.foreground_threshold,
-            config.background_share,
-        )
+            return None, []
+        sampled, kept = set(indices), []
+        levels = []
+        for index, image in clip.sampled_frames(v, sorted(sampled.union(kept_range))):
+            level = downscale(image, scale)
+            if index in sampled:
+                levels.append(level)
+            if index in kept_range:
+                kept.append(level)
+        background = learn_background(levels, config.foreground_threshold, config.background_share)
+        return background, kept
 
-    with ThreadPoolExecutor(len(clip.views), thread_name_prefix="jcmm-viz-bg") as pool:
-        return tuple(pool.map(one, range(len(clip.views))))
+    with ThreadPoolExecutor(len(views), thread_name_prefix="jcmm-viz-bg") as pool:
+        results = list(pool.map(one, range(len(views))))
+    backgrounds = tuple(background for background, _ in results)
+    if not kept_range:
+        return backgrounds, None
+    images = tuple(zip(*(kept for _, kept in results), strict=True))
+    return backgrounds, KeptFrames(kept_range.start, images)
 
 
 def timed_backgrounds(clip, config: TrackerConfig) -> tuple[tuple | None, float]:
     """``(backgrounds, seconds)``: what the foreground cue of ``config`` uses on ``clip``
     (:func:`learn_backgrounds`; None with the cue off) and the seconds it took to learn them
     (0 when no view has one: nothing was read)."""
+    backgrounds, _, seconds = timed_background_pass(clip, config)
+    return backgrounds, seconds
+
+
+def timed_background_pass(
+    clip, config: TrackerConfig, *, keep: tuple[int, int] | None = None
+) -> tuple[tuple | None, KeptFrames | None, float]:
+    """``(backgrounds, kept, seconds)``: :func:`timed_backgrounds` with the frames
+    :func:`background_pass` kept of ``keep`` (None with the cue off)."""
     config = clip_config(config, clip)
     if not config.foreground:
-        return None, 0.0
+        return None, None, 0.0
     t0 = time.perf_counter()
-    backgrounds = learn_backgrounds(clip, config)
+    backgrounds, kept = background_pass(clip, config, keep=keep)
     learnt = any(b is not None for b in backgrounds)
-    return backgrounds, time.perf_counter() - t0 if learnt else 0.0
+    return backgrounds, kept, time.perf_counter() - t0 if learnt else 0.0
 
 
 def track(
@@ -119,6 +187,8 @@ def track(
     read_ahead: int = READ_AHEAD,
     backgrounds: tuple[Background | None, ...] | None = None,
     make: Callable[[ArmModel, TrackerConfig], JCMMPF | SPF] = make_filter,
+    level_frames: bool = False,
+    kept: KeptFrames | None = None,
 ) -> Iterator[tuple[FrameEvent, np.ndarray]]:
     """Track ``clip`` (a :class:`jcmm_viz.clip.Clip`) over frames ``[start, stop)``.
 
@@ -132,14 +202,41 @@ def track(
     None learns them here when the cue is on. ``make`` builds the filter from the model and
     the configuration (:func:`~jcmm_viz.filters.make_filter`; a study that changes a filter's
     stages passes its own, e.g. ``benchmarks/real_footage.py --given``).
+
+    ``level_frames``: yield each view's frame at its scoring level (what the tracker scores)
+    instead of full size, for callers that do not show the video. ``kept`` (with
+    ``level_frames``): the frames :func:`background_pass` kept from ``start`` on, tracked
+    without decoding them again; the frames after them are decoded. The events are the same
+    bit for bit either way.
     """
     stop = clip.frame_count if stop is None else stop
+    if kept is not None and not level_frames:
+        raise ValueError("kept frames are at the scoring level: track them with level_frames")
+    if kept is not None and not (kept.start == start and kept.stop <= stop):
+        raise ValueError(f"frames {kept.start}:{kept.stop} kept, not from {start} within {stop}")
     config = clip_config(config, clip)
     views = clip.views
     multi = len(views) > 1
     decode = clip.view_frames if multi else clip.frames
-    frames = decode(start, stop, read_ahead=read_ahead)
+    decoded = decode(start if kept is None else kept.stop, stop, read_ahead=read_ahead)
     try:
+        frames: Iterator = decoded
+        if level_frames:
+            scales = [pyramid_scale(v.camera.image_size, config.max_image_side) for v in views]
+
+            def at_levels(images):
+                images = images if multi else (images,)
+                levels = tuple(
+                    at_level(image, view.camera.image_size, scale)
+                    for image, view, scale in zip(images, views, scales, strict=True)
+                )
+                return levels if multi else levels[0]
+
+            frames = ((index, at_levels(images)) for index, images in frames)
+            if kept is not None:
+                frames = itertools.chain(
+                    ((i, images if multi else images[0]) for i, images in kept), frames
+                )
         reference = clip.ground_truth_at(0)
         if start == 0:
             first = next(frames, None)
@@ -169,7 +266,7 @@ def track(
             event = tracker.step(index, image, time=index / clip.fps)
             yield attach_ground_truth(event, clip.ground_truth_at(index), clip.camera), image
     finally:
-        frames.close()
+        decoded.close()
 
 
 @dataclass
@@ -241,6 +338,7 @@ def run(
     backgrounds: tuple[Background | None, ...] | None = None,
     background_s: float = 0.0,
     make: Callable[[ArmModel, TrackerConfig], JCMMPF | SPF] = make_filter,
+    level_frames: bool = False,
 ) -> RunResult:
     """Track ``clip`` over ``[start, stop)``, feeding every observer.
 
@@ -254,7 +352,10 @@ def run(
     ``backgrounds`` and ``make`` go to :func:`track`; without ``backgrounds`` the foreground
     cue's are learnt here first (:func:`timed_backgrounds`), timed in ``background_s``.
     ``background_s``: the seconds a caller spent learning the ``backgrounds`` it hands in (to
-    show them too), counted in ``total_s`` and ``background_s`` alike.
+    show them too), counted in ``total_s`` and ``background_s`` alike. ``level_frames``
+    (:func:`track`'s): the observers are handed each frame at its scoring level, and the
+    frames the background pass decoded are tracked without decoding them again (each view of
+    the real footage is then decoded once, not twice).
     """
     observers = list(observers)
     result = RunResult(config, MetricsCollector(clip.skeleton.joints))
@@ -262,12 +363,14 @@ def run(
     t0 = time.perf_counter() - background_s
     stream = None
     try:
+        kept = None
         if backgrounds is None:
-            backgrounds, background_s = timed_backgrounds(clip, config)
+            keep = (start, clip.frame_count if stop is None else stop) if level_frames else None
+            backgrounds, kept, background_s = timed_background_pass(clip, config, keep=keep)
         result.background_s = background_s
         stream = track(
             clip, config, start=start, stop=stop, read_ahead=read_ahead,
-            backgrounds=backgrounds, make=make,
+            backgrounds=backgrounds, make=make, level_frames=level_frames, kept=kept,
         )  # fmt: skip
         while True:
             tick = time.perf_counter()

@@ -29,7 +29,7 @@ from jcmm_viz.camera import Camera
 from jcmm_viz.cues import (
     EDGE_ORIENTATIONS,
     EDGE_STRIP_PX,
-    downscale,
+    at_level,
     edge_alignment,
     edge_bins,
     to_level,
@@ -144,7 +144,8 @@ class RectangleLikelihood:
         self.edge_threshold = float(edge_threshold)
 
     def observe(self, image: np.ndarray) -> _ViewObservation:
-        level = downscale(image, self.scale)  # once, for the colours, edges and frames()
+        # once, for the colours, edges and frames(); a kept frame is at its level already
+        level = at_level(image, self.camera.image_size, self.scale)
         bins = self.appearance.level_bins(level)
         edges = edge_bins(level, self.edge_threshold) if self.edge_weight > 0 else None
         return _ViewObservation(bins, edges, level)

@@ -301,3 +301,15 @@ def test_the_late_count_is_the_detectors_wrist_frames_past_the_reference(tmp_pat
     detector = run(load_clip(sidecar), preset("robust", **changes, seed=0)).lost
     flagged = detector.lost_frames["right_wrist"]
     assert late["late"] == sum(f >= 6 for f in flagged) and late["late"] > 0
+
+
+def test_the_full_frames_run_is_the_same_run(tmp_path):
+    # benchmarks/real_footage.py --full-frames: only the time differs (each view decoded
+    # again, at full size); the clip scored at half size so the frames tracked differ.
+    bench = _real_footage_benchmark()
+    _, sidecar = synth.write_clip(tmp_path, frames=6, seed=2, motion="fast", name="full")
+    changes = {"particles": 8, "max_image_side": 320}
+    level = bench.track(sidecar, changes, 0, 6)
+    full = bench.track(sidecar, changes, 0, 6, full_frames=True)
+    np.testing.assert_array_equal(level["errors"], full["errors"])
+    assert level["frames"] == full["frames"] == 5

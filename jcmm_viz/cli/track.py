@@ -140,6 +140,7 @@ def track(
             observers=observers,
             catch=(KeyboardInterrupt, JcmmError),
             lost=lost,
+            level_frames=True,  # nothing here shows the video: each view is decoded once
         )
         if progress is not None:
             progress.close()

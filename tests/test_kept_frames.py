@@ -1,0 +1,165 @@
+"""Each view decoded once: the background pass keeps the scoring-level frames it decoded
+(``pipeline.background_pass``), and a run that does not show the video tracks them
+(``level_frames``) with the same bits as a run that decodes every frame twice."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+from conftest import CLIP_SIZE, two_view_sidecar
+
+from jcmm_viz import pipeline
+from jcmm_viz.clip import load_clip
+from jcmm_viz.config import preset
+from jcmm_viz.cues import at_level, level_size
+from jcmm_viz.pipeline import KeptFrames, background_pass, learn_backgrounds, run, track
+
+WIDTH, HEIGHT = CLIP_SIZE
+HALF = (WIDTH // 2, HEIGHT // 2)
+#: Scored at half size, so a kept frame differs from a decoded one.
+CONFIG = preset("robust", particles=24, seed=3, max_image_side=WIDTH // 2)
+
+
+def same_events(a, b) -> None:
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        assert x.frame == y.frame
+        np.testing.assert_array_equal(x.estimate, y.estimate)
+        for p, q in zip(x.joints, y.joints, strict=True):
+            for name in ("particles", "log_likelihoods", "weights", "rects"):
+                np.testing.assert_array_equal(getattr(p, name), getattr(q, name))
+            assert p.log_likelihood_components.keys() == q.log_likelihood_components.keys()
+            for cue, part in p.log_likelihood_components.items():
+                np.testing.assert_array_equal(part, q.log_likelihood_components[cue])
+
+
+def collect(clip, **options):
+    seen = []
+    result = run(clip, CONFIG, observers=[lambda e, image: seen.append((e, image))], **options)
+    return result, [e for e, _ in seen], [image for _, image in seen]
+
+
+# ---------------------------------------------------------------------------------------------
+# at_level
+
+
+def test_at_level_averages_a_full_frame_down_and_keeps_a_level_frame() -> None:
+    rng = np.random.default_rng(0)
+    full = rng.integers(0, 256, (HEIGHT, WIDTH, 3), dtype=np.uint8)
+    level = at_level(full, CLIP_SIZE, 0.5)
+    assert level.shape == (HEIGHT // 2, WIDTH // 2, 3)
+    # Each pixel the mean of its 2x2 block (the halves are exact, INTER_AREA rounds)
+    blocks = full.reshape(HEIGHT // 2, 2, WIDTH // 2, 2, 3).astype(np.int32).sum(axis=(1, 3))
+    np.testing.assert_array_equal(level, (blocks + 2) // 4)
+    assert at_level(level, CLIP_SIZE, 0.5) is level
+    assert at_level(full, CLIP_SIZE, 1.0) is full
+    with pytest.raises(ValueError, match="a 30x20 frame is neither the camera's 64x48 nor"):
+        at_level(np.zeros((20, 30, 3), np.uint8), CLIP_SIZE, 0.5)
+
+
+# ---------------------------------------------------------------------------------------------
+# The background pass
+
+
+def test_the_pass_keeps_the_range_at_level_and_learns_the_same_backgrounds(make_clip) -> None:
+    clip = load_clip(make_clip(8, name="moving").video)  # the root moves 60+ mm
+    config = pipeline.clip_config(CONFIG, clip)
+    alone = learn_backgrounds(clip, config)
+    backgrounds, kept = background_pass(clip, config, keep=(2, 6))
+    np.testing.assert_array_equal(backgrounds[0].image, alone[0].image)
+    np.testing.assert_array_equal(backgrounds[0].known, alone[0].known)
+    assert isinstance(kept, KeptFrames)
+    assert (kept.start, kept.stop) == (2, 6)
+    decoded = {i: image for i, image in clip.frames()}
+    for index, images in kept:
+        assert len(images) == 1
+        expected = cv2.resize(decoded[index], HALF, interpolation=cv2.INTER_AREA)
+        np.testing.assert_array_equal(images[0], expected)
+    # Nothing asked for, nothing kept; a range past the clip's end is cut at it.
+    assert background_pass(clip, config)[1] is None
+    assert background_pass(clip, config, keep=(5, 5))[1] is None
+    assert background_pass(clip, config, keep=(6, 8))[1].stop == 8
+
+
+def test_the_pass_keeps_no_more_than_its_budget(make_clip, monkeypatch) -> None:
+    clip = load_clip(make_clip(8, name="moving").video)
+    config = pipeline.clip_config(CONFIG, clip)
+    frame_bytes = 3 * np.prod(level_size(CLIP_SIZE, 0.5))
+    monkeypatch.setattr(pipeline, "KEEP_BYTES", int(3.5 * frame_bytes))
+    _, kept = background_pass(clip, config, keep=(0, 8))
+    assert (kept.start, kept.stop) == (0, 3)
+    monkeypatch.setattr(pipeline, "KEEP_BYTES", int(frame_bytes) - 1)
+    assert background_pass(clip, config, keep=(0, 8))[1] is None
+
+
+def test_nothing_is_kept_unless_every_view_is_learnt_from_the_clip(make_clip, tmp_path) -> None:
+    files = make_clip(8, name="moving")
+    first = next(load_clip(files.video).frames(0, 1))[1]
+    assert cv2.imwrite(str(tmp_path / "bg.png"), np.full_like(first, 90))
+    given = load_clip(two_view_sidecar(files, tmp_path, first={"background": "bg.png"}))
+    config = pipeline.clip_config(CONFIG, given)
+    backgrounds, kept = background_pass(given, config, keep=(0, 8))
+    assert kept is None and all(b is not None for b in backgrounds)
+    still = load_clip(make_clip(6, name="still").video)  # a root that stays put: no pass
+    assert background_pass(still, pipeline.clip_config(CONFIG, still), keep=(0, 6)) == (
+        (None,),
+        None,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Tracking the kept frames
+
+
+@pytest.mark.parametrize("views", [1, 2])
+def test_tracking_kept_frames_gives_the_same_bits(make_clip, tmp_path, monkeypatch, views):
+    files = make_clip(8, name="moving")
+    clip = load_clip(files.video if views == 1 else two_view_sidecar(files, tmp_path))
+    full, full_events, full_images = collect(clip)
+    level, level_events, level_images = collect(clip, level_frames=True)
+    same_events(full_events, level_events)
+    assert full.frames == level.frames == 8
+    assert full.background_s > 0 and level.background_s > 0
+    for big, small in zip(full_images, level_images, strict=True):
+        big, small = (x if views > 1 else (x,) for x in (big, small))
+        assert [b.shape for b in big] == [(HEIGHT, WIDTH, 3)] * views
+        for b, s in zip(big, small, strict=True):
+            np.testing.assert_array_equal(s, at_level(b, CLIP_SIZE, 0.5))
+    # Fewer kept than tracked: the rest are decoded, at their level too; the same bits.
+    frame_bytes = views * 3 * int(np.prod(level_size(CLIP_SIZE, 0.5)))
+    monkeypatch.setattr(pipeline, "KEEP_BYTES", 3 * frame_bytes)
+    _, some_events, some_images = collect(clip, level_frames=True)
+    same_events(full_events, some_events)
+    for a, b in zip(level_images, some_images, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_tracking_kept_frames_from_a_later_start(make_clip) -> None:
+    clip = load_clip(make_clip(8, name="moving").video)
+    decoded = [e for e, _ in track(clip, CONFIG, start=3, stop=7)]
+    backgrounds, kept = background_pass(clip, pipeline.clip_config(CONFIG, clip), keep=(3, 7))
+    events = [
+        e
+        for e, _ in track(
+            clip, CONFIG, start=3, stop=7, backgrounds=backgrounds, level_frames=True, kept=kept
+        )
+    ]
+    assert [e.frame for e in events] == [3, 4, 5, 6]
+    same_events(decoded, events)
+
+
+def test_kept_frames_are_refused_where_they_do_not_fit(make_clip) -> None:
+    clip = load_clip(make_clip(8, name="moving").video)
+    _, kept = background_pass(clip, pipeline.clip_config(CONFIG, clip), keep=(0, 4))
+    with pytest.raises(ValueError, match="track them with level_frames"):
+        next(track(clip, CONFIG, kept=kept))
+    with pytest.raises(ValueError, match="frames 0:4 kept, not from 1 within 8"):
+        next(track(clip, CONFIG, start=1, level_frames=True, kept=kept))
+    with pytest.raises(ValueError, match="frames 0:4 kept, not from 0 within 3"):
+        next(track(clip, CONFIG, stop=3, level_frames=True, kept=kept))
+    late = dataclasses.replace(kept, start=2)
+    with pytest.raises(ValueError, match="frames 2:6 kept"):
+        next(track(clip, CONFIG, level_frames=True, kept=late))
