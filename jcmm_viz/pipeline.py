@@ -339,6 +339,7 @@ def run(
     background_s: float = 0.0,
     make: Callable[[ArmModel, TrackerConfig], JCMMPF | SPF] = make_filter,
     level_frames: bool = False,
+    kept: KeptFrames | None = None,
 ) -> RunResult:
     """Track ``clip`` over ``[start, stop)``, feeding every observer.
 
@@ -355,7 +356,8 @@ def run(
     show them too), counted in ``total_s`` and ``background_s`` alike. ``level_frames``
     (:func:`track`'s): the observers are handed each frame at its scoring level, and the
     frames the background pass decoded are tracked without decoding them again (each view of
-    the real footage is then decoded once, not twice).
+    the real footage is then decoded once, not twice). ``kept``: the frames a caller's own
+    :func:`timed_background_pass` kept, with the ``backgrounds`` it learnt.
     """
     observers = list(observers)
     result = RunResult(config, MetricsCollector(clip.skeleton.joints))
@@ -363,7 +365,6 @@ def run(
     t0 = time.perf_counter() - background_s
     stream = None
     try:
-        kept = None
         if backgrounds is None:
             keep = (start, clip.frame_count if stop is None else stop) if level_frames else None
             backgrounds, kept, background_s = timed_background_pass(clip, config, keep=keep)

@@ -38,6 +38,7 @@ import rerun.blueprint as rrb
 from jcmm_viz import __version__
 from jcmm_viz.camera import Camera
 from jcmm_viz.config import TrackerConfig
+from jcmm_viz.cues import at_level, pyramid_scale
 from jcmm_viz.errors import JcmmError
 from jcmm_viz.events import FrameEvent
 from jcmm_viz.likelihood import rect_corners
@@ -141,6 +142,9 @@ _LUT = _weight_lut()
 #: Particle radii: 3D in mm from the lightest to the heaviest; 2D in image pixels.
 RADIUS_3D_MM = (4.0, 16.0)
 RADIUS_2D_PX = 2.5
+#: What ``Recorder(video_size=)`` takes: the frames at the camera's size, or at the scoring level.
+VIDEO_SIZES = ("full", "level")
+
 #: JPEG quality of the logged video frames: about 18 KB a 640x480 frame, no visible loss
 #: against 70 (24 KB) on the synthetic clips; the video is then under a third of the file.
 JPEG_QUALITY = 60
@@ -223,6 +227,11 @@ class CameraView:
     @property
     def image(self) -> str:
         return f"{self.path}/image"
+
+    @property
+    def video(self) -> str:
+        """The view's video frames, under its image (``path/image/video``)."""
+        return f"{self.path}/image/video"
 
 
 def camera_views(clip=None) -> list[CameraView]:
@@ -569,6 +578,12 @@ class Recorder:
         clip: the :class:`jcmm_viz.clip.Clip` being tracked.
         config: the tracker's configuration (stored as a recording property).
         video: log each frame as a JPEG (``--no-video``: False).
+        video_size: ``"full"``: each view's frames as given, at the camera's size;
+            ``"level"``: at the view's scoring level (``config.max_image_side``), the pixels
+            the tracker scored, scaled up in the viewer by a static ``Transform3D`` on the
+            video entity (``image/video``) so that they lie under the full-size overlays; a
+            full-size frame given is averaged down first. Smaller and cheaper to encode where
+            frames are large (the real footage's 1080x1920 is scored at 540x960).
         root: a prefix for this tracker's entities (``"jcmm"``, ``"spf"``); ``""`` for one.
         shared: log the things trackers share (camera, video, ground truth, the clip's and
             the software's properties); one recorder of a recording does it.
@@ -599,6 +614,7 @@ class Recorder:
         config: TrackerConfig,
         *,
         video: bool = True,
+        video_size: str = "full",
         root: str = "",
         shared: bool = True,
         command: Sequence[str] | str | None = None,
@@ -618,6 +634,9 @@ class Recorder:
         self.config = config
         self.lost = LostDetector(config) if lost is None else lost
         self.video = bool(video)
+        if video_size not in VIDEO_SIZES:
+            raise ValueError(f"video_size must be one of {VIDEO_SIZES}, got {video_size!r}")
+        self.video_size = video_size
         self.root = _norm_root(root)
         self.shared = shared
         self.jpeg_params = [int(cv2.IMWRITE_JPEG_QUALITY), int(jpeg_quality)]
@@ -655,6 +674,11 @@ class Recorder:
         r = self.root
         #: The camera entity of each view (``world/camera`` for one view).
         self._views = camera_views(clip)
+        #: Each view's scoring level: the backgrounds' size, and the video's with "level".
+        self._levels = [
+            1.0 if v.camera is None else pyramid_scale(v.camera.image_size, config.max_image_side)
+            for v in self._views
+        ]
         self._paths = {
             "estimate": f"{r}world/estimate",
             "flags": f"{r}metrics/flags",
@@ -852,6 +876,9 @@ class Recorder:
             ),
             static=True,
         )
+        level = self._levels[view.index]
+        if self.video and self.video_size == "level" and level != 1.0:
+            self.rec.log(view.video, _level_transform(level), static=True)
 
     def _log_backgrounds(self) -> None:
         """Each view's background model under its image (``image/background``, static, drawn
@@ -870,12 +897,15 @@ class Recorder:
             image = background.image.copy()
             unknown = ~background.known
             image[unknown] = (0.4 * image[unknown] + BACKGROUND_UNKNOWN_TINT).astype(np.uint8)
-            full = cv2.resize(image, tuple(view.camera.image_size), interpolation=cv2.INTER_LINEAR)
-            ok, jpeg = cv2.imencode(".jpg", full, self.jpeg_params)
+            ok, jpeg = cv2.imencode(".jpg", image, self.jpeg_params)
             if not ok:  # pragma: no cover - OpenCV encodes any uint8 BGR image
                 continue
+            path = f"{view.image}/background"
+            height, width = image.shape[:2]
+            if (width, height) != tuple(view.camera.image_size):  # at its scoring level
+                self.rec.log(path, _level_transform(width / view.camera.image_size[0]), static=True)
             self.rec.log(
-                f"{view.image}/background",
+                path,
                 rr.EncodedImage(
                     contents=jpeg.tobytes(), media_type=rr.MediaType.JPEG, draw_order=-20.0
                 ),
@@ -946,6 +976,13 @@ class Recorder:
             )
 
     # -- per frame ---------------------------------------------------------------------------
+    def _at_level(self, v: int, image: np.ndarray | None) -> np.ndarray | None:
+        """View ``v``'s frame at its scoring level (a frame already there as it is)."""
+        camera = self._views[v].camera if v < len(self._views) else None
+        if image is None or camera is None:
+            return image
+        return at_level(image, camera.image_size, self._levels[v])
+
     def __call__(self, event: FrameEvent, image: np.ndarray | Sequence[np.ndarray] | None) -> None:
         """Keep one frame: ``image`` is its BGR frame, or one per view (a multi-view clip)."""
         if self.recording.closed:
@@ -959,6 +996,8 @@ class Recorder:
         jpeg = None
         if self._encoder is not None and image is not None:
             images = tuple(image) if isinstance(image, (tuple, list)) else (image,)
+            if self.video_size == "level":
+                images = tuple(self._at_level(v, im) for v, im in enumerate(images))
             jpeg = self._encoder.submit(_encode_jpegs, images, self.jpeg_params)
         verdict = self.lost(event)
         if event.any_fallback or verdict.any_lost:
@@ -1182,7 +1221,7 @@ class Recorder:
             rows = [r for r, b in zip(kept, blobs, strict=True) if b is not None]
             if rows:
                 send(
-                    view.image,
+                    view.video,
                     _index(rows),
                     rr.EncodedImage.columns(
                         blob=[b for b in blobs if b is not None],
@@ -1377,6 +1416,12 @@ class _Frame:
 def _encode_jpeg(image: np.ndarray, params: list[int]) -> bytes | None:
     ok, data = cv2.imencode(".jpg", image, params)
     return data.tobytes() if ok else None
+
+
+def _level_transform(scale: float) -> rr.Transform3D:
+    """Draws an image of the pyramid level ``scale`` over the full-size image it was averaged
+    down from: level pixel ``(i, j)`` covers full pixels ``[i / s, (i + 1) / s)``."""
+    return rr.Transform3D(scale=[1.0 / scale, 1.0 / scale, 1.0])
 
 
 def _encode_jpegs(images: tuple[np.ndarray, ...], params: list[int]) -> tuple[bytes | None, ...]:

@@ -118,7 +118,7 @@ def test_compare_has_both_roots(clip):
         assert f"/{root}/world/particles/right_elbow" in paths
         assert f"/{root}/summary" in paths
     assert frames_of(rrd, "/spf/world/particles/right_elbow") == [0, 1, 2, 3]
-    assert frames_of(rrd, "/world/camera/image") == [0, 1, 2, 3]
+    assert frames_of(rrd, "/world/camera/image/video") == [0, 1, 2, 3]
     assert "/world/ground_truth" in paths and "/jcmm/world/ground_truth" not in paths
 
 
@@ -158,7 +158,7 @@ def test_ctrl_c_part_way_leaves_a_valid_recording(clip):
     verify(out)
     frames = frames_of(out, "/world/particles/right_wrist")
     assert frames == list(range(n))
-    assert frames_of(out, "/world/camera/image") == list(range(n))
+    assert frames_of(out, "/world/camera/image/video") == list(range(n))
     store = rr.chunk.RrdReader(str(out)).store().stream().collect()
     text = (
         store.reader(index=None, contents="/summary")

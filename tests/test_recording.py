@@ -94,7 +94,7 @@ def test_file_verifies_and_has_every_frame(recorded):
     verify(path)
     assert result.frames == FRAMES
     assert frames_of(store, "/world/particles/right_elbow") == list(range(FRAMES))
-    assert frames_of(store, "/world/camera/image") == list(range(FRAMES))
+    assert frames_of(store, "/world/camera/image/video") == list(range(FRAMES))
     time = store.reader(index="frame", contents="/world/estimate").to_arrow_table().column("time")
     assert time.to_pylist()[AT].total_seconds() == pytest.approx(AT / 25.0)
 
@@ -259,7 +259,7 @@ def test_two_roots_share_a_recording(clip, config, tmp_path):
         assert f"/{root}/summary" in paths
         assert f"/world/camera/image/{root}/rects/right_wrist" in paths
         assert f"/{root}/metrics/error/right_wrist" in paths
-    assert frames_of(store, "/world/camera/image") == [0, 1, 2]  # the video once
+    assert frames_of(store, "/world/camera/image/video") == [0, 1, 2]  # the video once
     props = static(store, "/__properties/**")
     assert props["property:tracker_jcmm:algorithm"] == ["jcmm"]
     assert props["property:tracker_spf:algorithm"] == ["spf"]

@@ -79,8 +79,8 @@ def test_one_camera_entity_per_view(recorded, clip):
         assert cam[f"{base}/image:Pinhole:resolution"][0] == list(view.camera.image_size)
         np.testing.assert_allclose(cam[f"{base}/image:Camera:distortion"], view.camera.dist)
         # the view's video: a JPEG at every clip frame, and it is this view's frame
-        assert frames_of(store, f"{base}/image") == list(range(FRAMES))
-        blob = row(store, f"{base}/image", AT)[f"{base}/image:EncodedImage:blob"][0]
+        assert frames_of(store, f"{base}/image/video") == list(range(FRAMES))
+        blob = row(store, f"{base}/image/video", AT)[f"{base}/image/video:EncodedImage:blob"][0]
         decoded = cv2.imdecode(np.frombuffer(bytes(blob), np.uint8), cv2.IMREAD_COLOR)
         images = seen[AT][1]
         assert isinstance(images, tuple) and len(images) == 3
@@ -212,7 +212,7 @@ def test_cli_records_every_view_and_a_one_view_pick_keeps_world_camera(clip, tmp
     assert res.exit_code == 0, res.output
     store = load(out)
     for name in NAMES:
-        assert frames_of(store, f"/world/cameras/{name}/image") == [0, 1, 2]
+        assert frames_of(store, f"/world/cameras/{name}/image/video") == [0, 1, 2]
     one = tmp_path / "one.rrd"
     res = runner.invoke(
         cli, [str(sidecar), "-o", str(one), "-n", "6", "--frames", "0:3", "--views", "C3"]
@@ -221,7 +221,7 @@ def test_cli_records_every_view_and_a_one_view_pick_keeps_world_camera(clip, tmp
     store = load(one)
     paths = store.schema().entity_paths()
     assert not any(p.startswith("/world/cameras") for p in paths)
-    assert frames_of(store, "/world/camera/image") == [0, 1, 2]
+    assert frames_of(store, "/world/camera/image/video") == [0, 1, 2]
     assert "/world/camera/image/particles/right_wrist" in paths
     cam = static(store, "/world/camera/**")
     c3 = clip.views[2].camera
@@ -263,7 +263,7 @@ def test_each_views_frames_are_aligned_on_the_clip_frame(clip, tmp_path):
     with Recorder(path, early, config) as recorder:
         recorder.finish(run(early, config, stop=4, observers=[recorder]))
     store = load(path)
-    image = "/world/cameras/C2/image"
+    image = "/world/cameras/C2/image/video"
     assert frames_of(store, image) == [0, 1, 2, 3]
     for f in range(4):
         blob = row(store, image, f)[f"{image}:EncodedImage:blob"][0]

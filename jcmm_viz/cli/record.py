@@ -77,6 +77,14 @@ Examples:
     "character device or a FIFO is written through.",
 )
 @click.option("--no-video", is_flag=True, help="Leave the video frames out (a much smaller file).")
+@click.option(
+    "--video-size",
+    type=click.Choice(["level", "full"]),
+    default="level",
+    show_default=True,
+    help="The video frames at the size the tracker scores them (--max-image-side; for large "
+    "frames smaller and faster, each view decoded once) or at the camera's full size.",
+)
 @click.option("--spawn", is_flag=True, help="Also open a Rerun viewer and stream to it live.")
 @click.option(
     "--connect",
@@ -101,6 +109,7 @@ def record(
     frame_range,
     output,
     no_video,
+    video_size,
     spawn,
     connect,
     compare,
@@ -120,17 +129,17 @@ def record(
         raise click.UsageError("--trajectory writes one tracker's rows; leave out --compare")
     with DeferredStop() as stop:
         _record(
-            stop, source, frame_range, output, no_video, spawn, connect, compare, redact,
-            trajectory, fail_on_lost, config,
+            stop, source, frame_range, output, no_video, video_size, spawn, connect, compare,
+            redact, trajectory, fail_on_lost, config,
         )  # fmt: skip
 
 
 def _record(
-    stop, source, frame_range, output, no_video, spawn, connect, compare, redact, trajectory,
-    fail_on_lost, config,
+    stop, source, frame_range, output, no_video, video_size, spawn, connect, compare, redact,
+    trajectory, fail_on_lost, config,
 ):  # fmt: skip
     from jcmm_viz.lost import LostDetector
-    from jcmm_viz.pipeline import run, timed_backgrounds
+    from jcmm_viz.pipeline import run, timed_background_pass
     from jcmm_viz.recording import Recorder, Recording, make_blueprint
 
     bundle, start, stop_frame = source.load(frame_range)
@@ -150,8 +159,11 @@ def _record(
         check_memory(cfg, bundle.skeleton, source.path, command="record")
     detectors = [LostDetector(cfg) for _, cfg in configs]
     # Learnt once, for the tracker and for the recording that shows them (compare's two
-    # algorithms share the configuration they come from).
-    backgrounds, background_s = timed_backgrounds(bundle, config)
+    # algorithms share the configuration they come from). Without full-size video to show,
+    # the frames the pass decodes are kept for tracking: each view is decoded once.
+    level = no_video or video_size == "level"
+    keep = (start, stop_frame) if level else None
+    backgrounds, kept, background_s = timed_background_pass(bundle, config, keep=keep)
     writer = open_trajectory(trajectory, detectors[0])
 
     recording = Recording(
@@ -170,6 +182,7 @@ def _record(
                 bundle,
                 cfg,
                 video=not no_video,
+                video_size=video_size,
                 root=root,
                 shared=i == 0,
                 command=["jcmm-viz", *sys.argv[1:]],  # as typed, not python -m ...
@@ -192,6 +205,8 @@ def _record(
                     catch=(KeyboardInterrupt, JcmmError),
                     lost=detectors[i],
                     backgrounds=backgrounds,
+                    level_frames=level,
+                    kept=kept,
                     # the first run's total holds the pass (compare's second shares it)
                     background_s=background_s if i == 0 else 0.0,
                 )
