@@ -983,6 +983,20 @@ class Recorder:
             return image
         return at_level(image, camera.image_size, self._levels[v])
 
+    def _check_full(self, images: tuple) -> None:
+        """A full-size video needs full-size frames (``pipeline.run(level_frames=True)``
+        hands the scoring level's: record those with ``video_size="level"``)."""
+        for view, image in zip(self._views, images, strict=False):
+            if image is None or view.camera is None:
+                continue
+            height, width = image.shape[:2]
+            if (width, height) != tuple(view.camera.image_size):
+                w, h = view.camera.image_size
+                raise ValueError(
+                    f"a {width}x{height} frame of view {view.name} for a full-size video "
+                    f"({w}x{h}): record frames at their scoring level with video_size='level'"
+                )
+
     def __call__(self, event: FrameEvent, image: np.ndarray | Sequence[np.ndarray] | None) -> None:
         """Keep one frame: ``image`` is its BGR frame, or one per view (a multi-view clip)."""
         if self.recording.closed:
@@ -998,6 +1012,8 @@ class Recorder:
             images = tuple(image) if isinstance(image, (tuple, list)) else (image,)
             if self.video_size == "level":
                 images = tuple(self._at_level(v, im) for v, im in enumerate(images))
+            else:
+                self._check_full(images)
             jpeg = self._encoder.submit(_encode_jpegs, images, self.jpeg_params)
         verdict = self.lost(event)
         if event.any_fallback or verdict.any_lost:

@@ -96,6 +96,14 @@ def test_an_unknown_video_size_is_refused(clip, tmp_path):
         Recorder(tmp_path / "x.rrd", clip, CONFIG, video_size="half")
 
 
+def test_a_full_size_video_refuses_level_frames(clip, tmp_path):
+    path = tmp_path / "mixed.rrd"
+    with Recorder(path, clip, CONFIG, video_size="full") as recorder:
+        with pytest.raises(ValueError, match="a 320x240 frame of view .* for a full-size video"):
+            run(clip, CONFIG, observers=[recorder], level_frames=True)
+    verify(path)  # what it had is still a valid recording
+
+
 def test_the_background_is_logged_at_its_level(make_clip, tmp_path):
     moving = load_clip(make_clip(8, name="moving").video)  # 64x48, its root moves
     config = preset("robust", particles=8, seed=1, max_image_side=32)
