@@ -10,7 +10,8 @@ the median over the seeds: tracking (a frame's step and the wait for its decoded
 "in all" (the whole run, the one-off background pass included, over the frames tracked; as
 ``jcmm-viz track`` runs, each view is decoded once, the tracker scoring the frames the
 background pass kept at their scoring level, ``pipeline.run(level_frames=True)``;
-``--full-frames`` decodes each view again for tracking, as ``jcmm-viz record`` does). A
+``--full-frames`` decodes each view again for tracking, as ``jcmm-viz record --video-size
+full`` does). A
 5-frame run first loads numba's compiled kernels, which no figure counts. ``--ablate`` also
 runs the defaults with each cue of the robust preset turned off in turn and each part it
 leaves off turned on; ``--late`` tracks the whole clip (100 frames) and also prints how
@@ -221,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         "--full-frames",
         action="store_true",
         help="Track the full-size frames, decoding each view again after the background pass"
-        " (as jcmm-viz record does, which shows the video): the time that costs.",
+        " (as jcmm-viz record --video-size full does to show it): the time that costs.",
     )
     parser.add_argument("--per-frame", type=Path, metavar="FILE.csv")
     parser.add_argument(

@@ -39,6 +39,7 @@ __all__ = [
     "to_level",
     "from_level",
     "at_level",
+    "level_of",
     "learn_background",
     "median_frame",
     "Background",
@@ -75,22 +76,33 @@ def downscale(bgr: np.ndarray, scale: float) -> np.ndarray:
     return cv2.resize(bgr, level_size((width, height), scale), interpolation=cv2.INTER_AREA)
 
 
+def level_of(size: tuple[int, int], image_size: tuple[int, int], scale: float) -> bool | None:
+    """Whether an image of ``size`` ``(width, height)``, of a camera of ``image_size``, is at
+    the level of ``scale`` already (True), at the camera's full size (False), or neither
+    (None). At scale 1 the two are one: True."""
+    size = tuple(int(v) for v in size)
+    if size == level_size(image_size, scale):
+        return True
+    if size == tuple(int(v) for v in image_size):
+        return False
+    return None
+
+
 def at_level(bgr: np.ndarray, image_size: tuple[int, int], scale: float) -> np.ndarray:
     """A frame of a camera of ``image_size`` ``(width, height)`` at the level of ``scale``:
     averaged down (:func:`downscale`) when it is of the camera's full size, itself when it is
     already of the level's (a frame the background pass kept, ``pipeline.background_pass``).
-    ValueError for any other size."""
+    ValueError for any other size (:func:`level_of`)."""
     height, width = bgr.shape[:2]
-    if (width, height) == level_size(image_size, scale):
-        return bgr
-    if (width, height) == tuple(int(v) for v in image_size):
-        return downscale(bgr, scale)
-    full_w, full_h = (int(v) for v in image_size)
-    level_w, level_h = level_size(image_size, scale)
-    raise ValueError(
-        f"a {width}x{height} frame is neither the camera's {full_w}x{full_h} nor its scoring "
-        f"level's {level_w}x{level_h}"
-    )
+    already = level_of((width, height), image_size, scale)
+    if already is None:
+        full_w, full_h = (int(v) for v in image_size)
+        level_w, level_h = level_size(image_size, scale)
+        raise ValueError(
+            f"a {width}x{height} frame is neither the camera's {full_w}x{full_h} nor its "
+            f"scoring level's {level_w}x{level_h}"
+        )
+    return bgr if already else downscale(bgr, scale)
 
 
 def to_level(uv: np.ndarray, scale: float) -> np.ndarray:

@@ -25,7 +25,7 @@ from jcmm_viz.cues import (
     Background,
     ForegroundBinner,
     at_level,
-    level_size,
+    level_of,
     pyramid_scale,
     to_level,
 )
@@ -222,14 +222,13 @@ def _at_level(background: Background, image_size, scale: float, where: str) -> B
     """A view's background at its scoring level: given at full size (averaged down) or at
     the level already."""
     shape = background.image.shape[1::-1]
-    if tuple(shape) == tuple(level_size(image_size, scale)):
-        return background
-    if tuple(shape) == tuple(int(v) for v in image_size):
-        return background.scaled(scale)
-    raise TrackingError(
-        f"{where}the background is {shape[0]}x{shape[1]}, not the camera's "
-        f"{image_size[0]}x{image_size[1]}"
-    )
+    already = level_of(shape, image_size, scale)
+    if already is None:
+        raise TrackingError(
+            f"{where}the background is {shape[0]}x{shape[1]}, not the camera's "
+            f"{image_size[0]}x{image_size[1]}"
+        )
+    return background if already else background.scaled(scale)
 
 
 class _FilterBase:

@@ -136,16 +136,16 @@ def background_pass(
             return Background.of_image(image).scaled(scale), []
         if not moving:
             return None, []
-        sampled, kept = set(indices), []
-        levels = []
+        sampled = set(indices)
+        samples, kept = [], []
         for index, image in clip.sampled_frames(v, sorted(sampled.union(kept_range))):
             level = downscale(image, scale)
             if index in sampled:
-                levels.append(level)
+                samples.append(level)
             if index in kept_range:
                 kept.append(level)
-        background = learn_background(levels, config.foreground_threshold, config.background_share)
-        return background, kept
+        threshold, share = config.foreground_threshold, config.background_share
+        return learn_background(samples, threshold, share), kept
 
     with ThreadPoolExecutor(len(views), thread_name_prefix="jcmm-viz-bg") as pool:
         results = list(pool.map(one, range(len(views))))
@@ -223,16 +223,7 @@ def track(
         frames: Iterator = decoded
         if level_frames:
             scales = [pyramid_scale(v.camera.image_size, config.max_image_side) for v in views]
-
-            def at_levels(images):
-                images = images if multi else (images,)
-                levels = tuple(
-                    at_level(image, view.camera.image_size, scale)
-                    for image, view, scale in zip(images, views, scales, strict=True)
-                )
-                return levels if multi else levels[0]
-
-            frames = ((index, at_levels(images)) for index, images in frames)
+            frames = ((index, _at_levels(images, views, scales)) for index, images in frames)
             if kept is not None:
                 frames = itertools.chain(
                     ((i, images if multi else images[0]) for i, images in kept), frames
@@ -267,6 +258,17 @@ def track(
             yield attach_ground_truth(event, clip.ground_truth_at(index), clip.camera), image
     finally:
         decoded.close()
+
+
+def _at_levels(images, views, scales: list[float]):
+    """A decoded frame (one image per view, or the image of a one-view clip) with each view's
+    image at its scoring level (``scales``)."""
+    many = isinstance(images, tuple)
+    levels = tuple(
+        at_level(image, view.camera.image_size, scale)
+        for image, view, scale in zip(images if many else (images,), views, scales, strict=True)
+    )
+    return levels if many else levels[0]
 
 
 @dataclass

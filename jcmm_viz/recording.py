@@ -38,7 +38,7 @@ import rerun.blueprint as rrb
 from jcmm_viz import __version__
 from jcmm_viz.camera import Camera
 from jcmm_viz.config import TrackerConfig
-from jcmm_viz.cues import at_level, pyramid_scale
+from jcmm_viz.cues import at_level, level_of, pyramid_scale
 from jcmm_viz.errors import JcmmError
 from jcmm_viz.events import FrameEvent
 from jcmm_viz.likelihood import rect_corners
@@ -902,8 +902,9 @@ class Recorder:
                 continue
             path = f"{view.image}/background"
             height, width = image.shape[:2]
-            if (width, height) != tuple(view.camera.image_size):  # at its scoring level
-                self.rec.log(path, _level_transform(width / view.camera.image_size[0]), static=True)
+            level = self._levels[view.index]
+            if level != 1.0 and level_of((width, height), view.camera.image_size, level):
+                self.rec.log(path, _level_transform(level), static=True)
             self.rec.log(
                 path,
                 rr.EncodedImage(
