@@ -20,24 +20,40 @@ T = TypeVar("T")
 
 
 def simd_kind() -> str | None:
-    """The kind of machine whose pinned bits this one gives: ``"avx512"`` or ``"avx2"``, by
-    the widest SIMD kernels OpenCV dispatches to here (None for any other kind, or one whose
-    OpenCV was built with them as its baseline).
+    """The kind of machine whose pinned bits this one gives, by the widest SIMD kernels OpenCV
+    dispatches to here and, with AVX-512, by numpy's trigonometry: ``"avx512"`` (the Intel
+    Xeon of the first sessions), ``"avx512-libm"`` (AVX-512 with numpy's ``sin``/``cos``
+    those of the C library, an AMD EPYC Zen 5) or ``"avx2"`` (an AMD EPYC Zen 3); None for any
+    other kind, or one whose OpenCV was built with them as its baseline.
 
     The synthetic renderer's float ``cv2.resize`` and ``cv2.GaussianBlur`` round differently
     in OpenCV's AVX-512 kernels than in its AVX2 ones, so a rendered clip, and so a run on it,
     has other bits on an Intel Xeon with AVX-512 than on an AMD EPYC without (measured:
-    ``cv2.setUseOptimized(False)`` changes the rendered frames too). The tracker itself does
-    not care: on one video it gives the same bits with OpenCV's optimised kernels or without.
+    ``cv2.setUseOptimized(False)`` changes the rendered frames too). The trajectory's last
+    digits follow numpy's ``sin`` and ``cos``: on the Zen 5 the frames are the Xeon's and the
+    ground truth the Zen 3's. The tracker itself does not care: on one video it gives the same
+    bits with OpenCV's optimised kernels or without.
     """
     from jcmm_viz.recording import cpu_kernels  # what a recording stores of this machine
 
     available = set(cpu_kernels().split())
     if "AVX512-SKX" in available:
-        return "avx512"
+        return "avx512-libm" if numpy_trigonometry_is_libm() else "avx512"
     if "AVX2" in available:
         return "avx2"
     return None
+
+
+def numpy_trigonometry_is_libm() -> bool:
+    """Whether numpy's float64 ``sin`` and ``cos`` give the C library's bits (``math.sin``)
+    over a spread of angles, rather than those of numpy's own SIMD kernels."""
+    import math
+
+    angles = np.linspace(-20.0, 20.0, 4001)
+    return all(
+        np.array_equal(np.asarray(ours(angles)), [theirs(a) for a in angles.tolist()])
+        for ours, theirs in ((np.sin, math.sin), (np.cos, math.cos))
+    )
 
 
 def pinned(pins: Mapping[str, T]) -> T:

@@ -61,24 +61,37 @@ KNOBS = {"paper": PAPER_KNOBS, "robust": ROBUST_KNOBS}
 #: 188e237), numba and numpy backends alike. One digest per kind of machine
 #: (:func:`conftest.simd_kind`: the pin clip's rendered bits depend on OpenCV's SIMD kernels):
 #: "avx512" taken on the Intel Xeon of the earlier sessions, "avx2" on an AMD EPYC (Zen 3) from
-#: the same code (5d0239b), where the "avx512" digests all differ. After a deliberate change
+#: the same code (5d0239b), where the "avx512" digests all differ, "avx512-libm" on an AMD EPYC
+#: (Zen 5) from 095e00e (its frames are the Xeon's, its ground truth the Zen 3's). After a deliberate change
 #: of behaviour, re-pin with ``python tests/test_bench.py`` (it prints the fingerprints and
 #: the machine's kind) on each kind.
 PINNED = {
     "jcmm-paper": (
         "paper",
         dict(particles=40, algorithm="jcmm"),
-        {"avx512": "9d919e1231b15c6e", "avx2": "e2647d3fd0a416ad"},
+        {
+            "avx512-libm": "b97ad162c0fbcd2b",
+            "avx512": "9d919e1231b15c6e",
+            "avx2": "e2647d3fd0a416ad",
+        },
     ),
     "jcmm-robust": (
         "robust",
         dict(particles=40, algorithm="jcmm"),
-        {"avx512": "2a31e5cc48726f47", "avx2": "47b0a040cdfaa4ff"},
+        {
+            "avx512-libm": "27a7c43ec35fe7b8",
+            "avx512": "2a31e5cc48726f47",
+            "avx2": "47b0a040cdfaa4ff",
+        },
     ),
     "jcmm-robust-no-lookahead": (
         "robust",
         dict(particles=40, algorithm="jcmm", child_lookahead=0.0),
-        {"avx512": "397be3c3371fd9fa", "avx2": "74ed688492b6c5e2"},
+        {
+            "avx512-libm": "dc21a1bae1d77bde",
+            "avx512": "397be3c3371fd9fa",
+            "avx2": "74ed688492b6c5e2",
+        },
     ),
     "jcmm-robust-cap-refine-root-rgb": (
         "robust",
@@ -90,39 +103,59 @@ PINNED = {
             track_root=True,
             colour_space="rgb",
         ),
-        {"avx512": "c5a5da900ab4083b", "avx2": "cb0c71d13dd471c4"},
+        {
+            "avx512-libm": "f254b7b1749ad866",
+            "avx512": "c5a5da900ab4083b",
+            "avx2": "cb0c71d13dd471c4",
+        },
     ),
     "jcmm-paper-hsv-cap": (
         "paper",
         dict(particles=30, algorithm="jcmm", colour_space="hsv", end_cap=True),
-        {"avx512": "102478a4b54d19f4", "avx2": "4df2f8be71c54210"},
+        {
+            "avx512-libm": "6701390418e3f7dd",
+            "avx512": "102478a4b54d19f4",
+            "avx2": "4df2f8be71c54210",
+        },
     ),
     "spf-paper": (
         "paper",
         dict(particles=8, algorithm="spf"),
-        {"avx512": "ee59bf63aba124ee", "avx2": "2e5b87abe054f2e3"},
+        {
+            "avx512-libm": "1770863c220ba9b4",
+            "avx512": "ee59bf63aba124ee",
+            "avx2": "2e5b87abe054f2e3",
+        },
     ),
     "spf-robust": (
         "robust",
         dict(particles=8, algorithm="spf"),
-        {"avx512": "833ad9ce49d85da1", "avx2": "b56410faf9dffd18"},
+        {
+            "avx512-libm": "725f5693eb6b0f39",
+            "avx512": "833ad9ce49d85da1",
+            "avx2": "b56410faf9dffd18",
+        },
     ),
     "spf-robust-root": (
         "robust",
         dict(particles=4, algorithm="spf", track_root=True),
-        {"avx512": "c8046064c84702a0", "avx2": "75ca6483b0a9c437"},
+        {
+            "avx512-libm": "9996c5c1791e2861",
+            "avx512": "c8046064c84702a0",
+            "avx2": "75ca6483b0a9c437",
+        },
     ),
     # The root predicted from its image motion (root_flow, later than the pins above): taken
-    # on the AMD EPYC only, so skipped on an AVX-512 machine until re-pinned there.
+    # on the AMD EPYCs only, so skipped on the Xeon's kind until re-pinned there.
     "jcmm-robust-root-flow": (
         "robust",
         dict(particles=20, algorithm="jcmm", track_root=True, root_flow=True),
-        {"avx2": "6f2cb06d726364d3"},
+        {"avx512-libm": "3a4272f82c633f8c", "avx2": "6f2cb06d726364d3"},
     ),
     "spf-robust-root-flow": (
         "robust",
         dict(particles=4, algorithm="spf", track_root=True, root_flow=True),
-        {"avx2": "1f0f3214af0b99e6"},
+        {"avx512-libm": "eb4a36dc366825bd", "avx2": "1f0f3214af0b99e6"},
     ),
 }
 
@@ -185,17 +218,22 @@ def test_runs_are_bit_identical_to_the_pinned_runs(pin_clip, name: str, backend:
 
 
 @pytest.mark.parametrize(
-    ("line", "kind"),
+    ("line", "libm", "kind"),
     [
-        ("SSE SSE2 SSE3 *SSE4.1 *SSE4.2 *AVX *FP16 *AVX2 *AVX_VNNI? *AVX512-SKX?", "avx2"),
-        ("SSE SSE2 SSE3 *SSE4.1 *SSE4.2 *AVX *FP16 *AVX2 *AVX512-SKX *AVX512-CLX", "avx512"),
-        ("NEON *NEON_DOTPROD *NEON_FP16?", None),
+        ("SSE SSE2 SSE3 *SSE4.1 *SSE4.2 *AVX *FP16 *AVX2 *AVX_VNNI? *AVX512-SKX?", True, "avx2"),
+        ("SSE SSE2 SSE3 *SSE4.1 *SSE4.2 *AVX *FP16 *AVX2 *AVX_VNNI? *AVX512-SKX?", False, "avx2"),
+        ("SSE SSE2 SSE3 *SSE4.1 *SSE4.2 *AVX *FP16 *AVX2 *AVX512-SKX *AVX512-CLX", False, "avx512"),
+        ("SSE SSE2 SSE3 *SSE4.1 *SSE4.2 *AVX *AVX2 *AVX_VNNI *AVX512-SKX", True, "avx512-libm"),
+        ("NEON *NEON_DOTPROD *NEON_FP16?", True, None),
     ],
 )
-def test_the_pins_are_chosen_by_the_machines_kernels(monkeypatch, line, kind) -> None:
+def test_the_pins_are_chosen_by_the_machines_kernels(monkeypatch, line, libm, kind) -> None:
+    import conftest
+
     monkeypatch.setattr(cv2, "getCPUFeaturesLine", lambda: line)
+    monkeypatch.setattr(conftest, "numpy_trigonometry_is_libm", lambda: libm)
     assert simd_kind() == kind
-    pins = {"avx2": "for AVX2", "avx512": "for AVX-512"}
+    pins = {"avx2": "for AVX2", "avx512": "for AVX-512", "avx512-libm": "for AVX-512, libm"}
     if kind is None:
         with pytest.raises(pytest.skip.Exception, match="no pinned bits for this machine"):
             pinned(pins)

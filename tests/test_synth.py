@@ -307,9 +307,14 @@ def test_the_clip_reader_loads_a_written_bundle(tmp_path: Path) -> None:
 #: video bytes are those of OpenCV's built-in MJPEG encoder (opencv-python 4.x/5.x here). One
 #: pair per kind of machine (:func:`conftest.simd_kind`): OpenCV's float kernels render other
 #: pixels with AVX-512 than with AVX2, and numpy's trigonometry moves the trajectory's last
-#: digits ("avx2" taken on an AMD EPYC from the code of 5d0239b, where "avx512" held on Intel).
+#: digits ("avx2" taken on an AMD EPYC from the code of 5d0239b, where "avx512" held on Intel;
+#: "avx512-libm" on an AMD EPYC Zen 5 from 095e00e: the Xeon's video, the Zen 3's sidecar).
 ONE_VIEW_PINS = {
     ("frontal", 4, 2, 2.0, "pin"): {
+        "avx512-libm": (
+            "f81758a15f4ba0648b23e68b00a812256a079d0f3eddfd1cc7d0ca9443391d2f",
+            "76a329686c2495001d19dc3033b0352736542ef96e4b6ae6485f3ca4a2291a8d",
+        ),
         "avx512": (
             "f81758a15f4ba0648b23e68b00a812256a079d0f3eddfd1cc7d0ca9443391d2f",
             "76a329686c2495001d19dc3033b0352736542ef96e4b6ae6485f3ca4a2291a8d",
@@ -320,6 +325,10 @@ ONE_VIEW_PINS = {
         ),
     },
     ("mixed", 3, 7, 0.0, "pin2"): {
+        "avx512-libm": (
+            "d3e4a01487b844f4282472e5096a2961aee9027d211aaf16033eb7c1339257ad",
+            "37c34d5e8f75db7bc18632a8adb9fc377f36657b5866ed661f371ef384aaa26d",
+        ),
         "avx512": (
             "d3e4a01487b844f4282472e5096a2961aee9027d211aaf16033eb7c1339257ad",
             "fb688b53417df988a3839a04dd81a9110834f1c904b3af49046899559ab7dd62",
