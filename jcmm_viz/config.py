@@ -235,7 +235,7 @@ class TrackerConfig:
         150.0, "Most a tracked root's estimate moves per frame.", unit="mm", valid="(0, inf)"
     )
     arm_height: float = knob(
-        10.0, "ArmHeight, the rectangle's height.", unit="px", valid="(0, inf)"
+        20.0, "ArmHeight, the rectangle's height.", unit="px", valid="(0, inf)"
     )
     multi_view_arm_height: float = knob(
         20.0,
@@ -289,6 +289,10 @@ class TrackerConfig:
     )
     multi_view_row_step: int = knob(
         3, "With several views, score every n-th image row of a rectangle 15 px or higher.",
+        valid="[1, 16]", before=1
+    )  # fmt: skip
+    row_step: int = knob(
+        3, "With one view, score every n-th image row of a rectangle 15 px or higher.",
         valid="[1, 16]", before=1
     )  # fmt: skip
     colour_space: Literal["rgb", "hsv"] = knob(
@@ -356,7 +360,10 @@ class TrackerConfig:
 
     def arm_height_for(self, views: int) -> float:
         """ArmHeight for a clip of ``views`` views: ``arm_height`` for one, else
-        ``multi_view_arm_height`` (measured: a wider rectangle helps once depth is seen)."""
+        ``multi_view_arm_height``. Robust has 20 px for both: measured, twice the paper's 10
+        helps once depth is seen (the 3-view CMU punch wrist 22.0 -> 18.8 mm) and with one view
+        too (nine rendered clips: wrist 53 -> 47 mm, frames lost 147-158 -> 71-79 at N=200),
+        docs/benchmarks.md."""
         return self.arm_height if views == 1 else self.multi_view_arm_height
 
     def replace(self, **changes: Any) -> TrackerConfig:
@@ -402,11 +409,13 @@ _PAPER = TrackerConfig(
     estimate_on_sphere=False,
     refine_layers=0,
     multi_view_lookahead=0.0,
+    arm_height=10.0,
     multi_view_arm_height=10.0,
     track_moving_root=False,
     root_flow=False,
     max_image_side=0,
     multi_view_row_step=1,
+    row_step=1,
     multi_view_trim=0,
     foreground=False,
     root_context=0.0,

@@ -187,8 +187,9 @@ def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: i
     )
     if scale != 1.0:
         model = dataclasses.replace(model, scale=scale)
-    if views > 1 and config.multi_view_row_step > 1 and arm_height * scale >= STEPPED_HEIGHT_PX:
-        model = dataclasses.replace(model, row_step=config.multi_view_row_step)
+    row_step = config.multi_view_row_step if views > 1 else config.row_step
+    if row_step > 1 and arm_height * scale >= STEPPED_HEIGHT_PX:
+        model = dataclasses.replace(model, row_step=row_step)
     if config.root_context > 0 and views > 1:
         # Learnt along this camera's own up (straight up in its image), scored along the
         # scene's (ArmModel.up). Measured on the real footage (wrist, seeds 0-2): 50.5 mm so;
@@ -211,10 +212,12 @@ def scene_up(cameras: Sequence[Camera]) -> np.ndarray:
     return up / np.linalg.norm(up)
 
 
-#: The rectangles of a view are sampled every ``multi_view_row_step`` rows only when they are
-#: at least this high at the scoring level: measured, 20 px rectangles sampled every third
-#: row track as well as whole ones (3 rendered views: 14.5 mm wrist either way), while
-#: 10 px ones lost a little on the real footage (wrist 50.5 -> 52.9 mm).
+#: The rectangles of a view are sampled every ``row_step`` (one view) or
+#: ``multi_view_row_step`` (several) rows only when they are at least this high at the
+#: scoring level: measured, 20 px rectangles sampled every third row track as well as whole
+#: ones (3 rendered views: 14.5 mm wrist either way; one view, five rendered clips: 42-44
+#: against 43-45 mm over seeds 0-2), while 10 px ones lost a little on the real footage
+#: (wrist 50.5 -> 52.9 mm).
 STEPPED_HEIGHT_PX = 15.0
 
 

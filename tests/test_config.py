@@ -18,12 +18,14 @@ EXPECTED_SWITCHES = {
     "depth_branch",
     "estimate_on_sphere",
     "multi_view_lookahead",
+    "arm_height",
     "multi_view_arm_height",
     "track_moving_root",
     "max_image_side",
     "foreground",
     "multi_view_trim",
     "multi_view_row_step",
+    "row_step",
     "root_flow",
 }
 

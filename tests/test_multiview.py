@@ -33,7 +33,7 @@ def _behind(camera: Camera) -> Camera:
 
 def _models(clip, cameras, images):
     # One ArmHeight whatever the number of views, so that the views' scores compare.
-    config = preset("robust", particles=30, multi_view_arm_height=10.0)
+    config = preset("robust", particles=30, arm_height=10.0, multi_view_arm_height=10.0)
     return ArmModel.build(cameras, clip.skeleton, images, clip.ground_truth_at(0), config), config
 
 

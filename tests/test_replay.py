@@ -591,6 +591,7 @@ ADDED_SINCE = {
     "edge_weight": 0.0,
     "edge_threshold": 60.0,
     "multi_view_row_step": 1,
+    "row_step": 1,
     "multi_view_trim": 0,
     "multi_view_lookahead": 0.0,  # child_lookahead's
     "root_flow": False,
@@ -637,11 +638,12 @@ def test_a_recording_made_before_the_knobs_replays_with_a_note(bundle, monkeypat
         return {k: v for k, v in plain(config).items() if k not in ADDED_SINCE}
 
     monkeypatch.setattr(TrackerConfig, "as_dict", as_stored_then)
-    path = record(bundle)
+    # run as it ran before the knobs: on this one view only the row step differs from then
+    path = record(bundle, "--row-step", "1")
     monkeypatch.undo()
     assert "max_image_side" not in open_recording(path).runs[0].tracker
     result = invoke("replay", path)
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines() == ["identical"]
     (note,) = [line for line in result.stderr.splitlines() if line.startswith("note:")]
-    assert "recorded before 19 knob(s) existed" in note and "max_image_side=0" in note
+    assert "recorded before 20 knob(s) existed" in note and "max_image_side=0" in note

@@ -1,8 +1,9 @@
-"""Sampling a wide rectangle's rows (``row_step``, the several-view speed-up): both backends
+"""Sampling a wide rectangle's rows (``row_step``, the wide rectangles' speed-up): both backends
 give the same histograms, a rectangle over one colour sums to its full-row size within a
 row's weight, every row is visited at step 1 (the plain histograms, bit for bit), the rows
 visited are the image rows ``y % step == 0`` whatever the rectangle, and the step is only
-taken by several views' rectangles 15 px or higher.
+taken by rectangles 15 px or higher: ``row_step`` with one view, ``multi_view_row_step``
+with several.
 """
 
 from __future__ import annotations
@@ -75,13 +76,21 @@ def test_a_step_below_one_is_refused(step) -> None:
         rect_histograms(_bins(), 6, *RECTS, 20.0, row_step=step)
 
 
-def test_only_several_views_rectangles_of_15_px_or_more_are_stepped(clip) -> None:
+def test_only_rectangles_of_15_px_or_more_are_stepped_each_view_count_its_own(clip) -> None:
     image = next(clip.frames(0, 1))[1]
     pose = clip.ground_truth_at(0)
     robust = preset("robust")
     assert robust.multi_view_row_step == 3 and STEPPED_HEIGHT_PX == 15.0
+    assert robust.row_step == 3 and robust.arm_height == 20.0
     one = ArmModel.build(clip.camera, clip.skeleton, image, pose, robust)
-    assert one.appearance.row_step == 1  # one view: every row, as before
+    assert one.appearance.row_step == 3  # one view's 20 px rectangles: its own row step
+    mixed = robust.replace(row_step=2, multi_view_row_step=5)
+    one = ArmModel.build(clip.camera, clip.skeleton, image, pose, mixed)
+    assert one.appearance.row_step == 2
+    narrow = ArmModel.build(clip.camera, clip.skeleton, image, pose, robust.replace(arm_height=10))
+    assert narrow.appearance.row_step == 1  # 10 px: every row, as before
+    two = ArmModel.build([clip.camera] * 2, clip.skeleton, [image] * 2, pose, mixed)
+    assert [a.row_step for a in (two.appearance, two.other_views[0][1])] == [5, 5]
     two = ArmModel.build([clip.camera] * 2, clip.skeleton, [image] * 2, pose, robust)
     assert robust.multi_view_arm_height == 20.0
     assert [a.row_step for a in (two.appearance, two.other_views[0][1])] == [3, 3]
