@@ -280,10 +280,12 @@ def test_predict_is_bit_identical_to_the_axis_by_axis_fit(history, parent_speed,
         model.update(own, parent)
     kept = history[-(window + 1) :]
     # Hypothesis finds near-singular windows (speeds like 1e-300 mm) whose least-squares
-    # speed overflows np.linalg.norm in the reference; the two must agree there too.
-    with np.errstate(over="ignore"):
+    # speed overflows np.linalg.norm in the reference, or is inf * 0 = NaN in both; the two
+    # must agree there too, and numpy's warnings about it are expected.
+    with np.errstate(over="ignore", invalid="ignore"):
         want = reference_predict(kept[:, 0], kept[:, 1], parent_speed, kind, max_speed=60.0)
-    np.testing.assert_array_equal(model.predict(parent_speed), want)
+        got = model.predict(parent_speed)
+    np.testing.assert_array_equal(got, want)
 
 
 def test_lsq_recovers_known_coefficients_and_predicts_exactly() -> None:
