@@ -362,8 +362,8 @@ class TrackerConfig:
         """ArmHeight for a clip of ``views`` views: ``arm_height`` for one, else
         ``multi_view_arm_height``. Robust has 20 px for both: measured, twice the paper's 10
         helps once depth is seen (the 3-view CMU punch wrist 22.0 -> 18.8 mm) and with one view
-        too (nine rendered clips: wrist 53 -> 47 mm, frames lost 147-158 -> 71-79 at N=200),
-        docs/benchmarks.md."""
+        too (nine rendered clips at N=200: wrist 53.0 / 52.0 -> 46.5 / 46.3 mm, frames lost
+        147 / 158 -> 75 / 64 over two seeds), docs/tracker.md."""
         return self.arm_height if views == 1 else self.multi_view_arm_height
 
     def replace(self, **changes: Any) -> TrackerConfig:
