@@ -11,6 +11,7 @@ interrupted by an error or Ctrl-C still returns what it saw, marked so.
 from __future__ import annotations
 
 import itertools
+import operator
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -86,9 +87,10 @@ def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, .
     return background_pass(clip, config)[0]
 
 
-#: The most bytes of scoring-level frames :func:`background_pass` keeps for the tracker; the
-#: frames past them are decoded again. A 1080x1920 view scored at 540x960 is 1.5 MB a frame:
-#: 1 GiB keeps 172 frames of the real footage's four views.
+#: The most bytes of scoring-level frames :func:`background_pass` keeps for the tracker by
+#: default (``keep_bytes``; ``--frame-memory`` on the command line); the frames past them are
+#: decoded again. A 1080x1920 view scored at 540x960 is 1.5 MB a frame: 1 GiB keeps 172
+#: frames of the real footage's four views.
 KEEP_BYTES = 1 << 30
 
 
@@ -110,23 +112,31 @@ class KeptFrames:
 
 
 def background_pass(
-    clip, config: TrackerConfig, *, keep: tuple[int, int] | None = None
+    clip,
+    config: TrackerConfig,
+    *,
+    keep: tuple[int, int] | None = None,
+    keep_bytes: int | None = None,
 ) -> tuple[tuple[Background | None, ...], KeptFrames | None]:
     """``(backgrounds, kept)``: :func:`learn_backgrounds`, and, with ``keep = (start,
     stop)``, the frames of that range at their scoring level as the pass decoded them, from
-    ``start`` on and within :data:`KEEP_BYTES` (None when nothing is kept). Frames are kept
+    ``start`` on and within ``keep_bytes`` (None: :data:`KEEP_BYTES`; 0 keeps none), None
+    when nothing is kept. Frames are kept
     only when every view's background is learnt from the clip (only then are every view's
     frames decoded here). The backgrounds are the same with or without ``keep``."""
     indices = sample_indices(clip.frame_count, config.background_frames)
     moving = root_moves(clip)
     views = clip.views
     scales = [pyramid_scale(view.camera.image_size, config.max_image_side) for view in views]
+    keep_bytes = KEEP_BYTES if keep_bytes is None else operator.index(keep_bytes)
+    if keep_bytes < 0:
+        raise ValueError(f"keep_bytes must be >= 0, got {keep_bytes}")
     kept_range = range(0)
     if keep is not None and moving and all(view.background_path is None for view in views):
         first, stop = keep
         sizes = [level_size(v.camera.image_size, s) for v, s in zip(views, scales, strict=True)]
         frame_bytes = sum(3 * width * height for width, height in sizes)
-        kept_range = range(first, first + min(max(0, stop - first), KEEP_BYTES // frame_bytes))
+        kept_range = range(first, first + min(max(0, stop - first), keep_bytes // frame_bytes))
 
     def one(v: int) -> tuple[Background | None, list[np.ndarray]]:
         view, scale = views[v], scales[v]
@@ -165,15 +175,19 @@ def timed_backgrounds(clip, config: TrackerConfig) -> tuple[tuple | None, float]
 
 
 def timed_background_pass(
-    clip, config: TrackerConfig, *, keep: tuple[int, int] | None = None
+    clip,
+    config: TrackerConfig,
+    *,
+    keep: tuple[int, int] | None = None,
+    keep_bytes: int | None = None,
 ) -> tuple[tuple | None, KeptFrames | None, float]:
     """``(backgrounds, kept, seconds)``: :func:`timed_backgrounds` with the frames
-    :func:`background_pass` kept of ``keep`` (None with the cue off)."""
+    :func:`background_pass` kept of ``keep`` within ``keep_bytes`` (None with the cue off)."""
     config = clip_config(config, clip)
     if not config.foreground:
         return None, None, 0.0
     t0 = time.perf_counter()
-    backgrounds, kept = background_pass(clip, config, keep=keep)
+    backgrounds, kept = background_pass(clip, config, keep=keep, keep_bytes=keep_bytes)
     learnt = any(b is not None for b in backgrounds)
     return backgrounds, kept, time.perf_counter() - t0 if learnt else 0.0
 
@@ -342,6 +356,7 @@ def run(
     make: Callable[[ArmModel, TrackerConfig], JCMMPF | SPF] = make_filter,
     level_frames: bool = False,
     kept: KeptFrames | None = None,
+    keep_bytes: int | None = None,
 ) -> RunResult:
     """Track ``clip`` over ``[start, stop)``, feeding every observer.
 
@@ -359,7 +374,9 @@ def run(
     (:func:`track`'s): the observers are handed each frame at its scoring level, and the
     frames the background pass decoded are tracked without decoding them again (each view of
     the real footage is then decoded once, not twice). ``kept``: the frames a caller's own
-    :func:`timed_background_pass` kept, with the ``backgrounds`` it learnt.
+    :func:`timed_background_pass` kept, with the ``backgrounds`` it learnt. ``keep_bytes``:
+    the most the background pass learnt here may keep (:func:`background_pass`; 0 decodes
+    every frame again, using the least memory); the events are the same bits either way.
     """
     observers = list(observers)
     result = RunResult(config, MetricsCollector(clip.skeleton.joints))
@@ -369,7 +386,9 @@ def run(
     try:
         if backgrounds is None:
             keep = (start, clip.frame_count if stop is None else stop) if level_frames else None
-            backgrounds, kept, background_s = timed_background_pass(clip, config, keep=keep)
+            backgrounds, kept, background_s = timed_background_pass(
+                clip, config, keep=keep, keep_bytes=keep_bytes
+            )
         result.background_s = background_s
         stream = track(
             clip, config, start=start, stop=stop, read_ahead=read_ahead,

@@ -308,6 +308,18 @@ CASES = [
     ("particles-zero", _args("-n", "0"), USAGE, ["--particles"]),
     ("particles-negative", _args("-n", "-5"), USAGE, ["--particles"]),
     ("particles-text", _args("-n", "many"), USAGE, ["--particles", "many"]),
+    (
+        "frame-memory-negative",
+        _args("--frame-memory", "-1"),
+        USAGE,
+        ["--frame-memory", "0 or more"],
+    ),
+    (
+        "frame-memory-negative-record",
+        _args("--frame-memory", "-5", command="record"),
+        USAGE,
+        ["--frame-memory"],
+    ),
     ("particles-1e9", _args("-n", "1000000000"), USAGE, ["needs about", "GiB", "the machine has"]),
     ("particles-1e9-record", _args("-n", "1000000000", command="record"), USAGE, ["needs about"]),
     ("spf-combinations", _args("-n", "100000", "--algorithm", "spf"), USAGE, ["combinations"]),

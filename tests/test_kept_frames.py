@@ -95,6 +95,50 @@ def test_the_pass_keeps_no_more_than_its_budget(make_clip, monkeypatch) -> None:
     assert background_pass(clip, config, keep=(0, 8))[1] is None
 
 
+def test_the_budget_is_an_argument_too_and_zero_keeps_nothing(make_clip) -> None:
+    clip = load_clip(make_clip(8, name="moving").video)
+    config = pipeline.clip_config(CONFIG, clip)
+    frame_bytes = 3 * int(np.prod(level_size(CLIP_SIZE, 0.5)))
+    backgrounds, kept = background_pass(clip, config, keep=(0, 8), keep_bytes=2 * frame_bytes)
+    assert (kept.start, kept.stop) == (0, 2)
+    none, nothing = background_pass(clip, config, keep=(0, 8), keep_bytes=0)
+    assert nothing is None
+    np.testing.assert_array_equal(none[0].image, backgrounds[0].image)
+    with pytest.raises(ValueError, match="keep_bytes must be >= 0, got -1"):
+        background_pass(clip, config, keep=(0, 8), keep_bytes=-1)
+    # A run that keeps nothing decodes every frame again: the same bits.
+    _, kept_events, _ = collect(clip, level_frames=True)
+    result, none_events, _ = collect(clip, level_frames=True, keep_bytes=0)
+    same_events(kept_events, none_events)
+    assert result.frames == 8
+
+
+def test_frame_memory_is_the_budget_on_the_command_line(make_clip, tmp_path) -> None:
+    from click.testing import CliRunner
+
+    from jcmm_viz.cli import options
+    from jcmm_viz.cli.main import cli
+
+    assert options.DEFAULT_FRAME_MEMORY_MIB << 20 == pipeline.KEEP_BYTES
+    files = make_clip(8, name="moving")
+    runner = CliRunner()
+    args = ["track", str(files.video), "-n", "24", "--seed", "3", "--max-image-side", "32"]
+    default, none = (runner.invoke(cli, args + extra) for extra in ([], ["--frame-memory", "0"]))
+    assert default.exit_code == 0 and none.exit_code == 0, default.output + none.output
+    table = [line for line in default.output.splitlines() if not line.startswith("time per")]
+    assert table == [line for line in none.output.splitlines() if not line.startswith("time per")]
+    assert "right_wrist" in default.output
+    bad = runner.invoke(cli, args + ["--frame-memory", "-1"])
+    assert bad.exit_code == 2
+    assert "Invalid value for '--frame-memory': must be 0 or more MiB, not -1" in bad.output
+    out = tmp_path / "none.rrd"
+    recorded = runner.invoke(cli, ["record", *args[1:], "--frame-memory", "0", "-o", str(out)])
+    assert recorded.exit_code == 0, recorded.output
+    from jcmm_viz.rrd import open_recording
+
+    assert open_recording(out).runs[0].frames == list(range(8))
+
+
 def test_nothing_is_kept_unless_every_view_is_learnt_from_the_clip(make_clip, tmp_path) -> None:
     files = make_clip(8, name="moving")
     first = next(load_clip(files.video).frames(0, 1))[1]

@@ -491,6 +491,34 @@ class DeferredStop:
         self._previous = {}
 
 
+def _frame_memory(ctx, param, value):
+    if value is None:
+        return None
+    if value < 0:
+        raise click.BadParameter(f"must be 0 or more MiB, not {value}")
+    return value << 20
+
+
+#: ``--frame-memory``'s default, shown in its help: ``pipeline.KEEP_BYTES`` in MiB (not
+#: imported, so that ``--help`` does not load the tracker; a test holds the two equal).
+DEFAULT_FRAME_MEMORY_MIB = 1024
+
+
+def frame_memory_option(func):
+    """Add ``--frame-memory MIB`` (``track`` and ``record``): how much memory the frames
+    kept from the background pass may take, in bytes for the command (None: the default,
+    ``pipeline.KEEP_BYTES``)."""
+    return click.option(
+        "--frame-memory",
+        type=int,
+        callback=_frame_memory,
+        metavar="MIB",
+        help="Memory for the frames the background pass keeps for the tracker, so that each "
+        f"view is decoded once (default {DEFAULT_FRAME_MEMORY_MIB} MiB; past it, frames are decoded "
+        "again; 0: keep none, the least memory). The results are the same either way.",
+    )(func)
+
+
 def per_frame_options(func):
     """Add ``--trajectory FILE.csv`` and ``--fail-on-lost`` (``track`` and ``record``)."""
     decorators = [

@@ -23,6 +23,7 @@ from jcmm_viz.cli.options import (
     check_spf,
     config_from_options,
     exit_code_of,
+    frame_memory_option,
     open_trajectory,
     per_frame_options,
     report_errors,
@@ -103,6 +104,7 @@ Examples:
     "is then stored by file name only).",
 )
 @per_frame_options
+@frame_memory_option
 @report_errors
 def record(
     source: ClipSource,
@@ -116,6 +118,7 @@ def record(
     redact,
     trajectory,
     fail_on_lost,
+    frame_memory,
     **options,
 ) -> None:
     """Track CLIP and write a Rerun recording of everything the tracker did (CLIP.rrd).
@@ -130,13 +133,13 @@ def record(
     with DeferredStop() as stop:
         _record(
             stop, source, frame_range, output, no_video, video_size, spawn, connect, compare,
-            redact, trajectory, fail_on_lost, config,
+            redact, trajectory, fail_on_lost, config, frame_memory,
         )  # fmt: skip
 
 
 def _record(
     stop, source, frame_range, output, no_video, video_size, spawn, connect, compare, redact,
-    trajectory, fail_on_lost, config,
+    trajectory, fail_on_lost, config, frame_memory=None,
 ):  # fmt: skip
     from jcmm_viz.lost import LostDetector
     from jcmm_viz.pipeline import run, timed_background_pass
@@ -163,7 +166,9 @@ def _record(
     # the frames the pass decodes are kept for tracking: each view is decoded once.
     level = no_video or video_size == "level"
     keep = (start, stop_frame) if level else None
-    backgrounds, kept, background_s = timed_background_pass(bundle, config, keep=keep)
+    backgrounds, kept, background_s = timed_background_pass(
+        bundle, config, keep=keep, keep_bytes=frame_memory
+    )
     writer = open_trajectory(trajectory, detectors[0])
 
     recording = Recording(

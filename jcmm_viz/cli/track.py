@@ -16,6 +16,7 @@ from jcmm_viz.cli.options import (
     check_spf,
     config_from_options,
     exit_code_of,
+    frame_memory_option,
     open_trajectory,
     per_frame_options,
     report_errors,
@@ -108,6 +109,7 @@ Examples:
     help="Write the metrics as JSON here (a character device or a FIFO is written through).",
 )
 @per_frame_options
+@frame_memory_option
 @report_errors
 def track(
     source: ClipSource,
@@ -115,6 +117,7 @@ def track(
     metrics_path,
     trajectory,
     fail_on_lost,
+    frame_memory,
     **options,
 ) -> None:
     """Track CLIP (video + JSON sidecar, or the sidecar of a multi-view clip, tracked with
@@ -141,6 +144,7 @@ def track(
             catch=(KeyboardInterrupt, JcmmError),
             lost=lost,
             level_frames=True,  # nothing here shows the video: each view is decoded once
+            keep_bytes=frame_memory,
         )
         if progress is not None:
             progress.close()
