@@ -97,6 +97,7 @@ Examples:
   jcmm-viz track clip.avi --camera C1.cal       # HumanEva-I calibration
   jcmm-viz track "S2/Image_Data/Gestures_1_(C1).avi" --views C1,C2,C3   # HumanEva-I in place
   jcmm-viz track clip.avi --trajectory run.csv --fail-on-lost
+  jcmm-viz track demo.json --frame-memory 0     # 1080p views: the least memory
 """
 )
 @click.argument("clip", type=click.Path(dir_okay=False, path_type=Path))
