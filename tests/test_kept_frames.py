@@ -113,6 +113,17 @@ def test_the_budget_is_an_argument_too_and_zero_keeps_nothing(make_clip) -> None
     assert result.frames == 8
 
 
+def test_the_default_frame_memory_is_at_most_a_quarter_of_the_machine(monkeypatch) -> None:
+    from jcmm_viz.cli import options
+
+    monkeypatch.setattr(options, "machine_memory", lambda: 64 << 30)
+    assert options.default_frame_memory() == pipeline.KEEP_BYTES
+    monkeypatch.setattr(options, "machine_memory", lambda: 2 << 30)
+    assert options.default_frame_memory() == 512 << 20
+    monkeypatch.setattr(options, "machine_memory", lambda: None)
+    assert options.default_frame_memory() == pipeline.KEEP_BYTES
+
+
 def test_frame_memory_is_the_budget_on_the_command_line(make_clip, tmp_path) -> None:
     from click.testing import CliRunner
 

@@ -493,7 +493,7 @@ class DeferredStop:
 
 def _frame_memory(ctx, param, value):
     if value is None:
-        return None
+        return default_frame_memory()
     if value < 0:
         raise click.BadParameter(f"must be 0 or more MiB, not {value}")
     return value << 20
@@ -504,18 +504,28 @@ def _frame_memory(ctx, param, value):
 DEFAULT_FRAME_MEMORY_MIB = 1024
 
 
+def default_frame_memory() -> int:
+    """``--frame-memory``'s default in bytes: :data:`DEFAULT_FRAME_MEMORY_MIB`, or a quarter
+    of the machine's memory where that is less (the frames kept are the command's largest
+    allocation on large multi-view footage)."""
+    budget = DEFAULT_FRAME_MEMORY_MIB << 20
+    have = machine_memory()
+    return budget if have is None else min(budget, have // 4)
+
+
 def frame_memory_option(func):
     """Add ``--frame-memory MIB`` (``track`` and ``record``): how much memory the frames
-    kept from the background pass may take, in bytes for the command (None: the default,
-    ``pipeline.KEEP_BYTES``)."""
+    kept from the background pass may take, in bytes for the command
+    (:func:`default_frame_memory` when not given)."""
     return click.option(
         "--frame-memory",
         type=int,
         callback=_frame_memory,
         metavar="MIB",
         help="Memory for the frames the background pass keeps for the tracker, so that each "
-        f"view is decoded once (default {DEFAULT_FRAME_MEMORY_MIB} MiB; past it, frames are decoded "
-        "again; 0: keep none, the least memory). The results are the same either way.",
+        f"view is decoded once (default {DEFAULT_FRAME_MEMORY_MIB} MiB, or a quarter of the "
+        "machine's memory where that is less; past it, frames are decoded again; 0: keep "
+        "none, the least memory). The results are the same either way.",
     )(func)
 
 
