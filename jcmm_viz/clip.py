@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 
 from jcmm_viz.camera import MIN_DEPTH_MM, Camera
-from jcmm_viz.cues import median_frame, sample_indices
+from jcmm_viz.cues import at_level, median_frame, sample_indices
 from jcmm_viz.errors import ClipError
 from jcmm_viz.readahead import ReadAhead
 from jcmm_viz.skeleton import MIN_BONE_MM, Skeleton
@@ -1066,7 +1066,12 @@ class Clip:
         return points.copy()
 
     def frames(
-        self, start: int = 0, stop: int | None = None, *, read_ahead: int = 0
+        self,
+        start: int = 0,
+        stop: int | None = None,
+        *,
+        read_ahead: int = 0,
+        level: float | None = None,
     ) -> Iterator[tuple[int, np.ndarray]]:
         """Decode the first view's frames for clip frames ``start`` to ``stop - 1`` in order:
         ``(index, BGR uint8 (H, W, 3))``.
@@ -1080,13 +1085,21 @@ class Clip:
         caller's work on a second core). The frames, their order and the errors are the
         same, an error being raised when the caller reaches the frame that failed; closing
         the iterator stops the thread.
+
+        ``level``: each frame averaged down to that pyramid level
+        (:func:`jcmm_viz.cues.at_level`) where it is decoded, in the read-ahead thread.
         """
         start, stop, read_ahead = self._checked_range(start, stop, read_ahead)
-        frames = self._decode(0, start, stop)
+        frames = self._decode(0, start, stop, level)
         return ReadAhead(frames, read_ahead) if read_ahead else frames
 
     def view_frames(
-        self, start: int = 0, stop: int | None = None, *, read_ahead: int = 0
+        self,
+        start: int = 0,
+        stop: int | None = None,
+        *,
+        read_ahead: int = 0,
+        levels: Sequence[float] | None = None,
     ) -> Iterator[tuple[int, tuple[np.ndarray, ...]]]:
         """Every view's frames for clip frames ``start`` to ``stop - 1``: ``(index, images)``
         with one BGR uint8 image per view, in ``views`` order (view frame = clip frame +
@@ -1095,10 +1108,15 @@ class Clip:
         As :meth:`frames`, for each view; ``read_ahead > 0`` decodes each view in a thread
         of its own, up to that many frames ahead, so the views decode in parallel. An error
         of any view is raised when the caller reaches the frame that failed; closing the
-        iterator stops every thread.
+        iterator stops every thread. ``levels``: each view's pyramid level, its frames
+        averaged down to it where they are decoded (as :meth:`frames`' ``level``).
         """
         start, stop, read_ahead = self._checked_range(start, stop, read_ahead)
-        streams = [self._decode(v, start, stop) for v in range(len(self.views))]
+        count = len(self.views)
+        levels = [None] * count if levels is None else list(levels)
+        if len(levels) != count:
+            raise ValueError(f"{len(levels)} levels for {count} views")
+        streams = [self._decode(v, start, stop, levels[v]) for v in range(count)]
         if read_ahead:
             streams = [ReadAhead(stream, read_ahead) for stream in streams]
         return _together(streams)
@@ -1129,9 +1147,15 @@ class Clip:
             return f"camera.image_size in {self.sidecar_path.name}"
         return f"the image_size of view {view.name}'s camera ({self.sidecar_path.name})"
 
-    def _decode(self, v: int, start: int, stop: int) -> Iterator[tuple[int, np.ndarray]]:
-        """View ``v``'s frames for clip frames ``start .. stop - 1``."""
-        return self._decode_at(v, range(start, stop))
+    def _decode(
+        self, v: int, start: int, stop: int, level: float | None = None
+    ) -> Iterator[tuple[int, np.ndarray]]:
+        """View ``v``'s frames for clip frames ``start .. stop - 1``, at ``level`` if given."""
+        frames = self._decode_at(v, range(start, stop))
+        if level is None:
+            return frames
+        size = self.views[v].camera.image_size
+        return ((index, at_level(frame, size, level)) for index, frame in frames)
 
     def _decoder_threads(self, view: View) -> int:
         # The views decode in parallel, each in a thread of its own (view_frames, the

@@ -24,7 +24,6 @@ from jcmm_viz.clip import read_background
 from jcmm_viz.config import TrackerConfig
 from jcmm_viz.cues import (
     Background,
-    at_level,
     downscale,
     learn_background,
     level_size,
@@ -231,17 +230,20 @@ def track(
     config = clip_config(config, clip)
     views = clip.views
     multi = len(views) > 1
+    # At the scoring level, each view's frames are averaged down where they are decoded (in
+    # the read-ahead threads, the views in parallel), not here.
+    levels = None
+    if level_frames:
+        levels = [pyramid_scale(v.camera.image_size, config.max_image_side) for v in views]
     decode = clip.view_frames if multi else clip.frames
-    decoded = decode(start if kept is None else kept.stop, stop, read_ahead=read_ahead)
+    at = {} if levels is None else {"levels": levels} if multi else {"level": levels[0]}
+    decoded = decode(start if kept is None else kept.stop, stop, read_ahead=read_ahead, **at)
     try:
         frames: Iterator = decoded
-        if level_frames:
-            scales = [pyramid_scale(v.camera.image_size, config.max_image_side) for v in views]
-            frames = ((index, _at_levels(images, views, scales)) for index, images in frames)
-            if kept is not None:
-                frames = itertools.chain(
-                    ((i, images if multi else images[0]) for i, images in kept), frames
-                )
+        if kept is not None:
+            frames = itertools.chain(
+                ((i, images if multi else images[0]) for i, images in kept), frames
+            )
         reference = clip.ground_truth_at(0)
         if start == 0:
             first = next(frames, None)
@@ -272,17 +274,6 @@ def track(
             yield attach_ground_truth(event, clip.ground_truth_at(index), clip.camera), image
     finally:
         decoded.close()
-
-
-def _at_levels(images, views, scales: list[float]):
-    """A decoded frame (one image per view, or the image of a one-view clip) with each view's
-    image at its scoring level (``scales``)."""
-    many = isinstance(images, tuple)
-    levels = tuple(
-        at_level(image, view.camera.image_size, scale)
-        for image, view, scale in zip(images if many else (images,), views, scales, strict=True)
-    )
-    return levels if many else levels[0]
 
 
 @dataclass

@@ -60,6 +60,23 @@ def test_at_level_averages_a_full_frame_down_and_keeps_a_level_frame() -> None:
         at_level(np.zeros((20, 30, 3), np.uint8), CLIP_SIZE, 0.5)
 
 
+def test_the_clip_decodes_at_a_level_where_it_decodes(make_clip, tmp_path) -> None:
+    files = make_clip(4, name="moving")
+    clip = load_clip(files.video)
+    full = [image for _, image in clip.frames()]
+    for read_ahead in (0, 2):
+        halves = [image for _, image in clip.frames(read_ahead=read_ahead, level=0.5)]
+        assert [h.shape for h in halves] == [(HEIGHT // 2, WIDTH // 2, 3)] * 4
+        for half, image in zip(halves, full, strict=True):
+            np.testing.assert_array_equal(half, at_level(image, CLIP_SIZE, 0.5))
+    two = load_clip(two_view_sidecar(files, tmp_path))
+    for index, images in two.view_frames(1, 3, read_ahead=1, levels=[0.5, 1.0]):
+        np.testing.assert_array_equal(images[0], at_level(full[index], CLIP_SIZE, 0.5))
+        np.testing.assert_array_equal(images[1], full[index])
+    with pytest.raises(ValueError, match="1 levels for 2 views"):
+        two.view_frames(levels=[0.5])
+
+
 # ---------------------------------------------------------------------------------------------
 # The background pass
 
