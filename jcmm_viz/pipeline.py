@@ -110,6 +110,11 @@ class KeptFrames:
         return iter(enumerate(self.images, self.start))
 
 
+def view_levels(clip, config: TrackerConfig) -> list[float]:
+    """Each view's scoring level (``config.max_image_side``'s pyramid scale), in view order."""
+    return [pyramid_scale(view.camera.image_size, config.max_image_side) for view in clip.views]
+
+
 def background_pass(
     clip,
     config: TrackerConfig,
@@ -126,7 +131,7 @@ def background_pass(
     indices = sample_indices(clip.frame_count, config.background_frames)
     moving = root_moves(clip)
     views = clip.views
-    scales = [pyramid_scale(view.camera.image_size, config.max_image_side) for view in views]
+    scales = view_levels(clip, config)
     keep_bytes = KEEP_BYTES if keep_bytes is None else operator.index(keep_bytes)
     if keep_bytes < 0:
         raise ValueError(f"keep_bytes must be >= 0, got {keep_bytes}")
@@ -234,7 +239,7 @@ def track(
     # the read-ahead threads, the views in parallel), not here.
     levels = None
     if level_frames:
-        levels = [pyramid_scale(v.camera.image_size, config.max_image_side) for v in views]
+        levels = view_levels(clip, config)
     decode = clip.view_frames if multi else clip.frames
     at = {} if levels is None else {"levels": levels} if multi else {"level": levels[0]}
     decoded = decode(start if kept is None else kept.stop, stop, read_ahead=read_ahead, **at)
