@@ -1050,6 +1050,16 @@ class Clip:
         object.__setattr__(self, "views", views)
         object.__setattr__(self, "notes", tuple(self.notes))
 
+    @property
+    def title(self) -> str:
+        """What to call the clip where a run is shown: its video's file name (``clip.avi``),
+        or with several views the sidecar's and the views' names (``demo.json (4 views: cam01,
+        cam02, cam03, cam04)``): the first view's video alone would read as a one-view run."""
+        if len(self.views) == 1:
+            return Path(self.video_path).name
+        names = ", ".join(view.name for view in self.views)
+        return f"{Path(self.sidecar_path).name} ({len(self.views)} views: {names})"
+
     def ground_truth_at(self, frame: int) -> np.ndarray | None:
         """``(K, 3)`` ground truth of ``frame`` (a copy, NaN for missing joints).
 

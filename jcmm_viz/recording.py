@@ -662,7 +662,7 @@ class Recorder:
                 blueprint=make_blueprint(clip, (self.root,), fps=clip.fps),
                 spawn=spawn,
                 connect=connect,
-                recording_name=Path(clip.video_path).name,
+                recording_name=clip.title,
             )
             self._owns = True
         self.rec = self.recording.stream
@@ -1601,7 +1601,7 @@ def summary_markdown(
     run's detector), timing, config, clip, versions."""
     first, last, count = frames
     algorithm = {"jcmm": "JCMMPF", "spf": "SPF"}.get(config.algorithm, config.algorithm)
-    title = f"# {Path(clip.video_path).name}: {algorithm}" + (f" (`{root}/`)" if root else "")
+    title = f"# {clip.title}: {algorithm}" + (f" (`{root}/`)" if root else "")
     span = f"frames {first}–{last}" if first is not None else "no frames"
     lines = [
         title,
@@ -1662,10 +1662,9 @@ def summary_markdown(
         "",
         "| | |",
         "|---|---|",
-        f"| video | `{Path(clip.video_path).name}` |",
+        *_video_rows(clip, digests),
         f"| sidecar | `{Path(clip.sidecar_path).name}` |",
         f"| frames | {clip.frame_count} at {clip.fps:g} fps |",
-        f"| video SHA-256 | `{digests.get('video', '?')}` |",
         f"| sidecar SHA-256 | `{digests.get('sidecar', '?')}` |",
         "",
         "## Software",
@@ -1677,6 +1676,20 @@ def summary_markdown(
     lines += ["", "## Command", "", "```", command or "(unknown)", "```", ""]
     lines += [f"Written {time.strftime('%Y-%m-%d %H:%M:%S %z')}.", ""]
     return "\n".join(lines)
+
+
+def _video_rows(clip, digests: dict) -> list[str]:
+    """The summary's rows of the clip's video, or of each view's with several."""
+    if len(clip.views) == 1:
+        return [
+            f"| video | `{Path(clip.video_path).name}` |",
+            f"| video SHA-256 | `{digests.get('video', '?')}` |",
+        ]
+    views = digests.get("views", {})
+    return [
+        f"| view {view.name} | `{Path(view.video_path).name}`, SHA-256 `{views.get(view.name, '?')}` |"
+        for view in clip.views
+    ]
 
 
 def _digests(clip) -> dict[str, str]:

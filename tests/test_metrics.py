@@ -85,7 +85,7 @@ def test_track_prints_the_plain_table(summary) -> None:
         metrics=SimpleNamespace(summary=lambda: summary),
         ms_per_frame={"tracking": 1.234, "total": 2.5},
     )
-    clip = SimpleNamespace(video_path="/somewhere/clip.avi")
+    clip = SimpleNamespace(title="clip.avi")  # Clip.title: tests/test_recording_views.py
     assert format_table(result, clip) == (
         "clip.avi  algorithm=jcmm preset=robust N=20 seed=3 frames=3\n"
         + PLAIN

@@ -304,3 +304,25 @@ def test_a_tracked_roots_image_motion_is_drawn_in_each_view(clip, tmp_path):
             np.testing.assert_allclose(np.array(strips), tracks, rtol=1e-6)
     assert drawn >= FRAMES - 1  # the rendered body has corners in at least one view a frame
     assert not seen[0].joints[0].image_motion  # nothing to follow at the start frame
+
+
+def test_a_multi_view_run_is_named_by_its_sidecar_and_views(recorded, clip, tmp_path):
+    """The first view's video alone ("clip_C1.avi") would read as a one-view run."""
+    title = "clip.json (3 views: C1, C2, C3)"
+    assert clip.title == title
+    assert clip.with_views(["C2"]).title == "clip_C2.avi"
+    path, store, _, _ = recorded
+    text = static(store, "/summary")["/summary:TextDocument:text"][0]
+    assert text.startswith(f"# {title}: JCMMPF")
+    digests = clip.sha256()["views"]
+    for view in clip.views:
+        assert (
+            f"| view {view.name} | `{view.video_path.name}`, SHA-256 `{digests[view.name]}` |"
+            in text
+        )
+    assert "| video |" not in text
+    name = store.reader(index=None, contents="/__properties").to_arrow_table()
+    assert name.column("property:RecordingInfo:name").to_pylist() == [[title]]
+    res = CliRunner().invoke(cli, ["track", str(clip.sidecar_path), "-n", "6", "--frames", "0:3"])
+    assert res.exit_code == 0, res.output
+    assert res.output.startswith(f"{title}  algorithm=jcmm preset=robust N=6 seed=0 frames=3\n")

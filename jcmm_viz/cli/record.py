@@ -176,7 +176,7 @@ def _record(
         blueprint=make_blueprint(bundle, [root for root, _ in configs], fps=bundle.fps),
         spawn=spawn,
         connect=connect,
-        recording_name=Path(bundle.video_path).name,
+        recording_name=bundle.title,
         lazy=True,  # opened at the first frame: a run that fails before it writes nothing
     )
     results = []

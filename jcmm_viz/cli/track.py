@@ -37,7 +37,7 @@ def format_table(result, clip=None) -> str:
     from jcmm_viz.metrics import format_joint_table, format_time_per_frame
 
     cfg = result.config
-    name = Path(clip.video_path).name if clip is not None else ""
+    name = clip.title if clip is not None else ""
     ms = result.ms_per_frame
     summary = result.metrics.summary()
     lost = getattr(result, "lost", None)
@@ -158,7 +158,7 @@ def track(
     click.echo(format_table(result, bundle))
     wrote = ""
     if metrics_path is not None:
-        write_metrics(metrics_path, result.as_dict(Path(bundle.video_path).name))
+        write_metrics(metrics_path, result.as_dict(bundle.title))
         wrote = f"; wrote {metrics_path}"
     if writer is not None:
         click.echo(f"wrote {writer.close()} ({writer.rows} rows)")
