@@ -326,3 +326,12 @@ def test_a_multi_view_run_is_named_by_its_sidecar_and_views(recorded, clip, tmp_
     res = CliRunner().invoke(cli, ["track", str(clip.sidecar_path), "-n", "6", "--frames", "0:3"])
     assert res.exit_code == 0, res.output
     assert res.output.startswith(f"{title}  algorithm=jcmm preset=robust N=6 seed=0 frames=3\n")
+
+
+def test_several_views_see_the_depth_of_a_tracked_root(clip, capsys):
+    from jcmm_viz.cli.options import note_unseen_depth
+
+    note_unseen_depth(preset("robust", track_root=True), clip)
+    assert capsys.readouterr().err == ""
+    note_unseen_depth(preset("robust", track_root=True), clip.with_views(["C2"]))
+    assert capsys.readouterr().err.startswith("note: one view sees no depth")

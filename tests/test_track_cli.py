@@ -237,3 +237,28 @@ def test_spf_over_its_limit_is_the_same_usage_error_in_every_command(sample, tmp
     assert "--particles" in errors[0] and "5000^2 = 25000000 combinations" in errors[0]
     assert "over the limit of 2000000" in errors[0]
     assert "Traceback" not in result.output and not list(tmp_path.iterdir())
+
+
+def _moved_root(d):
+    """The ground truth's shoulder 80 mm off its frame-0 place from frame 6 on."""
+    for frame in d["ground_truth"][6:]:
+        frame[0][0] += 80.0
+
+
+@pytest.mark.parametrize("command", ["track", "record"])
+def test_one_view_that_tracks_its_root_says_depth_is_not_seen(sample, tmp_path, command):
+    video, sidecar = sample
+    note = "note: one view sees no depth: the tracked root follows the body across"
+    _, moved = _write_bad(tmp_path, sample, _moved_root)
+    args = [command, video, "-n", "6", "--frames", "0:3"]
+    if command == "record":
+        args += ["--no-video", "-o", tmp_path / "r.rrd"]
+    still = _invoke(*args)
+    assert still.exit_code == 0 and note not in still.output
+    result = _invoke(*args, "--sidecar", moved)
+    assert result.exit_code == 0, result.output
+    assert result.output.count(note) == 1
+    assert "(docs/real-footage.md#what-still-fails-and-why)" in result.output
+    assert note in _invoke(*args, "--track-root", "on").output  # asked for: the same limit
+    held = _invoke(*args, "--sidecar", moved, "--preset", "paper")  # the paper holds the root
+    assert held.exit_code == 0 and note not in held.output

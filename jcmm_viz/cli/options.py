@@ -32,6 +32,7 @@ __all__ = [
     "load_clip_or_fail",
     "TRACKER_KEYS",
     "check_spf",
+    "note_unseen_depth",
     "check_memory",
     "check_start",
     "memory_needed",
@@ -292,6 +293,25 @@ def check_spf(config: TrackerConfig, skeleton, where: Path | str | None = None) 
     except TrackingError as exc:
         message = f"{where}: {exc}" if where is not None else str(exc)
         raise click.BadParameter(message, param_hint="--particles") from None
+
+
+#: Where the docs say why one view cannot follow a root that moves in depth.
+ONE_VIEW_DEPTH_DOCS = "docs/real-footage.md#what-still-fails-and-why"
+
+
+def note_unseen_depth(config: TrackerConfig, clip) -> None:
+    """One line on stderr when a clip of one view tracks its root: one view sees no depth,
+    so the root follows the body across the camera's ray only (measured on the real
+    footage, each view alone: the wrist 328-541 mm off, docs/real-footage.md)."""
+    from jcmm_viz.pipeline import clip_config
+
+    if len(clip.views) == 1 and clip_config(config, clip).track_root:
+        click.echo(
+            "note: one view sees no depth: the tracked root follows the body across the "
+            "camera's ray only, and a root that moves towards or away from the camera takes "
+            f"the arm with it ({ONE_VIEW_DEPTH_DOCS})",
+            err=True,
+        )
 
 
 #: Bytes the tracker allocates per particle and tracked joint (measured: ``track`` peaks at

@@ -24,6 +24,7 @@ from jcmm_viz.cli.options import (
     config_from_options,
     exit_code_of,
     frame_memory_option,
+    note_unseen_depth,
     open_trajectory,
     per_frame_options,
     report_errors,
@@ -160,6 +161,7 @@ def _record(
     for _, cfg in configs:
         check_spf(cfg, bundle.skeleton)
         check_memory(cfg, bundle.skeleton, source.path, command="record")
+    note_unseen_depth(config, bundle)
     detectors = [LostDetector(cfg) for _, cfg in configs]
     # Learnt once, for the tracker and for the recording that shows them (compare's two
     # algorithms share the configuration they come from). Without full-size video to show,

@@ -17,6 +17,7 @@ from jcmm_viz.cli.options import (
     config_from_options,
     exit_code_of,
     frame_memory_option,
+    note_unseen_depth,
     open_trajectory,
     per_frame_options,
     report_errors,
@@ -132,6 +133,7 @@ def track(
         bundle, start, stop_frame = source.load(frame_range)
         check_spf(config, bundle.skeleton)
         check_memory(config, bundle.skeleton, source.path)
+        note_unseen_depth(config, bundle)
         check_outputs(inputs=source.inputs(bundle))
         writer = open_trajectory(trajectory, lost)
         progress = progress_observer(stop_frame - start)
