@@ -358,6 +358,12 @@ class TrackerConfig:
             root_max_step=self.moving_root_max_step,
         )
 
+    def changes_for_clip(self, root_moves: bool) -> dict[str, Any]:
+        """The fields :meth:`for_clip` changes, each with the value it gives it (empty when
+        it changes none): what a run on such a clip tracks with beyond what was asked."""
+        asked, applied = self.as_dict(), self.for_clip(root_moves).as_dict()
+        return {name: value for name, value in applied.items() if asked[name] != value}
+
     def arm_height_for(self, views: int) -> float:
         """ArmHeight for a clip of ``views`` views: ``arm_height`` for one, else
         ``multi_view_arm_height``. Robust has 20 px for both: measured, twice the paper's 10

@@ -73,6 +73,17 @@ def clip_config(config: TrackerConfig, clip) -> TrackerConfig:
     return config.for_clip(root_moves(clip))
 
 
+#: Why :func:`applied_changes` changed a configuration (the one reason there is).
+ROOT_MOVES_REASON = f"the clip's ground-truth root moves more than {ROOT_MOVES_MM:g} mm"
+
+
+def applied_changes(config: TrackerConfig, clip) -> dict:
+    """What :func:`clip_config` changes in ``config`` for ``clip``, field -> applied value,
+    with ``reason``; empty when it changes nothing."""
+    changes = config.changes_for_clip(root_moves(clip))
+    return {"reason": ROOT_MOVES_REASON, **changes} if changes else {}
+
+
 def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, ...]:
     """Each view's background at its scoring level (jcmm_viz.cues): the view's own
     background file when the clip gives one (``View.background_path``: an image, known

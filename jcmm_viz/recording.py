@@ -60,6 +60,7 @@ from jcmm_viz.outputs import (
     reserve_temp,
     target_kind,
 )
+from jcmm_viz.pipeline import applied_changes
 from jcmm_viz.rrd import (
     APPLICATION_ID,
     CLIP_PROPERTY,
@@ -67,6 +68,7 @@ from jcmm_viz.rrd import (
     ESTIMATE_ARCHETYPE,
     ESTIMATE_F64,
     HUMANEVA_SCHEMA,
+    applied_property,
     result_property,
     tracker_property,
 )
@@ -763,6 +765,9 @@ class Recorder:
                 )
         name = _root_name(self.root)
         rec.send_property(tracker_property(name), rr.AnyValues(**self.config.as_dict()))
+        applied = applied_changes(self.config, self.clip)
+        if applied:
+            rec.send_property(applied_property(name), rr.AnyValues(**applied))
         cls = [ROOT_CLASSES.get(name, CLASS_ESTIMATE)]
         rec.log(
             self._paths["estimate"],
@@ -1655,6 +1660,11 @@ def summary_markdown(
         ]
     lines += ["## Tracker configuration", "", "| option | value |", "|---|---|"]
     lines += [f"| {k} | `{v}` |" for k, v in config.as_dict().items()]
+    applied = applied_changes(config, clip)
+    if applied:
+        reason = applied.pop("reason")
+        changed = ", ".join(f"`{k}` `{v}`" for k, v in applied.items())
+        lines += ["", f"Applied to this clip, because {reason}: {changed}."]
     digests = _digests(clip) if digests is None else digests
     lines += [
         "",

@@ -99,6 +99,12 @@ def tracker_property(root: str) -> str:
     return f"tracker_{root}" if root else "tracker"
 
 
+def applied_property(root: str) -> str:
+    """The property holding what the configuration of ``root`` became for the clip
+    (``TrackerConfig.changes_for_clip``: a moving root tracked), when it changed anything."""
+    return f"applied_{root}" if root else "applied"
+
+
 def result_property(root: str) -> str:
     """The property holding the run's frames and metrics of ``root`` (written at the end)."""
     return f"result_{root}" if root else "result"
@@ -143,6 +149,9 @@ class RecordedRun:
     frames: list[int]
     #: Whether the estimates are stored losslessly (float64), i.e. a replay can be checked.
     lossless: bool
+    #: The fields the clip changed (``TrackerConfig.changes_for_clip``, with ``reason``):
+    #: empty when it changed none, or for a recording made before the property existed.
+    applied: dict[str, Any] = field(default_factory=dict)
 
     @property
     def label(self) -> str:
@@ -476,6 +485,7 @@ def open_recording(path: str | os.PathLike) -> RecordedFile:
                 result=_result(properties.get(result_property(root))),
                 frames=frames,
                 lossless=estimate_column(root) in columns,
+                applied=dict(properties.get(applied_property(root)) or {}),
             )
         )
     if not recorded.runs:

@@ -262,3 +262,46 @@ def test_one_view_that_tracks_its_root_says_depth_is_not_seen(sample, tmp_path, 
     assert note in _invoke(*args, "--track-root", "on").output  # asked for: the same limit
     held = _invoke(*args, "--sidecar", moved, "--preset", "paper")  # the paper holds the root
     assert held.exit_code == 0 and note not in held.output
+
+
+def test_a_recording_says_what_the_clip_changed_in_its_configuration(sample, tmp_path):
+    """The stored ``tracker`` is what was asked (replay asks the same); ``applied`` is what
+    the run tracked with beyond it: a moving ground-truth root is tracked."""
+    from jcmm_viz.pipeline import ROOT_MOVES_REASON
+    from jcmm_viz.rrd import open_recording
+
+    video, _ = sample
+    _, moved = _write_bad(tmp_path, sample, _moved_root)
+    args = [video, "-n", "6", "--frames", "0:3", "--no-video"]
+    out = tmp_path / "moved.rrd"
+    assert _invoke("record", *args, "--sidecar", moved, "-o", out).exit_code == 0
+    (run,) = open_recording(out).runs
+    assert run.tracker["track_root"] is False and run.tracker["root_sigma"] == 40.0
+    assert run.applied == {
+        "reason": ROOT_MOVES_REASON,
+        "root_max_step": 30.0,
+        "root_sigma": 400.0,
+        "track_root": True,
+    }
+    assert ROOT_MOVES_REASON == "the clip's ground-truth root moves more than 50 mm"
+    summary = open_recording(out).summary_text("")
+    assert (
+        f"Applied to this clip, because {ROOT_MOVES_REASON}: `track_root` `True`, "
+        "`root_sigma` `400.0`, `root_max_step` `30.0`." in summary
+    )
+    shown = _invoke("inspect", out).output
+    assert f"run: applied to this clip, because {ROOT_MOVES_REASON}\n" in shown
+    assert "  track_root     on\n" in shown.split("run: applied")[1]
+    assert json.loads(_invoke("inspect", out, "--json").output)["runs"][0]["applied"] == run.applied
+    still = tmp_path / "still.rrd"
+    assert _invoke("record", *args, "-o", still).exit_code == 0
+    assert open_recording(still).runs[0].applied == {}
+    assert "applied to this clip" not in _invoke("inspect", still).output
+    assert "Applied to this clip" not in open_recording(still).summary_text("")
+    assert json.loads(_invoke("inspect", still, "--json").output)["runs"][0]["applied"] is None
+    both = tmp_path / "both.rrd"
+    compare = ["record", video, "-n", "3", "--frames", "0:3", "--no-video", "--compare"]
+    assert _invoke(*compare, "--sidecar", moved, "-o", both).exit_code == 0
+    runs = open_recording(both).runs
+    assert [r.root for r in runs] == ["jcmm", "spf"]
+    assert [r.applied for r in runs] == [run.applied, run.applied]

@@ -148,6 +148,7 @@ def describe(recorded) -> dict[str, Any]:
             {
                 "root": run.root,
                 "tracker": run.tracker,
+                "applied": run.applied or None,
                 "frames": {
                     "first": frames[0] if frames else None,
                     "last": frames[-1] if frames else None,
@@ -306,6 +307,15 @@ def format_text(info: dict[str, Any], summaries: dict[str, str | None]) -> str:
         lines += ["", f"{title}: tracker configuration"]
         width = max(map(len, tracker), default=0)
         lines += [f"  {k:<{width}}  {_value(v)}" for k, v in tracker.items()]
+        applied = dict(run.get("applied") or {})
+        if applied:
+            reason = applied.pop("reason", "")
+            lines += [
+                "",
+                f"{title}: applied to this clip" + (f", because {reason}" if reason else ""),
+            ]
+            width = max(map(len, applied))
+            lines += [f"  {k:<{width}}  {_value(v)}" for k, v in applied.items()]
         frames = run["frames"]
         lines += ["", f"{title}: frames"]
         if frames["count"]:
