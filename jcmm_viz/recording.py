@@ -834,6 +834,7 @@ class Recorder:
             view_videos=[Path(view.video_path).name for view in views],
             view_video_paths=[where(view.video_path) for view in views],
             view_sha256=[by_view[view.name] for view in views],
+            view_image_sizes=["x".join(map(str, view.camera.image_size)) for view in views],
             joints=list(clip.skeleton.joints),
             image_size=list(clip.camera.image_size),
         )

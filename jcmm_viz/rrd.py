@@ -67,6 +67,7 @@ LIST_FIELDS = frozenset(
         "view_video_paths",
         "view_sha256",
         "view_background_sha256",
+        "view_image_sizes",
         "views_chosen",
     }
 )
@@ -81,6 +82,8 @@ LIST_FIELDS = frozenset(
 #:   the clip's order (one list entry per view, one-view clips included);
 #: - ``view_background_sha256``: each view's background file's digest (``""`` for a view
 #:   without one; absent in recordings made before backgrounds were digested);
+#: - ``view_image_sizes``: each view's camera image size, ``"WxH"`` (absent in recordings
+#:   made before 2026-12-24);
 #: - what chose the views and frames: ``views_chosen`` (``--views``, absent without it),
 #:   ``keep_first_frames``, ``camera_cal``/``camera_cal_sha256`` (``--camera``),
 #:   ``joint_map``/``joint_map_sha256`` (``--joint-map``), each absent when not given;
@@ -132,6 +135,8 @@ class RecordedView:
     video_path: str
     sha256: str
     background_sha256: str = ""
+    #: ``"WxH"``, the view's camera image size (``""``: not recorded).
+    image_size: str = ""
 
 
 @dataclass
@@ -211,9 +216,10 @@ class RecordedFile:
         paths = clip.get("view_video_paths") or videos
         digests = clip.get("view_sha256") or []
         backgrounds = clip.get("view_background_sha256") or [""] * len(names)
+        sizes = clip.get("view_image_sizes") or [""] * len(names)
         return [
             RecordedView(*fields)
-            for fields in zip(names, videos, paths, digests, backgrounds, strict=False)
+            for fields in zip(names, videos, paths, digests, backgrounds, sizes, strict=False)
         ]
 
     @property

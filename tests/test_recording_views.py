@@ -335,3 +335,31 @@ def test_several_views_see_the_depth_of_a_tracked_root(clip, capsys):
     assert capsys.readouterr().err == ""
     note_unseen_depth(preset("robust", track_root=True), clip.with_views(["C2"]))
     assert capsys.readouterr().err.startswith("note: one view sees no depth")
+
+
+def test_each_views_image_size_is_recorded_and_shown(recorded, clip):
+    from jcmm_viz.cli.inspect import _image_sizes, describe, format_text
+    from jcmm_viz.rrd import open_recording
+
+    opened = open_recording(recorded[0])
+    sizes = ["x".join(map(str, view.camera.image_size)) for view in clip.views]
+    assert [view.image_size for view in opened.views] == sizes
+    info = describe(opened)
+    text = format_text(info, {})
+    for view, size in zip(clip.views, sizes, strict=True):
+        assert f"    {view.name}  {view.video_path.name}  {size}\n" in text.replace(
+            f"  (path {view.video_path})", ""
+        )
+    assert f" fps, {sizes[0]}\n" in text  # one size for all: said once
+    # Views of two sizes (the real footage's cam03 and cam04 decode at 1088x1920):
+    views = [
+        {"name": "cam01", "image_size": "1080x1920"},
+        {"name": "cam03", "image_size": "1088x1920"},
+        {"name": "cam04", "image_size": "1088x1920"},
+    ]
+    shown = _image_sizes({"image_size": [1080, 1920]}, views)
+    assert shown == "1080x1920 (cam01), 1088x1920 (cam03, cam04)"
+    # A recording made before the sizes were stored: the clip's one size.
+    assert _image_sizes({"image_size": [640, 480]}, [{"name": "camera", "image_size": ""}]) == (
+        "640x480"
+    )

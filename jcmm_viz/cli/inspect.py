@@ -197,6 +197,17 @@ def describe(recorded) -> dict[str, Any]:
     )
 
 
+def _image_sizes(clip: dict, views: list[dict]) -> str:
+    """The clip's image size, or each size and its views where the views' sizes differ."""
+    sizes: dict[str, list[str]] = {}
+    for view in views:
+        if view.get("image_size"):
+            sizes.setdefault(view["image_size"], []).append(view["name"])
+    if len(sizes) > 1:
+        return ", ".join(f"{size} ({', '.join(names)})" for size, names in sizes.items())
+    return "x".join(map(str, clip.get("image_size", [])))
+
+
 def _value(v: Any) -> str:
     if isinstance(v, bool):
         return "on" if v else "off"
@@ -256,7 +267,8 @@ def format_text(info: dict[str, Any], summaries: dict[str, str | None]) -> str:
         width = max(len(v["name"]) for v in views)
         for view in views:
             where = f"  (path {view['video_path']})" if view["video_path"] != view["video"] else ""
-            lines.append(f"    {view['name']:<{width}}  {view['video']}{where}")
+            size = f"  {view['image_size']}" if view.get("image_size") else ""
+            lines.append(f"    {view['name']:<{width}}  {view['video']}{size}{where}")
             lines.append(f"    {'':<{width}}  sha256 {view['sha256']}")
     for key, name in (("camera_cal", "camera"), ("joint_map", "joint map")):
         if clip.get(key):
@@ -267,7 +279,7 @@ def format_text(info: dict[str, Any], summaries: dict[str, str | None]) -> str:
         shown = shlex.join(loaded_with) if loaded_with else "(no view or frame options)"
         lines.append(f"  loaded with {shown}")
     if clip:
-        size = "x".join(map(str, clip.get("image_size", [])))
+        size = _image_sizes(clip, views)
         joints = ", ".join(clip.get("joints", []))
         lines.append(f"  {clip.get('frame_count')} frames at {clip.get('fps'):g} fps, {size}")
         lines.append(f"  joints {joints}")
