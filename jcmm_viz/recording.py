@@ -60,7 +60,6 @@ from jcmm_viz.outputs import (
     reserve_temp,
     target_kind,
 )
-from jcmm_viz.pipeline import applied_changes
 from jcmm_viz.rrd import (
     APPLICATION_ID,
     CLIP_PROPERTY,
@@ -634,6 +633,8 @@ class Recorder:
         self.backgrounds = backgrounds
         self.clip_options = dict(clip_options or {})
         self.config = config
+        #: What the clip changed in the configuration (the property and the summary's line).
+        self.applied = _applied(config, clip)
         self.lost = LostDetector(config) if lost is None else lost
         self.video = bool(video)
         if video_size not in VIDEO_SIZES:
@@ -765,9 +766,8 @@ class Recorder:
                 )
         name = _root_name(self.root)
         rec.send_property(tracker_property(name), rr.AnyValues(**self.config.as_dict()))
-        applied = applied_changes(self.config, self.clip)
-        if applied:
-            rec.send_property(applied_property(name), rr.AnyValues(**applied))
+        if self.applied:
+            rec.send_property(applied_property(name), rr.AnyValues(**self.applied))
         cls = [ROOT_CLASSES.get(name, CLASS_ESTIMATE)]
         rec.log(
             self._paths["estimate"],
@@ -1331,6 +1331,7 @@ class Recorder:
             error=error,
             digests=self.digests,
             lost=self.lost,
+            applied=self.applied,
         )
         self.rec.log(
             self._paths["summary"],
@@ -1602,9 +1603,11 @@ def summary_markdown(
     error: BaseException | None = None,
     digests: dict[str, str] | None = None,
     lost: LostDetector | None = None,
+    applied: dict | None = None,
 ) -> str:
     """The recording's summary: Table-1-style metrics, the lost frames (``lost``, else the
-    run's detector), timing, config, clip, versions."""
+    run's detector), timing, config (with what the clip changed in it: ``applied``, by
+    default found here), clip, versions."""
     first, last, count = frames
     algorithm = {"jcmm": "JCMMPF", "spf": "SPF"}.get(config.algorithm, config.algorithm)
     title = f"# {clip.title}: {algorithm}" + (f" (`{root}/`)" if root else "")
@@ -1661,7 +1664,7 @@ def summary_markdown(
         ]
     lines += ["## Tracker configuration", "", "| option | value |", "|---|---|"]
     lines += [f"| {k} | `{v}` |" for k, v in config.as_dict().items()]
-    applied = applied_changes(config, clip)
+    applied = dict(_applied(config, clip) if applied is None else applied)
     if applied:
         reason = applied.pop("reason")
         changed = ", ".join(f"`{k}` `{v}`" for k, v in applied.items())
@@ -1701,6 +1704,14 @@ def _video_rows(clip, digests: dict) -> list[str]:
         f"| view {view.name} | `{Path(view.video_path).name}`, SHA-256 `{views.get(view.name, '?')}` |"
         for view in clip.views
     ]
+
+
+def _applied(config: TrackerConfig, clip) -> dict:
+    # The driver's rule (pipeline.applied_changes), imported where it is used, as
+    # learn_backgrounds is: an observer does not load the driver to be imported.
+    from jcmm_viz.pipeline import applied_changes
+
+    return applied_changes(config, clip)
 
 
 def _digests(clip) -> dict[str, str]:
