@@ -194,3 +194,69 @@ def test_error_part_way_is_one_line_and_keeps_the_frames(clip, monkeypatch):
     assert "Traceback" not in result.output
     verify(rrd)
     assert frames_of(rrd, "/world/particles/right_wrist") == [0, 1, 2]
+
+
+def test_metrics_are_what_track_writes(clip, tmp_path):
+    """`record --metrics` writes the document `track --metrics` writes for the same run."""
+    import json
+
+    recorded, tracked = tmp_path / "recorded.json", tmp_path / "tracked.json"
+    result = invoke(str(clip), "--metrics", str(recorded), "--seed", "4", *QUICK)
+    assert result.exit_code == 0, result.output
+    assert f"wrote {recorded}" in result.output
+    assert (
+        invoke("track", str(clip), "--metrics", str(tracked), "--seed", "4", *QUICK).exit_code == 0
+    )
+    ours, theirs = json.loads(recorded.read_text()), json.loads(tracked.read_text())
+    for timing in ("ms_per_frame", "background_s"):
+        ours.pop(timing), theirs.pop(timing)
+    assert ours == theirs
+    assert ours["frames"] == 5 and ours["clip"] == "walk.avi" and ours["seed"] == 4
+    assert ours["per_joint"]["right_wrist"]["mean_3d"] > 0
+
+
+def test_compare_metrics_have_one_document_per_algorithm(clip, tmp_path):
+    import json
+
+    out = tmp_path / "both.json"
+    result = invoke(str(clip), "--compare", "-n", "6", "--frames", "0:4", "--metrics", str(out))
+    assert result.exit_code == 0, result.output
+    document = json.loads(out.read_text())
+    assert sorted(document) == ["jcmm", "spf"]
+    assert [document[root]["algorithm"] for root in ("jcmm", "spf")] == ["jcmm", "spf"]
+    assert document["spf"]["frames"] == 4 and "right_elbow" in document["spf"]["per_joint"]
+
+
+def test_metrics_clashing_with_the_recording_is_refused_before_work(clip):
+    rrd = clip.with_suffix(".rrd")
+    result = CliRunner().invoke(cli, [str(clip), "--metrics", str(rrd), *QUICK])
+    assert result.exit_code != 0 and "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) == 1 and str(rrd) in result.output
+    assert not rrd.exists()
+
+
+def test_error_part_way_still_writes_the_metrics(clip, tmp_path, monkeypatch):
+    import json
+
+    import jcmm_viz.pipeline as pipeline
+    from jcmm_viz.errors import TrackingError
+
+    real_track = pipeline.track
+
+    def failing_track(*args, **kwargs):
+        for i, item in enumerate(real_track(*args, **kwargs)):
+            if i == 3:
+                raise TrackingError("the estimate of right_wrist became non-finite at frame 3")
+            yield item
+
+    monkeypatch.setattr(pipeline, "track", failing_track)
+    out = tmp_path / "m.json"
+    result = CliRunner().invoke(cli, [str(clip), "--metrics", str(out), *QUICK])
+    assert result.exit_code == 1
+    rrd = clip.with_suffix(".rrd")
+    assert result.output.strip().splitlines()[-1] == (
+        "Error: the estimate of right_wrist became non-finite at frame 3 "
+        f"(stopped after 3 frames; wrote {rrd} and {out})"
+    )
+    document = json.loads(out.read_text())
+    assert document["frames"] == 3 and document["interrupted"] == "TrackingError"

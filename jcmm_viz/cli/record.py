@@ -31,7 +31,7 @@ from jcmm_viz.cli.options import (
     tracker_options,
 )
 from jcmm_viz.cli.outputs import Output, check_outputs, output_file
-from jcmm_viz.cli.track import format_table
+from jcmm_viz.cli.track import format_table, write_metrics
 from jcmm_viz.errors import JcmmError
 
 __all__ = ["record", "INTERRUPTED_EXIT"]
@@ -57,6 +57,14 @@ def _size(path: Path) -> str:
     return f" ({info.st_size / 2**20:.1f} MiB)" if stat.S_ISREG(info.st_mode) else ""
 
 
+def _metrics_document(results, title: str) -> dict:
+    """``--metrics``: one run's document as ``track`` writes it; with ``--compare`` one per
+    root that ran (a run stopped part-way ends the list)."""
+    if len(results) == 1 and not results[0][0]:
+        return results[0][1].as_dict(title)
+    return {root: result.as_dict(title) for root, result in results}
+
+
 @click.command(
     epilog="""\b
 Examples:
@@ -65,6 +73,7 @@ Examples:
   jcmm-viz clip.avi --spawn                      # watch it live in the Rerun viewer
   jcmm-viz clip.avi --compare -n 50              # JCMMPF and SPF side by side
   jcmm-viz clip.avi --trajectory run.csv --fail-on-lost   # per-frame CSV; exit 3 if lost
+  jcmm-viz clip.avi --metrics run.json           # the accuracy as `jcmm-viz track` writes it
   rerun recordings/sample.rrd                    # open a recording later
 """
 )
@@ -104,6 +113,14 @@ Examples:
     help="Leave the command line and the working directory out of the recording (the clip "
     "is then stored by file name only).",
 )
+@click.option(
+    "--metrics",
+    "metrics_path",
+    type=click.Path(path_type=Path),
+    callback=output_file,
+    help="Write the metrics as JSON here, as `jcmm-viz track --metrics` does (with --compare "
+    "one document per algorithm, under jcmm and spf).",
+)
 @per_frame_options
 @frame_memory_option
 @report_errors
@@ -117,6 +134,7 @@ def record(
     connect,
     compare,
     redact,
+    metrics_path,
     trajectory,
     fail_on_lost,
     frame_memory,
@@ -134,13 +152,13 @@ def record(
     with DeferredStop() as stop:
         _record(
             stop, source, frame_range, output, no_video, video_size, spawn, connect, compare,
-            redact, trajectory, fail_on_lost, config, frame_memory,
+            redact, metrics_path, trajectory, fail_on_lost, config, frame_memory,
         )  # fmt: skip
 
 
 def _record(
     stop, source, frame_range, output, no_video, video_size, spawn, connect, compare, redact,
-    trajectory, fail_on_lost, config, frame_memory=None,
+    metrics_path, trajectory, fail_on_lost, config, frame_memory=None,
 ):  # fmt: skip
     from jcmm_viz.lost import LostDetector
     from jcmm_viz.pipeline import run, timed_background_pass
@@ -241,12 +259,17 @@ def _record(
             click.echo(f"[{root_name}/]")
         click.echo(format_table(result, bundle))
     click.echo(f"wrote {path}{_size(path)}")
+    wrote = f"; wrote {path}"
+    if metrics_path is not None:
+        write_metrics(metrics_path, _metrics_document(results, bundle.title))
+        click.echo(f"wrote {metrics_path}")
+        wrote += f" and {metrics_path}"
     if writer is not None:
         click.echo(f"wrote {writer.close()} ({writer.rows} rows)")
     if isinstance(stopped, KeyboardInterrupt):
-        click.echo(f"interrupted after {last.frames} frames{where}; wrote {path}", err=True)
+        click.echo(f"interrupted after {last.frames} frames{where}{wrote}", err=True)
         sys.exit(exit_code_of(stopped))
     if stopped is not None:
-        raise click.ClickException(f"{stopped} (stopped after {last.frames} frames; wrote {path})")
+        raise click.ClickException(f"{stopped} (stopped after {last.frames} frames{wrote})")
     if fail_on_lost and any(d.any_lost for d in detectors):
         sys.exit(exits.TRACKING_LOST)
