@@ -51,9 +51,10 @@ reduce the self-occlusions"; the wrist still moves 250-300 mm towards and away f
 camera).
 
 Multi-view clips (``write_clip(..., views=N)``, N up to :data:`MAX_VIEWS`): the same motion
-filmed by the N cameras of :func:`multi_view_cameras` (C1 is :func:`synth_camera`; C2 and C3 at
-the subject's right and left, C4 behind, C5-C8 on the diagonals, all at C1's distance and
-height, looking at the arm), written as ``<name>_C1.avi`` .. ``<name>_CN.avi`` and one
+filmed by the N cameras of :func:`multi_view_cameras` (C1 is :func:`synth_camera`; C2 at the
+subject's right, C3 behind on the right, C4 in front on the right, then C5 front-left, C6
+behind, C7 left and C8 behind-left, :data:`~jcmm_viz.scene.VIEW_AZIMUTHS_DEG`; all at C1's
+distance and height, looking at the arm), written as ``<name>_C1.avi`` .. ``<name>_CN.avi`` and one
 ``jcmm-clip/2`` sidecar (:func:`multi_view_sidecar_dict`). Every view renders the same 3D
 scene through its own camera (its own visible surfaces, depth order and occlusion, under the
 one fixed light and brightness drift) over one backdrop at infinity: C1's background image

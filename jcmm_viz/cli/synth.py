@@ -17,7 +17,7 @@ MOTION_CHOICES = ("mixed", "frontal", "depth", "across", "fast")
 MAX_VIEWS = 8
 
 
-#: The most frames synth renders: 100 000 frames are 66 minutes at 25 fps and about 3 GB of
+#: The most frames synth renders: 100 000 frames are 67 minutes at 25 fps and about 3 GB of
 #: video per view; the motion is computed whole before rendering (several arrays of
 #: frames x 4 float64), so a billion would need tens of GiB before the first frame.
 MAX_FRAMES = 100_000
@@ -143,8 +143,9 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
     metavar="N",
     help=f"Film the same motion with N calibrated cameras (1-{MAX_VIEWS}) and write a "
     "jcmm-clip/2 multi-view sidecar. C1 is the one-view clip's camera (its video is the same); "
-    "C2, C3 stand at the subject's right and left, C4 behind, C5-C8 on the diagonals, all "
-    "about 3.5 m from the arm. A motion that leaves a view is an error.",
+    "C2 stands at the subject's right, C3 behind on the right, C4 in front on the right, "
+    "then C5 front-left, C6 behind, C7 left and C8 behind-left, all about 3.5 m from the arm. "
+    "A motion that leaves a view is an error.",
 )
 @click.option(
     "--bvh",
