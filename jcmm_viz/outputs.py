@@ -38,6 +38,7 @@ __all__ = [
     "is_debris",
     "remove_debris",
     "write_text",
+    "StreamedText",
 ]
 
 #: What a target path is (:func:`target_kind`).
@@ -202,3 +203,54 @@ def write_text(path: str | os.PathLike, text: str) -> None:
     except BaseException:
         temp.unlink(missing_ok=True)
         raise
+
+
+class StreamedText:
+    """A text output written as it goes (a run's CSV, row by row), by the rules of
+    :func:`write_text`: a regular file under a temporary name beside its real target,
+    renamed onto it by :meth:`commit`; a character device or a FIFO straight through, never
+    replaced. Raises OSError (or ValueError for a target that cannot be written) when it
+    cannot be opened; ``file`` is the open text file (``newline=""``, UTF-8)."""
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(os.fspath(path))
+        self.temp: Path | None = None
+        kind = target_kind(path)
+        if kind == FIFO:
+            fd = hold_fifo(path)
+            if fd is None:
+                raise OSError(errno.ENXIO, "no process reads this FIFO", os.fspath(path))
+            _HELD.pop(os.fspath(real_target(path)))
+            self.file = open(fd, "w", newline="", encoding="utf-8")  # noqa: SIM115
+        elif kind == DEVICE:
+            self.file = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115
+        elif kind in (REGULAR, MISSING):
+            self.temp = reserve_temp(path)
+            try:
+                self.file = open(self.temp, "w", newline="", encoding="utf-8")  # noqa: SIM115
+            except BaseException:
+                self.temp.unlink(missing_ok=True)
+                raise
+        else:
+            raise ValueError(f"{path} is a {kind}, not a file")
+
+    def commit(self) -> None:
+        """Close the file (its last bytes reach the target) and, for a regular file, rename
+        it into place. Raises OSError, the temporary file removed, when that fails."""
+        try:
+            self.file.close()
+            if self.temp is not None:
+                os.replace(self.temp, real_target(self.path))
+        except BaseException:
+            self.discard()
+            raise
+
+    def discard(self) -> None:
+        """Close the file without raising and remove the temporary file (what was written
+        through to a device or FIFO stays written)."""
+        try:
+            self.file.close()
+        except OSError:
+            pass
+        if self.temp is not None:
+            self.temp.unlink(missing_ok=True)

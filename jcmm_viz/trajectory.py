@@ -19,10 +19,12 @@ is lost, while the file stays readable and diffable (``repr`` or ``%.17g`` would
 lossless but print ``912.3456789012345`` where ``912.345679`` says the same). Values read
 back agree with the event's to within 5e-7. A non-finite value is written empty.
 
-The file is written under a temporary name beside the target (``.NAME.<random>.tmp``),
-flushed after every frame, and renamed to the target by :meth:`TrajectoryWriter.close`, which
-also runs when the run stops part-way (Ctrl-C, an error): the file then holds every frame
-processed.
+The file is written as every output is (:class:`jcmm_viz.outputs.StreamedText`): a regular
+file under a temporary name beside the target (``.NAME.<pid>.<hex>.tmp``), flushed after
+every frame, and renamed to the target by :meth:`TrajectoryWriter.close`, which also runs
+when the run stops part-way (Ctrl-C, an error): the file then holds every frame processed. A
+character device or a FIFO is written straight through. A write that fails (a full disk)
+raises :class:`TrajectoryError` naming the file, which stops the run.
 """
 
 from __future__ import annotations
@@ -30,7 +32,6 @@ from __future__ import annotations
 import csv
 import math
 import os
-import secrets
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,7 @@ import numpy as np
 from jcmm_viz.errors import JcmmError
 from jcmm_viz.events import FrameEvent
 from jcmm_viz.lost import LostDetector
+from jcmm_viz.outputs import StreamedText
 
 __all__ = ["HEADER", "TrajectoryError", "TrajectoryWriter"]
 
@@ -79,15 +81,35 @@ class TrajectoryWriter:
         self.lost = lost
         self.rows = 0
         self.closed = False
-        self.temp_path = _reserve_temp(self.path)
+        #: Why writing failed (the run was stopped by it); :meth:`close` raises it again.
+        self.failure: str | None = None
+        if self.path.is_dir():
+            raise TrajectoryError(f"{self.path}: is a directory, not a CSV file")
+        parent = self.path.parent if str(self.path.parent) else Path(".")
+        if not parent.is_dir():
+            why = "is not a directory" if parent.exists() else "does not exist"
+            raise TrajectoryError(f"{self.path}: cannot write: {parent} {why}")
         try:
-            self._file = open(self.temp_path, "w", newline="", encoding="utf-8")  # noqa: SIM115
-        except OSError as exc:
-            self.temp_path.unlink(missing_ok=True)
-            raise TrajectoryError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
+            self._out = StreamedText(self.path)
+        except (OSError, ValueError) as exc:
+            raise TrajectoryError(f"{self.path}: cannot write ({_why(exc)})") from None
+        self._file = self._out.file
         self._csv = csv.writer(self._file, lineterminator="\n")
-        self._csv.writerow(HEADER)
-        self._file.flush()
+        self._write([HEADER])
+
+    @property
+    def temp_path(self) -> Path | None:
+        """The temporary file being written (None when written straight through)."""
+        return self._out.temp
+
+    def _write(self, rows) -> None:
+        """Write and flush ``rows`` (an interrupted run keeps every frame processed)."""
+        try:
+            self._csv.writerows(rows)
+            self._file.flush()
+        except OSError as exc:
+            self.failure = f"{self.path}: cannot write the trajectory ({_why(exc)})"
+            raise TrajectoryError(self.failure) from None
 
     def __call__(self, event: FrameEvent, image=None) -> None:
         if self.closed:
@@ -116,21 +138,25 @@ class TrajectoryWriter:
                     v.reason,
                 ]
             )
-        self._csv.writerows(rows)
-        self._file.flush()  # an interrupted run keeps every frame processed
+        self._write(rows)
         self.rows += len(rows)
 
     def close(self) -> Path:
-        """Close the file and rename it into place; returns the path. Safe to call twice."""
+        """Close the file and rename it into place; returns the path. Safe to call twice.
+        Raises :class:`TrajectoryError` (the temporary file removed) when a write failed."""
         if self.closed:
+            if self.failure:
+                raise TrajectoryError(self.failure)
             return self.path
         self.closed = True
+        if self.failure:
+            self._out.discard()
+            raise TrajectoryError(self.failure)
         try:
-            self._file.close()
-            os.replace(self.temp_path, self.path)
+            self._out.commit()
         except OSError as exc:
-            self.temp_path.unlink(missing_ok=True)
-            raise TrajectoryError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
+            self.failure = f"{self.path}: cannot write the trajectory ({_why(exc)})"
+            raise TrajectoryError(self.failure) from None
         return self.path
 
     def discard(self) -> None:
@@ -138,8 +164,7 @@ class TrajectoryWriter:
         if self.closed:
             return
         self.closed = True
-        self._file.close()
-        self.temp_path.unlink(missing_ok=True)
+        self._out.discard()
 
     def settle(self) -> None:
         """For a command that ends unexpectedly: keep the rows written (:meth:`close`), or
@@ -156,22 +181,5 @@ class TrajectoryWriter:
         self.close()
 
 
-def _reserve_temp(path: Path) -> Path:
-    """Create the temporary file beside ``path``, or fail with one clear line."""
-    parent = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise TrajectoryError(f"{path}: is a directory, not a CSV file")
-    if not parent.is_dir():
-        why = "is not a directory" if parent.exists() else "does not exist"
-        raise TrajectoryError(f"{path}: cannot write: {parent} {why}")
-    for _ in range(100):
-        temp = parent / f".{path.name}.{secrets.token_hex(4)}.tmp"
-        try:
-            fd = os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        except FileExistsError:
-            continue
-        except OSError as exc:
-            raise TrajectoryError(f"{path}: cannot write ({exc.strerror or exc})") from None
-        os.close(fd)
-        return temp
-    raise TrajectoryError(f"{path}: cannot find a free temporary name beside it")
+def _why(exc: BaseException) -> str:
+    return getattr(exc, "strerror", None) or str(exc)

@@ -254,3 +254,66 @@ def test_an_error_part_way_keeps_the_rows(bundle, tmp_path, monkeypatch, command
     assert sorted({int(r["frame"]) for r in rows}) == [0, 1, 2, 3]
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".")]
     assert math.isfinite(float(rows[-1]["x_mm"]))
+
+
+FULL = Path("/dev/full")
+
+
+def _is_device(path: Path) -> bool:
+    import stat
+
+    return path.exists() and stat.S_ISCHR(path.stat().st_mode)
+
+
+def test_a_device_is_written_through_never_replaced(tmp_path):
+    """/dev/null takes the rows as they come; no temporary file is made beside it."""
+    writer = TrajectoryWriter(Path("/dev/null"), LostDetector())
+    assert writer.temp_path is None
+    assert writer.close() == Path("/dev/null")
+    assert _is_device(Path("/dev/null"))
+
+
+@pytest.mark.skipif(not _is_device(FULL), reason="needs /dev/full, a character device")
+def test_a_full_disk_is_one_error_naming_the_file_and_the_device_stays():
+    """Every write to /dev/full fails with ENOSPC: the header's already, so the writer fails
+    before anything is tracked, naming the file, and /dev/full is still the device."""
+    with pytest.raises(TrajectoryError) as caught:
+        TrajectoryWriter(FULL, LostDetector())
+    assert str(caught.value) == "/dev/full: cannot write the trajectory (No space left on device)"
+    assert _is_device(FULL)
+
+
+def test_a_failed_write_stops_the_run_and_removes_the_temporary_file(bundle, tmp_path):
+    """A write failing part-way (as a disk filling up) is a TrajectoryError, which stops
+    the run; close raises it again and leaves neither the target nor the temporary file."""
+    from jcmm_viz.errors import JcmmError
+
+    detector = LostDetector()
+    target = tmp_path / "t.csv"
+    writer = TrajectoryWriter(target, detector)
+    real_flush = writer._file.flush
+    calls = {"n": 0}
+
+    def flush_then_fail():
+        calls["n"] += 1
+        if calls["n"] > 3:
+            raise OSError(28, "No space left on device")
+        real_flush()
+
+    writer._file.flush = flush_then_fail
+    result = run(
+        load_clip(bundle),
+        preset("robust", particles=10, seed=0),
+        lost=detector,
+        observers=[writer],
+        catch=(JcmmError,),
+    )
+    assert isinstance(result.interrupted, TrajectoryError)
+    assert (
+        str(result.interrupted)
+        == f"{target}: cannot write the trajectory (No space left on device)"
+    )
+    assert result.frames == 3  # frame 2 was tracked; its rows could not be written
+    with pytest.raises(TrajectoryError, match="No space left on device"):
+        writer.close()
+    assert list(tmp_path.iterdir()) == []
