@@ -21,6 +21,7 @@ import os
 import platform
 import shlex
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -90,6 +91,21 @@ __all__ = [
 DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 RERUN_VERSION = rr.__version__
 WRITE_FOOTER = True
+#: The bytes an ``.rrd`` with its footer ends with, before a 4-byte version: a file without
+#: them was cut short (its writer failed). Rerun 0.41's layout (tests/test_recording checks).
+FOOTER_MAGIC = b"RRF2FOOT"
+#: A folder with less free space than this when the file writer fails is called full.
+_FULL_BYTES = 4 * 2**20
+#: Room kept free beyond the next frames' estimate (the summary, the result, the footer).
+ROOM_RESERVE = 4 * 2**20
+#: Bytes a particle and frame costs at most, in 3D and in each view (docs/recording.md:
+#: about 90 in 3D and one view together, plus 4 per component in each).
+_PARTICLE_BYTES_3D = 80
+_PARTICLE_BYTES_VIEW = 80
+#: How long closing waits for a file writer whose last flush failed (it can hang).
+_DEAD_WRITER_WAIT_S = 10.0
+#: How long a flush at the end may take before the writer is taken for dead.
+_FLUSH_TIMEOUT_S = 120.0
 
 #: Class ids of the annotation context on ``world``.
 CLASS_GROUND_TRUTH = 0
@@ -418,6 +434,9 @@ class Recording:
         self.digests: dict[str, str] | None = None
         #: Problems that did not stop the recording (e.g. an unreachable live viewer).
         self.warnings: list[str] = []
+        #: Why the file can no longer be written (a full disk), once it cannot: the line
+        #: :class:`RecordingError` says; the file is then removed, not renamed into place.
+        self.failure: str | None = None
         if self.path is None and not spawn and connect is None:
             raise ValueError("a Recording needs a path, spawn=True or a connect URL")
         if self.path is not None:
@@ -478,9 +497,33 @@ class Recording:
             sinks.insert(0, rr.FileSink(str(target), write_footer=WRITE_FOOTER))
         try:
             self.stream.set_sinks(*sinks)
+        except Exception as exc:  # the first bytes cannot be written (e.g. /dev/full)
+            self._fail(exc)
         finally:
             if fifo:
                 release_fifo(self.path)
+
+    def check_room(self, needed: int) -> None:
+        """Raise :class:`RecordingError` when the file's folder has less than ``needed``
+        bytes free. Stopping before Rerun's writer meets a full disk keeps the file whole and
+        readable with every frame sent so far; a writer that meets one loses the file (it
+        gets no footer), and in Rerun 0.41 the stream's flush can then wait for ever."""
+        if self.path is None or self.through or not self.begun or self.closed:
+            return
+        free = _free_bytes(real_target(self.path).parent)
+        if free is not None and free < needed:
+            raise RecordingError(
+                f"{self.path}: the disk is nearly full ({free / 2**20:.1f} MiB free, the next "
+                f"frames need about {needed / 2**20:.1f} MiB), so the recording stops here"
+            )
+
+    def _fail(self, exc: BaseException) -> None:
+        """Record why the file cannot be written and raise it."""
+        free = _free_bytes(real_target(self.path).parent)
+        full = free is not None and free < _FULL_BYTES
+        why = "no space left on the device" if full else f"Rerun's writer: {_one_line(exc)}"
+        self.failure = f"{self.path}: cannot write the recording ({why})"
+        raise RecordingError(self.failure) from None
 
     def discard(self) -> None:
         """Drop the recording: end the stream and remove the temporary file, leaving ``path``
@@ -496,20 +539,46 @@ class Recording:
         """Flush, end the stream (writing the file's footer) and rename it into place.
 
         Returns the final path (None without a file, or when a lazy recording never began
-        and so wrote nothing). Safe to call twice.
+        and so wrote nothing). Safe to call twice. Raises :class:`RecordingError` when the
+        file could not be written whole (a full disk: it has no footer); the temporary file
+        is then removed and ``path`` left as it was.
         """
         if self.closed:
+            if self.failure is not None:
+                raise RecordingError(self.failure)
             return self._written
         if not self.begun:
             self.discard()
             return None
         self.closed = True
+        flushed: Exception | None = None
         try:
-            self.stream.flush()
-        except Exception as exc:  # a live viewer that cannot be reached; the file is fine
-            self.warnings.append(f"the live stream failed: {_one_line(exc)}")
+            if self.failure is None:
+                self.stream.flush(timeout_sec=_FLUSH_TIMEOUT_S)
+        except Exception as exc:
+            flushed = exc
         finally:
-            self.stream.disconnect()
+            if (flushed is not None or self.failure is not None) and not self.live:
+                self._disconnect_dead_writer()
+            else:
+                self.stream.disconnect()
+        if self.failure is None and self.path is not None:
+            cut_short = (
+                not _has_footer(self.temp_path)
+                if self.temp_path is not None
+                else flushed is not None and not self.live
+            )
+            if cut_short:
+                try:
+                    self._fail(flushed or RuntimeError("the file has no footer"))
+                except RecordingError:
+                    pass
+        if self.failure is not None:
+            if self.temp_path is not None:
+                self.temp_path.unlink(missing_ok=True)
+            raise RecordingError(self.failure)
+        if flushed is not None:  # a live viewer that cannot be reached; the file is fine
+            self.warnings.append(f"the live stream failed: {_one_line(flushed)}")
         if self.temp_path is not None and self.path is not None:
             try:
                 os.replace(self.temp_path, real_target(self.path))
@@ -521,11 +590,53 @@ class Recording:
         self._written = self.path
         return self.path
 
+    def _disconnect_dead_writer(self) -> None:
+        """End a stream whose file writer failed. Rerun 0.41 can wait for ever for such a
+        writer, so this waits a little on a thread of its own; should it not return, the
+        SDK's own shutdown at exit (which would wait the same way) is unregistered."""
+        done = threading.Event()
+
+        def disconnect() -> None:
+            try:
+                self.stream.disconnect()
+            except Exception:
+                pass
+            finally:
+                done.set()
+
+        threading.Thread(target=disconnect, name="jcmm-viz-disconnect", daemon=True).start()
+        if not done.wait(_DEAD_WRITER_WAIT_S):
+            rr.unregister_shutdown()
+
     def __enter__(self) -> Recording:
         return self
 
     def __exit__(self, *exc_info) -> None:
         self.close()
+
+
+def _free_bytes(folder: Path) -> int | None:
+    """Bytes free to this user in ``folder``'s file system (None when it cannot be told)."""
+    try:
+        info = os.statvfs(folder)
+    except (OSError, AttributeError):
+        return None
+    return info.f_bavail * info.f_frsize
+
+
+def _has_footer(path: Path) -> bool:
+    """Whether the file ``path`` ends with an ``.rrd`` footer (always, without the footer)."""
+    if not WRITE_FOOTER:
+        return True
+    try:
+        with open(path, "rb") as file:
+            size = file.seek(0, os.SEEK_END)
+            if size < len(FOOTER_MAGIC) + 4:
+                return False
+            file.seek(size - len(FOOTER_MAGIC) - 4)
+            return file.read(len(FOOTER_MAGIC)) == FOOTER_MAGIC
+    except OSError:
+        return False
 
 
 def _one_line(exc: BaseException) -> str:
@@ -656,6 +767,8 @@ class Recorder:
         self.finished = False
         self._kept: list[_Frame] = []
         self._kept_since = 0.0
+        #: Bytes the disk must have free at the next frame (0: no check due).
+        self._room_due = 0
         self._encoder: ThreadPoolExecutor | None = None
         if isinstance(sink, Recording):
             self.recording, self._owns = sink, False
@@ -1006,12 +1119,17 @@ class Recorder:
 
     def __call__(self, event: FrameEvent, image: np.ndarray | Sequence[np.ndarray] | None) -> None:
         """Keep one frame: ``image`` is its BGR frame, or one per view (a multi-view clip)."""
+        if self.recording.failure is not None:
+            raise RecordingError(self.recording.failure)
         if self.recording.closed:
             raise RecordingError("the recording is closed")
         if self._kept and (
             len(self._kept) >= self.batch or time.monotonic() - self._kept_since > self.max_delay
         ):
             self.flush()
+        if self._room_due:  # a batch was sent: the run stops here unless as much fits again
+            needed, self._room_due = self._room_due, 0
+            self.recording.check_room(needed)
         if self._tracked is None:
             self._log_tracked_static(event)
         jpeg = None
@@ -1050,9 +1168,11 @@ class Recorder:
         self.last_frame = event.frame
 
     def flush(self) -> None:
-        """Send the kept frames (one ``send_columns`` per entity)."""
+        """Send the kept frames (one ``send_columns`` per entity); the next frame, before it
+        is kept, checks that the disk has room for as much again
+        (:meth:`Recording.check_room`)."""
         kept = self._kept
-        if not kept or self.recording.closed:
+        if not kept or self.recording.closed or self.recording.failure is not None:
             return
         send = self.rec.send_columns
         every = _index(kept)
@@ -1110,7 +1230,19 @@ class Recorder:
                         _index(rows),
                         rr.Scalars.columns(scalars=errors[known[:, j], j]),
                     )
+        self._room_due = 2 * self._batch_bytes(kept) + ROOM_RESERVE  # this batch and the next
         self._kept = []
+
+    def _batch_bytes(self, kept: list[_Frame]) -> int:
+        """About how many bytes the frames ``kept`` add to the file, rather more than less:
+        their JPEGs, and for every particle its 3D and each view's 2D share."""
+        per_particle = _PARTICLE_BYTES_3D + _PARTICLE_BYTES_VIEW * len(self._views)
+        total = 4096 * len(kept)
+        for r in kept:
+            total += per_particle * sum(step.n_particles for step in r.event.joints)
+            if self.shared and r.jpeg is not None:
+                total += sum(len(b) for b in r.jpeg.result() if b is not None)
+        return total
 
     def _send_lossless(self, est: np.ndarray, every: list[rr.TimeColumn], frames: int) -> None:
         """The estimates as float64, bit for bit (``Estimate:xyz_f64``, what replay checks):
@@ -1318,7 +1450,7 @@ class Recorder:
     # -- the end -----------------------------------------------------------------------------
     def finish(self, result=None, *, error: BaseException | None = None) -> None:
         """Send what is kept and write the summary (markdown) from a pipeline ``RunResult``."""
-        if self.recording.closed:
+        if self.recording.closed or self.recording.failure is not None:
             return
         self.flush()
         text = summary_markdown(
@@ -1376,7 +1508,12 @@ class Recorder:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         try:
-            if not self.finished and exc is not None and not self.recording.closed:
+            if (
+                not self.finished
+                and exc is not None
+                and not self.recording.closed
+                and self.recording.failure is None
+            ):
                 self.finish(None, error=exc)
         finally:
             self.close()

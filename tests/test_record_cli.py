@@ -260,3 +260,70 @@ def test_error_part_way_still_writes_the_metrics(clip, tmp_path, monkeypatch):
     )
     document = json.loads(out.read_text())
     assert document["frames"] == 3 and document["interrupted"] == "TrackingError"
+
+
+def test_a_disk_filling_up_stops_the_run_with_a_whole_recording(clip, monkeypatch):
+    """The disk has room for one batch and no more: the run stops at the next frame with
+    one line, and the file is whole (verified) with every frame processed in it."""
+    import jcmm_viz.recording as recording
+
+    monkeypatch.setattr(recording, "_free_bytes", lambda folder: 2 * 2**20)
+    result = CliRunner().invoke(cli, [str(clip), "-n", "8", "--frames", "0:100"])
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    rrd = clip.with_suffix(".rrd")
+    last = result.output.strip().splitlines()[-1]
+    assert re.fullmatch(
+        rf"Error: {re.escape(str(rrd))}: the disk is nearly full \(2\.0 MiB free, the next "
+        rf"frames need about [0-9.]+ MiB\), so the recording stops here \(stopped after "
+        rf"64 frames; wrote {re.escape(str(rrd))}\)",
+        last,
+    ), last
+    verify(rrd)
+    assert frames_of(rrd, "/world/estimate") == list(range(64))
+
+
+def test_a_recording_cut_short_is_removed_and_said(clip, monkeypatch):
+    """A file the writer could not finish (no footer: the disk filled under it) is not
+    renamed into place: one line says so, the old target stays, no temporary file is left."""
+    import jcmm_viz.recording as recording
+
+    rrd = clip.with_suffix(".rrd")
+    rrd.write_bytes(b"the recording from before")
+    monkeypatch.setattr(recording, "_has_footer", lambda path: False)
+    monkeypatch.setattr(recording, "_free_bytes", lambda folder: 0)  # at close: full
+    monkeypatch.setattr(recording.Recording, "check_room", lambda self, needed: None)
+    result = CliRunner().invoke(cli, [str(clip), *QUICK])
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert result.output.strip().splitlines()[-1] == (
+        f"Error: {rrd}: cannot write the recording (no space left on the device); "
+        "5 frames tracked, none kept"
+    )
+    assert "right_wrist" in result.output  # the table of what was tracked
+    assert rrd.read_bytes() == b"the recording from before"
+    assert [p.name for p in clip.parent.iterdir() if p.name.startswith(".")] == []
+
+
+@pytest.mark.skipif(
+    not (Path("/dev/full").exists() and Path("/dev/full").is_char_device()),
+    reason="needs /dev/full, a character device",
+)
+def test_a_device_that_takes_nothing_is_one_line(clip):
+    result = CliRunner().invoke(cli, [str(clip), "-o", "/dev/full", *QUICK])
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    text = result.output.strip()
+    assert len(text.splitlines()) == 1, text
+    assert text.startswith("Error: /dev/full: cannot write the recording (") and "space" in text
+    assert Path("/dev/full").is_char_device()
+
+
+def test_our_recordings_end_with_the_footer_the_check_expects(clip):
+    """The footer check reads Rerun 0.41's layout: a recording of ours must pass it, and the
+    same bytes cut short must not (a Rerun upgrade that moves the footer fails here)."""
+    from jcmm_viz.recording import _has_footer
+
+    assert invoke(str(clip), *QUICK).exit_code == 0
+    rrd = clip.with_suffix(".rrd")
+    assert _has_footer(rrd)
+    cut = clip.parent / "cut.rrd"
+    cut.write_bytes(rrd.read_bytes()[:-100])
+    assert not _has_footer(cut)

@@ -57,6 +57,26 @@ def _size(path: Path) -> str:
     return f" ({info.st_size / 2**20:.1f} MiB)" if stat.S_ISREG(info.st_mode) else ""
 
 
+def _report(results, bundle, metrics_path, writer, recording: str = "") -> str:
+    """Print each run's table (then ``recording``, the line saying it was written), write
+    ``--metrics`` and close ``--trajectory``; returns `` and PATH`` for the metrics written
+    (for the last line of a run stopped part-way)."""
+    for root_name, result in results:
+        if root_name:
+            click.echo(f"[{root_name}/]")
+        click.echo(format_table(result, bundle))
+    if recording:
+        click.echo(recording)
+    wrote = ""
+    if metrics_path is not None and results:
+        write_metrics(metrics_path, _metrics_document(results, bundle.title))
+        click.echo(f"wrote {metrics_path}")
+        wrote = f" and {metrics_path}"
+    if writer is not None:
+        click.echo(f"wrote {writer.close()} ({writer.rows} rows)")
+    return wrote
+
+
 def _metrics_document(results, title: str) -> dict:
     """``--metrics``: one run's document as ``track`` writes it; with ``--compare`` one per
     root that ran (a run stopped part-way ends the list)."""
@@ -162,7 +182,7 @@ def _record(
 ):  # fmt: skip
     from jcmm_viz.lost import LostDetector
     from jcmm_viz.pipeline import run, timed_background_pass
-    from jcmm_viz.recording import Recorder, Recording, make_blueprint
+    from jcmm_viz.recording import Recorder, Recording, RecordingError, make_blueprint
 
     bundle, start, stop_frame = source.load(frame_range)
     target = output if output is not None else source.path.with_suffix(".rrd")
@@ -200,48 +220,58 @@ def _record(
         lazy=True,  # opened at the first frame: a run that fails before it writes nothing
     )
     results = []
-    with recording:
-        for i, (root, cfg) in enumerate(configs):
-            with Recorder(
-                recording,
-                bundle,
-                cfg,
-                video=not no_video,
-                video_size=video_size,
-                root=root,
-                shared=i == 0,
-                command=["jcmm-viz", *sys.argv[1:]],  # as typed, not python -m ...
-                redact=redact,
-                lost=detectors[i],
-                backgrounds=backgrounds,
-                clip_options=source.loading_options(),
-            ) as recorder:
-                label = f"recording {root or cfg.algorithm}"
-                progress = _progress(stop_frame - start, label)
-                observers = [stop, lambda event, image: recording.begin(), recorder]
-                observers += [writer] if writer else []
-                observers += [progress] if progress else []
-                result = run(
+    try:
+        with recording:
+            for i, (root, cfg) in enumerate(configs):
+                with Recorder(
+                    recording,
                     bundle,
                     cfg,
-                    start=start,
-                    stop=stop_frame,
-                    observers=observers,
-                    catch=(KeyboardInterrupt, JcmmError),
+                    video=not no_video,
+                    video_size=video_size,
+                    root=root,
+                    shared=i == 0,
+                    command=["jcmm-viz", *sys.argv[1:]],  # as typed, not python -m ...
+                    redact=redact,
                     lost=detectors[i],
                     backgrounds=backgrounds,
-                    level_frames=level,
-                    kept=kept,
-                    # the first run's total holds the pass (compare's second shares it)
-                    background_s=background_s if i == 0 else 0.0,
-                )
-                if progress is not None:
-                    progress.close()
-                if result.frames or recording.begun:
-                    recorder.finish(result)
-            results.append((root, result))
-            if result.interrupted is not None:
-                break
+                    clip_options=source.loading_options(),
+                ) as recorder:
+                    label = f"recording {root or cfg.algorithm}"
+                    progress = _progress(stop_frame - start, label)
+                    observers = [stop, lambda event, image: recording.begin(), recorder]
+                    observers += [writer] if writer else []
+                    observers += [progress] if progress else []
+                    result = run(
+                        bundle,
+                        cfg,
+                        start=start,
+                        stop=stop_frame,
+                        observers=observers,
+                        catch=(KeyboardInterrupt, JcmmError),
+                        lost=detectors[i],
+                        backgrounds=backgrounds,
+                        level_frames=level,
+                        kept=kept,
+                        # the first run's total holds the pass (compare's second shares it)
+                        background_s=background_s if i == 0 else 0.0,
+                    )
+                    results.append((root, result))  # before finish, which can fail too
+                    if progress is not None:
+                        progress.close()
+                    if result.frames or recording.begun:
+                        recorder.finish(result)
+                if result.interrupted is not None:
+                    break
+    except RecordingError:
+        if recording.failure is None:
+            raise
+    if recording.failure is not None:  # the file could not be written (a full disk)
+        frames = sum(result.frames for _, result in results)
+        if not frames:
+            raise click.ClickException(recording.failure)
+        _report(results, bundle, metrics_path, writer)
+        raise click.ClickException(f"{recording.failure}; {frames} frames tracked, none kept")
     path = recording.close()
     for warning in recording.warnings:
         click.echo(f"warning: {warning}", err=True)
@@ -254,18 +284,9 @@ def _record(
             click.echo(f"interrupted after 0 frames{where}; nothing written", err=True)
             sys.exit(exit_code_of(stopped))
         raise click.ClickException(str(stopped) if stopped else "no frame tracked; nothing written")
-    for root_name, result in results:
-        if root_name:
-            click.echo(f"[{root_name}/]")
-        click.echo(format_table(result, bundle))
-    click.echo(f"wrote {path}{_size(path)}")
-    wrote = f"; wrote {path}"
-    if metrics_path is not None:
-        write_metrics(metrics_path, _metrics_document(results, bundle.title))
-        click.echo(f"wrote {metrics_path}")
-        wrote += f" and {metrics_path}"
-    if writer is not None:
-        click.echo(f"wrote {writer.close()} ({writer.rows} rows)")
+    wrote = f"; wrote {path}" + _report(
+        results, bundle, metrics_path, writer, recording=f"wrote {path}{_size(path)}"
+    )
     if isinstance(stopped, KeyboardInterrupt):
         click.echo(f"interrupted after {last.frames} frames{where}{wrote}", err=True)
         sys.exit(exit_code_of(stopped))
