@@ -979,6 +979,8 @@ class View:
     #: The view's background (an image, or a video whose frames' median it is), when the
     #: clip gives one: the foreground cue uses it instead of learning one from the clip.
     background_path: Path | None = None
+    #: The HumanEva-I ``.cal`` file the camera was read from (None: the sidecar's numbers).
+    camera_path: Path | None = None
 
 
 def _common_frames(views: tuple[View, ...], sidecar: Path) -> tuple[int, tuple[str, ...]]:
@@ -1040,6 +1042,8 @@ class Clip:
     frame_count: int
     views: tuple[View, ...] = ()
     notes: tuple[str, ...] = ()
+    #: Other files the clip was read from (a HumanEva-I trial's ``.ofs`` syncs, a joint map).
+    sources: tuple[Path, ...] = ()
 
     def __post_init__(self) -> None:
         views = tuple(self.views)
@@ -1049,6 +1053,17 @@ class Clip:
             views = (replace(views[0], camera=self.camera, video_path=self.video_path),) + views[1:]
         object.__setattr__(self, "views", views)
         object.__setattr__(self, "notes", tuple(self.notes))
+
+    @property
+    def input_files(self) -> tuple[Path, ...]:
+        """Every file the clip was read from, once each: the sidecar (a trial's ``.c3d``),
+        each view's video, background and ``.cal``, and :attr:`sources`. No output of a run
+        may be one of them."""
+        files = [self.sidecar_path]
+        for view in self.views:
+            files += [view.video_path, view.background_path, view.camera_path]
+        files += self.sources
+        return tuple(dict.fromkeys(Path(p) for p in files if p is not None))
 
     @property
     def title(self) -> str:
@@ -1343,7 +1358,7 @@ def _open_view(
         background = _beside(sidecar, spec.background)
         where = f"{spec.background_location} in {sidecar.name}"
         check_background(background, camera.image_size, where)
-    view = View(spec.name, video_path, camera, spec.frame_offset, frame_count, background)
+    view = View(spec.name, video_path, camera, spec.frame_offset, frame_count, background, cal)
     return view, fps if math.isfinite(fps) and fps > 0 else 0.0
 
 

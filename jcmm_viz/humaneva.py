@@ -663,7 +663,9 @@ def load_trial(
         if view.background is not None:
             used(view.background, f"background of view {name}: the median of its frames")
         loaded.append(
-            clips.View(name, view.video, view.camera, offset, view.frame_count, view.background)
+            clips.View(
+                name, view.video, view.camera, offset, view.frame_count, view.background, view.cal
+            )
         )
     described = ", ".join(f"{j} = {' + '.join(mapping[j])}" for j in JOINTS)
     if joint_map is not None and not isinstance(joint_map, Mapping):
@@ -681,4 +683,10 @@ def load_trial(
         frame_count=int(frame_count),
         views=views_t,
         notes=tuple(notes) + tuple(length_notes),
+        sources=tuple(view.sync.path for view in opened)
+        + (
+            (Path(joint_map),)
+            if joint_map is not None and not isinstance(joint_map, Mapping)
+            else ()
+        ),
     )

@@ -617,3 +617,53 @@ def test_a_damaged_video_gives_one_line_on_stderr(make_clip):
         f"Error: {clip.video}: frame 10 cannot be decoded but later frames can: the video is "
         "damaged"
     ]
+
+
+def test_a_background_or_a_cal_file_is_never_an_output(make_clip, tmp_path):
+    """Not only the video and the sidecar: a view's background (and a hard link to it) and
+    the .cal of --camera are inputs too, refused as -o / --metrics before any work."""
+    from conftest import two_view_sidecar
+    from test_clip2 import cal_text
+
+    from jcmm_viz.clip import load_clip
+
+    files = make_clip()
+    background = tmp_path / "bg.png"
+    assert cv2.imwrite(str(background), np.full((CLIP_SIZE[1], CLIP_SIZE[0], 3), 90, np.uint8))
+    sidecar = two_view_sidecar(files, tmp_path, second={"background": "bg.png"})
+    hard = tmp_path / "also_bg.rrd"
+    os.link(background, hard)
+    data = background.read_bytes()
+    for target, which in ((background, ""), (hard, f" ({background})")):
+        line = one_error(invoke(sidecar, "-o", target, *QUICK), exits.USAGE)
+        assert line == (
+            f"Error: --output {target}: is an input of this run{which}; choose another path"
+        )
+    assert background.read_bytes() == data
+    cal = tmp_path / "cam.cal"
+    cal.write_text(cal_text(load_clip(files.video).camera))
+    text = cal.read_text()
+    line = one_error(
+        invoke("track", files.video, "--camera", cal, "--metrics", cal, *QUICK), exits.USAGE
+    )
+    assert f"--metrics {cal}: is an input of this run" in line
+    assert cal.read_text() == text
+    assert dot_files(tmp_path) == []
+
+
+def test_a_humaneva_trials_own_files_are_never_outputs(tree, tmp_path):
+    """A trial read in place reads its .cal, .ofs and background files: none may be -o."""
+    trial = tree.copy(tmp_path)
+    calibration = trial.subject / "Calibration_Data" / "C1.cal"
+    targets = [calibration, trial.ofs("C1"), trial.background("C1")]
+    assert all(target.exists() for target in targets)
+    for target in targets:
+        data = target.read_bytes()
+        result = invoke(trial.video("C1"), "-o", target, *QUICK)
+        assert result.exit_code == exits.USAGE and "Traceback" not in result.output
+        lines = result.output.strip().splitlines()  # the trial's notes, then the one error
+        assert lines[-1] == (
+            f"Error: --output {target}: is an input of this run; choose another path"
+        )
+        assert all(line.startswith("note: ") for line in lines[:-1])
+        assert target.read_bytes() == data

@@ -198,7 +198,7 @@ def bench(
     picks: dict[str, tuple[str, tuple[str, ...]]] = {}  # clip id -> (path, views)
     for path in clips:
         clip = load_clip_or_fail(path, None)
-        inputs += [path, *(Path(v.video_path) for v in clip.views), Path(clip.sidecar_path)]
+        inputs += [path, *clip.input_files]
         if str(path) in {p for p, _ in picks.values()}:
             raise click.BadParameter(f"{path} is given twice", param_hint="CLIP")
         names = tuple(v.name for v in clip.views)

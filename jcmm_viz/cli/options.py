@@ -207,9 +207,9 @@ class ClipSource:
         return clip, start, stop
 
     def inputs(self, clip) -> list[Path]:
-        """Every file the loaded ``clip`` was read from: no output may be one of them."""
-        videos = [view.video_path for view in clip.views]
-        return [self.path, self.sidecar, *videos, clip.video_path, clip.sidecar_path]
+        """Every file the loaded ``clip`` was read from (:attr:`Clip.input_files`, and the
+        options that named them): no output may be one of them."""
+        return [self.path, self.sidecar, self.camera, self.joint_map, *clip.input_files]
 
 
 def tracker_options(func):

@@ -18,7 +18,7 @@ Use it on a new option like this::
 
 and, in the command, once the inputs are known and before any work::
 
-    check_outputs(inputs=[clip.video_path, clip.sidecar_path])
+    check_outputs(inputs=clip.input_files)
 
 ``check_outputs`` checks every option declared with :func:`output_file` /
 :func:`output_folder` (and the ``extra`` outputs a command derives, e.g. ``CLIP.rrd``)
