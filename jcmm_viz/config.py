@@ -312,7 +312,11 @@ class TrackerConfig:
         "ridge", "Eqn 12 fit: plain least squares, or ridge-stabilised and capped."
     )
     speed_window: int = knob(10, "Past frames the Eqn 12 fit uses.", valid="[2, 10000]")
-    ridge: float = knob(5.0, "Ridge strength, in pseudo-samples (ridge only).", valid="[0, inf)")
+    ridge: float = knob(
+        5.0,
+        "Ridge strength, in pseudo-samples (ridge only; 0: plain least squares, capped).",
+        valid="[0, inf)",
+    )
     max_speed: float = knob(
         60.0, "Cap on the ridge model's speed.", unit="mm/frame", valid="(0, inf)"
     )

@@ -96,14 +96,20 @@ class LeastSquaresSpeed(_SpeedHistory):
     predict speeds of metres per frame (tests/test_motion.py measures it)."""
 
     def _fit(self, X: np.ndarray, y: np.ndarray) -> np.ndarray:
-        return np.array([np.linalg.lstsq(X[a], y[:, a], rcond=None)[0] for a in range(3)])
+        return _least_squares(X, y)
+
+
+def _least_squares(X: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Per axis the least-squares coefficients ``(3, 2)``, minimum norm when singular."""
+    return np.array([np.linalg.lstsq(X[a], y[:, a], rcond=None)[0] for a in range(3)])
 
 
 class RidgeSpeed(_SpeedHistory):
     """Eqn 12 stabilised: the fit is shrunk towards ``c = (0, 1)`` ("the child moves with its
     parent") by ``ridge`` pseudo-samples (scaled by the regressors' mean square) and the
     speed's norm is capped at ``max_speed`` mm/frame; with few samples it stays near the
-    prior instead of exploding."""
+    prior instead of exploding. ``ridge`` 0 is plain least squares (minimum norm where the
+    window is singular, as :class:`LeastSquaresSpeed`), capped."""
 
     def __init__(self, window: int = 10, ridge: float = 5.0, max_speed: float = np.inf):
         super().__init__(window)
@@ -111,6 +117,8 @@ class RidgeSpeed(_SpeedHistory):
         self.max_speed = float(max_speed)
 
     def _fit(self, X: np.ndarray, y: np.ndarray) -> np.ndarray:
+        if self.ridge == 0.0:  # no prior to make the normal equations regular
+            return _least_squares(X, y)
         A = np.empty((3, 2, 2))
         b = np.empty((3, 2, 1))
         for axis in range(3):

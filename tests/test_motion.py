@@ -319,6 +319,18 @@ def test_lsq_with_one_sample_is_the_minimum_norm_solution() -> None:
     np.testing.assert_allclose(mu[1:], 0.0, atol=1e-12)
 
 
+def test_ridge_zero_is_least_squares_capped_even_when_singular() -> None:
+    """--ridge 0 (allowed: ">= 0") is plain least squares: the one-sample window, whose
+    normal equations are singular, gives the minimum-norm fit, then the cap."""
+    plain, ridge0 = SpeedModel("lsq"), SpeedModel("ridge", ridge=0.0, max_speed=3.0)
+    for model in (plain, ridge0):
+        model.update([2.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        model.update([5.0, 0.0, 0.0], [4.0, 0.0, 0.0])
+    mu_plain, mu = plain.predict([1.0, 0.0, 0.0]), ridge0.predict([1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(ridge0.coefficients, plain.coefficients)
+    assert mu_plain[0] == pytest.approx(3.5) and mu[0] == pytest.approx(3.0)  # capped
+
+
 def test_ridge_is_exact_for_the_prior_motion() -> None:
     # The child moves with its parent: c = (0, 1) is the prior and the exact fit.
     rng = np.random.default_rng(7)

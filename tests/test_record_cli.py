@@ -327,3 +327,39 @@ def test_our_recordings_end_with_the_footer_the_check_expects(clip):
     cut = clip.parent / "cut.rrd"
     cut.write_bytes(rrd.read_bytes()[:-100])
     assert not _has_footer(cut)
+
+
+@pytest.mark.parametrize("command", ["record", "track"])
+def test_a_bug_part_way_keeps_every_frame_and_says_it_is_one(clip, tmp_path, monkeypatch, command):
+    """An exception that is not the library's (a bug) stops the run like an error: the
+    table, --metrics and the recording with the frames tracked, then one line naming it."""
+    import json
+
+    import jcmm_viz.pipeline as pipeline
+
+    real_track = pipeline.track
+
+    def buggy_track(*args, **kwargs):
+        for i, item in enumerate(real_track(*args, **kwargs)):
+            if i == 3:
+                raise ZeroDivisionError("float division by zero")
+            yield item
+
+    monkeypatch.setattr(pipeline, "track", buggy_track)
+    monkeypatch.delenv("JCMM_VIZ_TRACEBACK", raising=False)
+    metrics = tmp_path / "m.json"
+    args = [str(clip), *QUICK, "--metrics", str(metrics)]
+    result = CliRunner().invoke(cli, ["track", *args] if command == "track" else args)
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    rrd = clip.with_suffix(".rrd")
+    wrote = f"wrote {rrd} and {metrics}" if command == "record" else f"wrote {metrics}"
+    assert result.output.strip().splitlines()[-1] == (
+        "Error: internal error: ZeroDivisionError: float division by zero (a bug: please "
+        "report it with the recording, docs/bug-reports.md; JCMM_VIZ_TRACEBACK=1 shows "
+        f"where) (stopped after 3 frames; {wrote})"
+    )
+    assert "right_wrist" in result.output  # the table
+    assert json.loads(metrics.read_text())["interrupted"] == "ZeroDivisionError"
+    if command == "record":
+        verify(rrd)
+        assert frames_of(rrd, "/world/particles/right_wrist") == [0, 1, 2]

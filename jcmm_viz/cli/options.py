@@ -9,9 +9,11 @@ turns the parsed values into a TrackerConfig.
 from __future__ import annotations
 
 import functools
+import os
 import signal
 import sys
 import threading
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -411,6 +413,28 @@ def load_clip_or_fail(
     for note in clip.notes:
         click.echo(f"note: {note}", err=True)
     return clip
+
+
+#: What a command's run catches to stop part-way keeping every frame tracked (the table,
+#: --metrics, --trajectory and the recording are still written): a signal, a library error,
+#: and anything else, which is a bug (:func:`stop_message` says so).
+RUN_STOPS = (KeyboardInterrupt, Exception)
+#: Set (to anything) to also print the traceback of an unexpected error.
+TRACEBACK_ENV = "JCMM_VIZ_TRACEBACK"
+
+
+def stop_message(exc: BaseException) -> str:
+    """The line for an error that stopped a run: the library's own one-line message, or for
+    anything else (a bug) its type and message and where to report it."""
+    if isinstance(exc, JcmmError):
+        return str(exc)
+    if os.environ.get(TRACEBACK_ENV):
+        traceback.print_exception(exc, file=sys.stderr)
+    text = " ".join(str(exc).split())
+    return (
+        f"internal error: {type(exc).__name__}{': ' + text if text else ''} (a bug: please "
+        f"report it with the recording, docs/bug-reports.md; {TRACEBACK_ENV}=1 shows where)"
+    )
 
 
 def report_errors(func):

@@ -17,6 +17,7 @@ import click
 
 from jcmm_viz.cli import exits
 from jcmm_viz.cli.options import (
+    RUN_STOPS,
     ClipSource,
     DeferredStop,
     check_memory,
@@ -28,11 +29,11 @@ from jcmm_viz.cli.options import (
     open_trajectory,
     per_frame_options,
     report_errors,
+    stop_message,
     tracker_options,
 )
 from jcmm_viz.cli.outputs import Output, check_outputs, output_file
 from jcmm_viz.cli.track import format_table, write_metrics
-from jcmm_viz.errors import JcmmError
 
 __all__ = ["record", "INTERRUPTED_EXIT"]
 
@@ -248,7 +249,7 @@ def _record(
                         start=start,
                         stop=stop_frame,
                         observers=observers,
-                        catch=(KeyboardInterrupt, JcmmError),
+                        catch=RUN_STOPS,
                         lost=detectors[i],
                         backgrounds=backgrounds,
                         level_frames=level,
@@ -283,7 +284,9 @@ def _record(
         if isinstance(stopped, KeyboardInterrupt):
             click.echo(f"interrupted after 0 frames{where}; nothing written", err=True)
             sys.exit(exit_code_of(stopped))
-        raise click.ClickException(str(stopped) if stopped else "no frame tracked; nothing written")
+        raise click.ClickException(
+            stop_message(stopped) if stopped else "no frame tracked; nothing written"
+        )
     wrote = f"; wrote {path}" + _report(
         results, bundle, metrics_path, writer, recording=f"wrote {path}{_size(path)}"
     )
@@ -291,6 +294,8 @@ def _record(
         click.echo(f"interrupted after {last.frames} frames{where}{wrote}", err=True)
         sys.exit(exit_code_of(stopped))
     if stopped is not None:
-        raise click.ClickException(f"{stopped} (stopped after {last.frames} frames{wrote})")
+        raise click.ClickException(
+            f"{stop_message(stopped)} (stopped after {last.frames} frames{wrote})"
+        )
     if fail_on_lost and any(d.any_lost for d in detectors):
         sys.exit(exits.TRACKING_LOST)

@@ -10,6 +10,7 @@ import click
 
 from jcmm_viz.cli import exits
 from jcmm_viz.cli.options import (
+    RUN_STOPS,
     ClipSource,
     DeferredStop,
     check_memory,
@@ -21,10 +22,10 @@ from jcmm_viz.cli.options import (
     open_trajectory,
     per_frame_options,
     report_errors,
+    stop_message,
     tracker_options,
 )
 from jcmm_viz.cli.outputs import check_outputs, output_file
-from jcmm_viz.errors import JcmmError
 
 __all__ = ["track", "format_table", "progress_observer", "write_metrics"]
 
@@ -144,7 +145,7 @@ def track(
             start=start,
             stop=stop_frame,
             observers=observers,
-            catch=(KeyboardInterrupt, JcmmError),
+            catch=RUN_STOPS,
             lost=lost,
             level_frames=True,  # nothing here shows the video: each view is decoded once
             keep_bytes=frame_memory,
@@ -156,7 +157,7 @@ def track(
         if isinstance(stopped, KeyboardInterrupt):
             click.echo("interrupted after 0 frames", err=True)
             sys.exit(exit_code_of(stopped))
-        raise click.ClickException(str(stopped))
+        raise click.ClickException(stop_message(stopped))
     click.echo(format_table(result, bundle))
     wrote = ""
     if metrics_path is not None:
@@ -168,6 +169,8 @@ def track(
         click.echo(f"interrupted after {result.frames} frames", err=True)
         sys.exit(exit_code_of(stopped))
     if stopped is not None:
-        raise click.ClickException(f"{stopped} (stopped after {result.frames} frames{wrote})")
+        raise click.ClickException(
+            f"{stop_message(stopped)} (stopped after {result.frames} frames{wrote})"
+        )
     if fail_on_lost and lost.any_lost:
         sys.exit(exits.TRACKING_LOST)
