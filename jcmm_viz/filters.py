@@ -502,7 +502,8 @@ class SPF(_FilterBase):
         check_combinations(model.skeleton, config)
         super().__init__(model, config, rng=rng, parts=parts)
         n, k = config.particles, len(self.tracked)
-        grids = np.indices((n,) * k).reshape(k, -1).T
+        # No tracked joint (the clip is its held root): one empty combination.
+        grids = np.indices((n,) * k).reshape(k, -1).T if k else np.zeros((1, 0), np.intp)
         self.combination_index = np.ascontiguousarray(grids)  # (C, K)
         self.axis = {j: a for a, j in enumerate(self.tracked)}
 

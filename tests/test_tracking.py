@@ -313,3 +313,18 @@ def test_the_full_frames_run_is_the_same_run(tmp_path):
     full = bench.track(sidecar, changes, 0, 6, full_frames=True)
     np.testing.assert_array_equal(level["errors"], full["errors"])
     assert level["frames"] == full["frames"] == 5
+
+
+@pytest.mark.parametrize("algorithm", ["jcmm", "spf"])
+def test_a_clip_of_its_root_alone_runs_with_either_filter(make_clip, algorithm):
+    """One joint (allowed: "joints non-empty") held still leaves nothing to track: either
+    filter's estimate is the given root every frame (SPF has one empty combination)."""
+    from conftest import ARM_POSITIONS
+
+    files = make_clip(4, joints=["right_shoulder"], parents=[None], positions=ARM_POSITIONS[:1])
+    config = preset("robust", algorithm=algorithm, particles=5)
+    events = [event for event, _ in track(load_clip(files.video), config)]
+    assert [event.frame for event in events] == [0, 1, 2, 3]
+    for event in events:  # held at frame 0's ground truth, while it drifts 10 mm a frame
+        np.testing.assert_array_equal(event.estimate, [ARM_POSITIONS[0]])
+        assert [step.n_particles for step in event.joints] == [0]
