@@ -197,6 +197,41 @@ def test_unwritable_outputs_are_the_same_usage_error_in_every_command(make_clip,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["blocker", "clip.avi", "clip.json"]
 
 
+@pytest.mark.skipif(not Path("/proc/version").is_file(), reason="needs Linux's /proc")
+@pytest.mark.parametrize("command", ["track", "record", "bench"])
+def test_a_folder_that_takes_no_new_file_is_refused_before_work(make_clip, command):
+    """/proc's permissions say root may write there, but nothing can be created in it: the
+    check tries (a probe made and removed) instead of trusting the permissions."""
+    clip = make_clip()
+    if command == "bench":
+        args, message = (
+            ["bench", clip.video, "--out", "/proc/x", "-n", "4"],
+            ("Error: --out /proc/x: cannot create it in /proc (No such file or directory)"),
+        )
+    else:
+        flag = "--metrics" if command == "track" else "--output"
+        head = ["track", clip.video, "--metrics"] if command == "track" else [clip.video, "-o"]
+        args, message = (
+            [*head, "/proc/version", *QUICK],
+            (
+                f"Error: {flag} /proc/version: cannot write in the folder /proc (No such file or "
+                "directory)"
+            ),
+        )
+    if os.access("/proc", os.W_OK):  # root: the probe is what refuses it
+        assert one_error(invoke(*args), exits.USAGE) == message
+    else:
+        assert invoke(*args).exit_code == exits.USAGE
+
+
+def test_bench_checks_its_seed_as_track_does(make_clip):
+    clip = make_clip()
+    for seed in ("-1", str(2**63)):
+        result = invoke("bench", clip.video, "-n", "4", "--seed", seed)
+        assert result.exit_code == exits.USAGE and "Traceback" not in result.output
+        assert "Invalid value for '--seed': must be in [0, 2^63)" in result.output
+
+
 def test_two_outputs_of_one_run_are_refused(tmp_path):
     a = tmp_path / "a.json"
     with click.Context(click.Command("x")) as ctx:

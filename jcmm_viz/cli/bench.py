@@ -17,6 +17,7 @@ from jcmm_viz.cli.options import (
     check_spf,
     exit_code_of,
     frame_bounds,
+    knob_callback,
     load_clip_or_fail,
     report_errors,
 )
@@ -159,7 +160,10 @@ repeat a fresh worker process; with --jobs > 1 the runs share the cores, so use
     help="Track each (multi-view) clip with its first K views, for each K: the tables per view "
     "count show what each camera adds. Default: every view of each clip.",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Tracker seed.")
+@click.option(
+    "--seed", type=int, default=0, show_default=True, callback=knob_callback("seed"),
+    help="Tracker seed.",
+)  # fmt: skip
 @click.option(
     "--plots",
     type=click.Choice(["auto", "matplotlib", "opencv"]),

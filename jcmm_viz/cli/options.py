@@ -131,6 +131,12 @@ def _checked(declared: Knob):
     return callback
 
 
+def knob_callback(name: str):
+    """The click callback checking a value of the knob ``name`` as the tracker options do
+    (for a command that declares such an option itself, e.g. ``bench --seed``)."""
+    return _checked(KNOBS[name])
+
+
 def _shown_default(value) -> str:
     if isinstance(value, bool):
         return "on" if value else "off"

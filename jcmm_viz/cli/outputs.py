@@ -100,7 +100,10 @@ def _problem(path: Path, *, folder: bool, through: bool, parents: bool) -> str |
             ancestor = ancestor.parent
         if not ancestor.is_dir():
             return f"cannot create it: {ancestor} is not a folder"
-        return None if os.access(ancestor, os.W_OK | os.X_OK) else f"cannot create it in {ancestor}"
+        if not os.access(ancestor, os.W_OK | os.X_OK):
+            return f"cannot create it in {ancestor}"
+        why = _cannot_create_in(ancestor, folder=True)
+        return f"cannot create it in {ancestor} ({why})" if why else None
     if kind == "folder":
         return "is a folder; name a file"
     if kind in files.THROUGH:
@@ -123,6 +126,26 @@ def _problem(path: Path, *, folder: bool, through: bool, parents: bool) -> str |
     real_parent = files.real_target(path).parent
     if not os.access(real_parent, os.W_OK | os.X_OK):
         return f"cannot write in the folder {real_parent} (permission denied)"
+    why = _cannot_create_in(real_parent, folder=False)
+    return f"cannot write in the folder {real_parent} ({why})" if why else None
+
+
+def _cannot_create_in(where: Path, *, folder: bool) -> str | None:
+    """Why nothing can be created in the folder ``where`` though its permissions allow it
+    (``/proc``, a read-only mount, root's permissions ignored): a probe (a folder when
+    ``folder``) is made there and removed at once. None when it can."""
+    probe = where / files.temp_name("probe")
+    try:
+        if folder:
+            os.mkdir(probe)
+            os.rmdir(probe)
+        else:
+            os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+            os.unlink(probe)
+    except FileExistsError:
+        return None
+    except OSError as exc:
+        return exc.strerror or str(exc)
     return None
 
 
