@@ -1552,14 +1552,24 @@ def _file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def _synth_values(block: dict) -> rr.AnyValues:
-    """The block whole as JSON (``json``), and its scalar entries one by one for the viewer."""
+#: The archetype of the ``synth`` property's components. The block comes from the sidecar,
+#: so its keys are anyone's: Rerun infers a dynamic component's type once per descriptor,
+#: and a ``seed`` there that is a string would otherwise make the tracker's ``seed`` unlogged.
+SYNTH_ARCHETYPE = "jcmm_viz.Synth"
+
+
+def _synth_values(block: dict) -> rr.DynamicArchetype:
+    """The block whole as JSON (``json``), and its scalar entries one by one for the viewer,
+    as text (one type whatever the sidecar holds) in their own archetype
+    (:data:`SYNTH_ARCHETYPE`)."""
     flat = {
-        k: v
+        k: json.dumps(v) if not isinstance(v, str) else v
         for k, v in block.items()
         if isinstance(v, (str, int, float, bool)) and k != "json" and k.isidentifier()
     }
-    return rr.AnyValues(json=json.dumps(block, sort_keys=True), **flat)
+    return rr.DynamicArchetype(
+        archetype=SYNTH_ARCHETYPE, components={"json": json.dumps(block, sort_keys=True), **flat}
+    )
 
 
 class _Frame:

@@ -415,6 +415,7 @@ def _read_properties(store) -> dict[str, dict[str, Any]]:
         if not key.startswith("property:") or value is None:
             continue
         _, group, name = key.split(":", 2)
+        name = name.rsplit(":", 1)[-1]  # without an archetype (the synth block has one)
         out.setdefault(group, {})[name] = _unwrap(name, value)
     return out
 

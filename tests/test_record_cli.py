@@ -363,3 +363,23 @@ def test_a_bug_part_way_keeps_every_frame_and_says_it_is_one(clip, tmp_path, mon
     if command == "record":
         verify(rrd)
         assert frames_of(rrd, "/world/particles/right_wrist") == [0, 1, 2]
+
+
+def test_a_sidecars_synth_block_cannot_unlog_the_tracker_configuration(clip):
+    """The synth block is the sidecar's: keys named as the configuration's with other
+    types (a string seed, an int preset) are kept apart, so replay still finds them."""
+    import json
+
+    from jcmm_viz.rrd import open_recording
+
+    sidecar = clip.with_suffix(".json")
+    data = json.loads(sidecar.read_text())
+    data["synth"].update(seed="x", preset=3, particles="many")
+    sidecar.write_text(json.dumps(data))
+    assert invoke(str(clip), *QUICK, "--seed", "5").exit_code == 0
+    rrd = clip.with_suffix(".rrd")
+    recorded = open_recording(rrd)
+    assert recorded.runs[0].tracker["seed"] == 5 and recorded.runs[0].tracker["particles"] == 8
+    assert recorded.synth["seed"] == "x" and recorded.synth["preset"] == 3
+    replayed = invoke("replay", str(rrd))
+    assert replayed.exit_code == 0 and "identical" in replayed.output, replayed.output

@@ -96,7 +96,8 @@ def test_command_line_as_typed_and_synth_block(recorded, bundle):
     assert props["clip"]["video_path"] == str(bundle)
     synth = json.loads(bundle.with_suffix(".json").read_text())["synth"]
     assert json.loads(props["synth"]["json"]) == synth
-    assert props["synth"]["seed"] == 0 and props["synth"]["motion"] == "frontal"
+    # for the viewer, each scalar as text (one type whatever a sidecar holds)
+    assert props["synth"]["seed"] == "0" and props["synth"]["motion"] == "frontal"
 
 
 def test_redact_leaves_out_cwd_and_command(bundle, monkeypatch):
