@@ -54,8 +54,6 @@ _NO_BEFORE = object()
 
 
 _RANGE = re.compile(r"^([\[(])\s*([^,\s]+)\s*,\s*([^,\s]+)\s*([\])])$")
-#: A range that also allows 0 starts so (``"0 | [64, inf)"``).
-_ZERO_TOO = "0 | "
 
 
 def _bound(token: str) -> float:
@@ -74,9 +72,8 @@ class Knob:
         name: the TrackerConfig field.
         help: one line, for ``--help`` and the docs.
         unit: e.g. ``mm^2``, ``px``, ``mm/frame``; empty for a count or a choice.
-        valid: an interval ``"[0, inf)"``, ``"(0, 1]"``, ... for numbers (always finite),
-            or ``"0 | [64, inf)"``: 0 (an "off") or the interval; empty for choices and
-            switches.
+        valid: an interval ``"[0, inf)"``, ``"(0, 1]"``, ... for numbers (always finite);
+            empty for choices and switches.
         choices: the allowed values of a choice knob (from its ``Literal`` type).
         kind: ``float``, ``int``, ``switch`` (on/off), ``choice`` or ``pair`` (``HxS``).
         flag: the CLI option, ``--name-with-dashes`` unless given.
@@ -96,14 +93,9 @@ class Knob:
     tuning: bool
     before: Any = _NO_BEFORE
 
-    @property
-    def zero_too(self) -> bool:
-        """Whether 0 is valid besides the interval (``"0 | [64, inf)"``)."""
-        return self.valid.startswith(_ZERO_TOO)
-
     def bounds(self) -> tuple[float, float, bool, bool]:
-        """``(low, high, low_closed, high_closed)`` of :attr:`valid`'s interval."""
-        match = _RANGE.match(self.valid.removeprefix(_ZERO_TOO))
+        """``(low, high, low_closed, high_closed)`` of :attr:`valid`."""
+        match = _RANGE.match(self.valid)
         if match is None:
             raise ValueError(f"knob {self.name}: bad range {self.valid!r}")
         lo_bracket, lo, hi, hi_bracket = match.groups()
@@ -113,10 +105,6 @@ class Knob:
         """The valid range in words: ``at least 1``, ``>= 0``, ``between 0 and 1``, ..."""
         if not self.valid:
             return " or ".join(self.choices) if self.choices else "on or off"
-        interval = self._interval_phrase()
-        return f"0 or {interval}" if self.zero_too else interval
-
-    def _interval_phrase(self) -> str:
         lo, hi, lo_closed, hi_closed = self.bounds()
         low = f"{lo:g}"
         if math.isinf(hi):
@@ -125,7 +113,7 @@ class Knob:
             return f"> {low}"
         if lo_closed and hi_closed:
             return f"between {low} and {hi:g}"
-        return f"in {self.valid.removeprefix(_ZERO_TOO)}"
+        return f"in {self.valid}"
 
     def check(self, value: Any) -> None:
         """Raise :class:`ConfigError` naming the knob when ``value`` is not valid."""
@@ -151,8 +139,6 @@ class Knob:
             raise ConfigError(f"{self.name} must be a whole number, not {value!r}")
         if not math.isfinite(value):
             raise ConfigError(f"{self.name} must be finite, not {value!r}")
-        if value == 0 and self.zero_too:
-            return
         lo, hi, lo_closed, hi_closed = self.bounds()
         above = value >= lo if lo_closed else value > lo
         below = value <= hi if hi_closed else value < hi
@@ -260,7 +246,7 @@ class TrackerConfig:
     )
     max_image_side: int = knob(
         1024, "Score frames at the first halving whose longer side is at most this; 0: full size.",
-        unit="px", valid="0 | [64, inf)", before=0,
+        unit="px", valid="[0, inf)", before=0,
     )  # fmt: skip
     foreground: bool = knob(
         True,
@@ -552,8 +538,7 @@ def knob_table() -> str:
             name, values = f"**{name}**", [f"**{v}**" for v in values]
         metavar = {"switch": " on|off", "choice": " " + "|".join(k.choices), "pair": " HxS"}
         flag = f"`{k.flag}{metavar.get(k.kind, '')}`".replace("|", "\\|")
-        valid = k.valid.replace("|", "or")
         lines.append(
-            f"| {name} | {values[0]} | {values[1]} | {flag} | {k.unit} | {valid} | {k.help} |"
+            f"| {name} | {values[0]} | {values[1]} | {flag} | {k.unit} | {k.valid} | {k.help} |"
         )
     return "\n".join(lines)

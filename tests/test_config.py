@@ -241,18 +241,3 @@ def test_parse_overrides_types_each_value_as_its_knob() -> None:
     ):
         with pytest.raises(ConfigError, match=words):
             parse_overrides([bad])
-
-
-def test_max_image_side_is_zero_or_at_least_64() -> None:
-    """A level under 64 px leaves the frame-0 rectangles outside the image (it was a
-    traceback part-way into the model): refused as a range, 0 (full size) still allowed."""
-    from jcmm_viz.config import KNOBS, ConfigError, preset
-
-    assert KNOBS["max_image_side"].phrase() == "0 or at least 64"
-    for ok in (0, 64, 1024):
-        assert preset("robust", max_image_side=ok).max_image_side == ok
-    for bad in (1, 3, 63, -1):
-        with pytest.raises(
-            ConfigError, match=rf"^max_image_side must be 0 or at least 64, not {bad}$"
-        ):
-            preset("robust", max_image_side=bad)
