@@ -69,6 +69,7 @@ from jcmm_viz.rrd import (
     ESTIMATE_F64,
     HUMANEVA_SCHEMA,
     applied_property,
+    joint_part,
     result_property,
     tracker_property,
 )
@@ -803,14 +804,14 @@ class Recorder:
             "threshold": f"{r}metrics/error/threshold",
             "summary": f"{r}summary",
         }
-        self._p3d = [f"{r}world/particles/{j}" for j in sk.joints]
-        self._sphere = [f"{r}world/constraints/{j}" for j in sk.joints]
+        self._p3d = [f"{r}world/particles/{joint_part(j)}" for j in sk.joints]
+        self._sphere = [f"{r}world/constraints/{joint_part(j)}" for j in sk.joints]
         #: Per view: this root's 2D overlays under the view's image.
         self._overlays = [_Overlays(view.image, r, sk.joints) for view in self._views]
-        self._error = [f"{r}metrics/error/{j}" for j in sk.joints]
-        self._ess = [f"{r}metrics/ess/{j}" for j in sk.joints]
-        self._lost = [f"{r}metrics/lost/{j}" for j in sk.joints]
-        self._likelihood = [f"{r}metrics/likelihood/{j}" for j in sk.joints]
+        self._error = [f"{r}metrics/error/{joint_part(j)}" for j in sk.joints]
+        self._ess = [f"{r}metrics/ess/{joint_part(j)}" for j in sk.joints]
+        self._lost = [f"{r}metrics/lost/{joint_part(j)}" for j in sk.joints]
+        self._likelihood = [f"{r}metrics/likelihood/{joint_part(j)}" for j in sk.joints]
         #: Per joint, the names of the log-likelihood components recorded so far, in the order
         #: they first came (a name once recorded is recorded at every later frame).
         self._components: list[list[str]] = [[] for _ in sk.joints]
@@ -1625,8 +1626,8 @@ class _Overlays:
 
     def __init__(self, image: str, root: str, joints: Sequence[str]) -> None:
         self.estimate = f"{image}/{root}estimate"
-        self.particles = [f"{image}/{root}particles/{j}" for j in joints]
-        self.rects = [f"{image}/{root}rects/{j}" for j in joints]
+        self.particles = [f"{image}/{root}particles/{joint_part(j)}" for j in joints]
+        self.rects = [f"{image}/{root}rects/{joint_part(j)}" for j in joints]
         self.image_motion = f"{image}/{root}image_motion"
 
 

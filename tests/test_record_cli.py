@@ -383,3 +383,30 @@ def test_a_sidecars_synth_block_cannot_unlog_the_tracker_configuration(clip):
     assert recorded.synth["seed"] == "x" and recorded.synth["preset"] == 3
     replayed = invoke("replay", str(rrd))
     assert replayed.exit_code == 0 and "identical" in replayed.output, replayed.output
+
+
+def test_joint_names_are_escaped_in_entity_paths(clip):
+    """A joint named with a backslash or a space (a sidecar may) gets its own entities, as
+    escaped path parts, and the readers find them by the name: before, 'a\\\\b' and 'ab'
+    shared theirs."""
+    import json
+
+    from jcmm_viz.rrd import open_recording
+
+    sidecar = clip.with_suffix(".json")
+    data = json.loads(sidecar.read_text())
+    data["joints"] = ["ab", "a\\b", "right wrist"]
+    data["parents"] = [None, "ab", "a\\b"]
+    sidecar.write_text(json.dumps(data))
+    result = invoke(str(clip), *QUICK)
+    assert result.exit_code == 0, result.output
+    rrd = clip.with_suffix(".rrd")
+    store = rr.chunk.RrdReader(str(rrd)).store().stream().collect()
+    paths = store.schema().entity_paths()
+    assert {"/world/particles/a\\\\b", "/world/particles/right\\ wrist"} <= set(paths)
+    assert "/metrics/error/a\\\\b" in paths and "/metrics/error/ab" in paths
+    recorded = open_recording(rrd)
+    for joint in ("a\\b", "right wrist"):
+        frames, errors = recorded.errors_3d("", joint)
+        assert frames == [0, 1, 2, 3, 4] and errors[0] == 0.0
+    assert set(recorded.components("", "right wrist", 3)) == {"colour"}
