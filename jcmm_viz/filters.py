@@ -31,7 +31,7 @@ from jcmm_viz.cues import (
 )
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.events import CombinationStep, FrameEvent, JointStep
-from jcmm_viz.likelihood import AppearanceModel, ColourBinner
+from jcmm_viz.likelihood import AppearanceModel, ColourBinner, EmptyReferenceError
 from jcmm_viz.motion import effective_sample_size, systematic_resample
 from jcmm_viz.parts import Parts, RootMotion, check_combinations, compose, tracked_joints
 from jcmm_viz.scoring import (
@@ -173,18 +173,32 @@ def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: i
         background = _at_level(background, camera.image_size, scale, where)
         binner = ForegroundBinner(binner, background, config.foreground_threshold)
     level = at_level(image, camera.image_size, scale)
-    model = AppearanceModel.from_frame(
-        level,
-        to_level(pixels, scale),
-        skeleton.parents,
-        binner=binner,
-        arm_height=arm_height * scale,
-        likelihood_lambda=config.likelihood_lambda,
-        end_cap=config.end_cap,
-        end_cap_length=config.end_cap_length,
-        end_cap_weight=config.end_cap_weight,
-        score=config.score,
-    )
+    try:
+        model = AppearanceModel.from_frame(
+            level,
+            to_level(pixels, scale),
+            skeleton.parents,
+            binner=binner,
+            arm_height=arm_height * scale,
+            likelihood_lambda=config.likelihood_lambda,
+            end_cap=config.end_cap,
+            end_cap_length=config.end_cap_length,
+            end_cap_weight=config.end_cap_weight,
+            score=config.score,
+        )
+    except EmptyReferenceError as exc:
+        name = skeleton.joints[exc.joint]
+        if scale == 1.0:
+            raise TrackingError(
+                f"{where}frame 0's rectangle of {name} covers no pixel of the image"
+            ) from None
+        w, h = level.shape[1], level.shape[0]
+        width, height = camera.image_size
+        raise TrackingError(
+            f"{where}frame 0's rectangle of {name} covers no pixel of the image scored at "
+            f"{w}x{h} px (the {width}x{height} frames halved to --max-image-side "
+            f"{config.max_image_side}): raise it, or 0 scores the full size"
+        ) from None
     if scale != 1.0:
         model = dataclasses.replace(model, scale=scale)
     row_step = config.multi_view_row_step if views > 1 else config.row_step

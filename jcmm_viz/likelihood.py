@@ -945,6 +945,14 @@ class AppearanceModel:
         return np.where(visible & ~empty, ll, -np.inf)
 
 
+class EmptyReferenceError(ValueError):
+    """A joint's frame-0 rectangle covers no pixel of the image (``joint``: its index)."""
+
+    def __init__(self, joint: int) -> None:
+        super().__init__(f"joint {joint}: its frame-0 rectangle lies outside the image")
+        self.joint = joint
+
+
 def _references(bins, n_bins, pixels, parents, arm_height, backend) -> dict[int, np.ndarray]:
     """Joint -> the normalised frame-0 histogram of the bone ending at it (a patch for a root)."""
     refs = {}
@@ -954,7 +962,7 @@ def _references(bins, n_bins, pixels, parents, arm_height, backend) -> dict[int,
             bins, n_bins, a[None], b[None], _height(p, arm_height), backend=backend
         )[0]
         if hist.sum() <= 0:
-            raise ValueError(f"joint {j}: its frame-0 rectangle lies outside the image")
+            raise EmptyReferenceError(j)
         refs[j] = _normalised(hist)
     return refs
 
