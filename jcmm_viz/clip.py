@@ -73,6 +73,9 @@ SCHEMAS = (SCHEMA, SCHEMA_2)
 #: The highest frame rate a sidecar may give (a high-speed camera's; beyond it ``fps`` is a
 #: mistake, and the recording's time line, frame / fps, would be meaningless).
 MAX_FPS = 100_000.0
+#: The lowest: a frame every 1000 s (a time-lapse's); below it the recording's time line in
+#: nanoseconds, frame / fps, overflows within a long clip.
+MIN_FPS = 0.001
 VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".wmv")
 #: A ``background`` file with one of these suffixes is an image (read with ``cv2.imread``);
 #: any other is a video, whose frames' median is the background.
@@ -303,6 +306,11 @@ class _Validator:
         fps = self.number(value, "fps")
         if fps <= 0:
             raise self.fail(f"fps must be > 0, got {_json_number(value)}")
+        if fps < MIN_FPS:
+            raise self.fail(
+                f"fps must be at least {MIN_FPS:g} (frames per second of the video), "
+                f"got {_json_number(value)}"
+            )
         if fps > MAX_FPS:
             raise self.fail(
                 f"fps must be at most {MAX_FPS:g} (frames per second of the video), "

@@ -225,6 +225,7 @@ CASES = [
     ("fps-zero", _sidecar(_set("fps", 0)), BAD_DATA, ["fps must be > 0"]),
     ("fps-negative", _sidecar(_set("fps", -25)), BAD_DATA, ["fps must be > 0"]),
     ("fps-1e308", _sidecar(_set("fps", 1e308)), BAD_DATA, ["fps must be at most"]),
+    ("fps-1e-9", _sidecar(_set("fps", 1e-9)), BAD_DATA, ["fps must be at least 0.001"]),
     ("units-m", _sidecar(_set("units", "m")), BAD_DATA, ["units", "mm"]),
     ("video-number", _sidecar(_set("video", 3)), BAD_DATA, ["video must be a file name"]),
     ("camera-string", _sidecar(_set("camera", "cam")), BAD_DATA, ["camera must be"]),
