@@ -111,8 +111,9 @@ class ArmModel:
 
         def learn(view: int):
             return _learn_appearance(
-                cameras[view], skeleton, images[view], reference_pose, config, view,
-                len(cameras), None if backgrounds is None else backgrounds[view],
+                cameras[view], skeleton, images[view], reference_pose, config,
+                names[view] if names else str(view + 1), len(cameras),
+                None if backgrounds is None else backgrounds[view],
             )  # fmt: skip
 
         if len(cameras) == 1:
@@ -150,11 +151,11 @@ class ArmModel:
         return MultiViewLikelihood((first, *others), self.view_names or None, trim=self.trim)
 
 
-def _learn_appearance(camera, skeleton, image, pose, config, view: int, views: int, background):
+def _learn_appearance(camera, skeleton, image, pose, config, view: str, views: int, background):
     """One view's frame-0 appearance, at the view's scoring level (``max_image_side``) and
     with the foreground bin when there is a ``background``; every joint must be in front and
-    in the image."""
-    where = f"view {view + 1}: " if views > 1 else ""
+    in the image. ``view`` names the view in errors (of ``views``)."""
+    where = f"view {view}: " if views > 1 else ""
     pixels, in_front = camera.project(pose)
     if not in_front.all():
         raise TrackingError(f"{where}a frame-0 joint is behind the camera")

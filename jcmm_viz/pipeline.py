@@ -280,10 +280,13 @@ def track(
             backgrounds, _ = timed_backgrounds(clip, config)
         if backgrounds is not None and all(b is None for b in backgrounds):
             backgrounds = None
-        model = ArmModel.build(
-            cameras, clip.skeleton, ref_image, reference, config, start_pose, backgrounds,
-            view_names=tuple(view.name for view in views),
-        )  # fmt: skip
+        try:
+            model = ArmModel.build(
+                cameras, clip.skeleton, ref_image, reference, config, start_pose, backgrounds,
+                view_names=tuple(view.name for view in views),
+            )  # fmt: skip
+        except TrackingError as exc:  # the clip's frame 0 cannot be learnt: name the clip
+            raise TrackingError(f"{clip.sidecar_path}: {exc}") from None
         tracker = make(model, config)
         for index, image in itertools.chain(pending, frames):
             event = tracker.step(index, image, time=index / clip.fps)

@@ -324,8 +324,8 @@ def test_a_run_that_fails_before_its_first_frame_writes_nothing(make_clip, tmp_p
     for args in ([clip.video, "-o", old], ["track", clip.video, "--metrics", metrics]):
         line = one_error(invoke(*args, "-n", "8"), exits.BAD_DATA)
         assert line == (
-            "Error: frame 0 shows right_shoulder, right_elbow, right_wrist outside the image: "
-            "no appearance to learn"
+            f"Error: {clip.sidecar}: frame 0 shows right_shoulder, right_elbow, right_wrist "
+            "outside the image: no appearance to learn"
         )
     assert old.read_bytes() == b"an older recording" and metrics.read_text() == "older metrics"
     assert one_error(invoke(clip.video, "-n", "8"), exits.BAD_DATA)
@@ -346,8 +346,8 @@ def test_early_failure_exits_1_every_time_without_abort(make_clip, tmp_path):
         _, stderr = proc.communicate(timeout=120)
         assert proc.returncode == exits.BAD_DATA, stderr
         assert stderr.strip().splitlines() == [
-            "Error: frame 0 shows right_shoulder, right_elbow, right_wrist outside the image: "
-            "no appearance to learn"
+            f"Error: {clip.sidecar}: frame 0 shows right_shoulder, right_elbow, right_wrist "
+            "outside the image: no appearance to learn"
         ]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["clip.avi", "clip.json"]
 

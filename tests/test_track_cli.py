@@ -84,7 +84,7 @@ def test_track_options_reach_the_config(sample, tmp_path):
     ],
 )
 def test_track_bad_options(sample, args, phrase):
-    video, _ = sample
+    video, sidecar = sample
     result = CliRunner().invoke(cli, ["track", str(video), *args])
     assert result.exit_code == 2, result.output
     assert phrase in result.output
@@ -311,12 +311,13 @@ def test_a_recording_says_what_the_clip_changed_in_its_configuration(sample, tmp
 def test_a_scoring_level_too_small_for_the_arm_is_one_line(sample):
     """--max-image-side 16 halves a 640x480 clip to 10x8 px, where a frame-0 rectangle
     covers no pixel: one line naming the joint, the level and the option (was a traceback)."""
-    video, _ = sample
+    video, sidecar = sample
     result = CliRunner().invoke(cli, ["track", str(video), "-n", "5", "--max-image-side", "16"])
     assert result.exit_code == 1 and "Traceback" not in result.output
     line = result.output.strip().splitlines()[-1]
     assert re.fullmatch(
-        r"Error: frame 0's rectangle of right_\w+ covers no pixel of the image scored at "
+        rf"Error: {re.escape(str(sidecar))}: frame 0's rectangle of right_\w+ covers no pixel "
+        r"of the image scored at "
         r"10x8 px \(the 640x480 frames halved to --max-image-side 16\): raise it, or 0 "
         r"scores the full size",
         line,
