@@ -322,3 +322,24 @@ def test_a_scoring_level_too_small_for_the_arm_is_one_line(sample):
         r"scores the full size",
         line,
     ), line
+
+
+def test_numpy_warnings_stay_out_of_a_commands_output(sample, tmp_path):
+    """An absurd --sigma overflows inside numpy: the command's own lines only, unless
+    JCMM_VIZ_TRACEBACK asks for more (a real process: the filter is set in main)."""
+    import os
+
+    video, _ = sample
+    args = [sys.executable, "-m", "jcmm_viz", "track", str(video), "-n", "5", "--sigma", "1e308"]
+    env = {k: v for k, v in os.environ.items() if k != "JCMM_VIZ_TRACEBACK"}
+    quiet = subprocess.run(args, capture_output=True, text=True, timeout=120, env=env)
+    assert quiet.returncode == 0 and "RuntimeWarning" not in quiet.stderr, quiet.stderr
+    loud = subprocess.run(
+        args, capture_output=True, text=True, timeout=120, env={**env, "JCMM_VIZ_TRACEBACK": "1"}
+    )
+    assert "RuntimeWarning: overflow" in loud.stderr
+
+    def table(out: str) -> list[str]:  # the timings differ from run to run
+        return [line for line in out.splitlines() if not line.startswith("time per frame")]
+
+    assert table(quiet.stdout) == table(loud.stdout)

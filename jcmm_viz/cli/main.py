@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 
 import click
 
@@ -70,7 +71,16 @@ def _register() -> None:
 _register()
 
 
+def quiet_numeric_warnings() -> None:
+    """numpy's RuntimeWarnings (an overflow with --sigma 1e308) off: the command's checks
+    judge the outcome and say it in one line, and a warning's source line means nothing to a
+    user. JCMM_VIZ_TRACEBACK=1 shows them, with the traceback of an internal error."""
+    if not os.environ.get("JCMM_VIZ_TRACEBACK"):
+        warnings.filterwarnings("ignore", category=RuntimeWarning)
+
+
 def main() -> None:
+    quiet_numeric_warnings()
     cli.main(prog_name="jcmm-viz")
 
 
