@@ -457,3 +457,22 @@ def test_hostile_input_in_a_process(make_clip, tmp_path: Path, case: str) -> Non
     for word in words:
         assert word in errors[0]
     assert _tree(tmp_path) == before
+
+
+def test_a_line_break_in_a_file_name_stays_on_the_one_line(make_clip, tmp_path):
+    """A sidecar's video name may hold a line break: the error shows it as \\n."""
+    import json
+
+    from click.testing import CliRunner
+
+    from jcmm_viz.cli.main import cli
+
+    files = make_clip()
+    data = json.loads(files.sidecar.read_text())
+    data["video"] = "clip.avi\n"
+    files.sidecar.write_text(json.dumps(data))
+    result = CliRunner().invoke(cli, ["track", str(files.sidecar)])
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert result.output.strip().splitlines() == [
+        f"Error: {tmp_path / 'clip.avi'}\\n: video not found"
+    ]

@@ -415,7 +415,7 @@ def load_clip_or_fail(
             joint_map=joint_map,
         )
     except JcmmError as exc:
-        raise click.ClickException(str(exc)) from None
+        raise click.ClickException(one_line(str(exc))) from None
     for note in clip.notes:
         click.echo(f"note: {note}", err=True)
     return clip
@@ -443,6 +443,12 @@ def stop_message(exc: BaseException) -> str:
     )
 
 
+def one_line(message: str) -> str:
+    """``message`` on one line: a line break inside it (a file name from a sidecar may hold
+    one) written as ``\\n``, as Python writes it in a string."""
+    return message.replace("\r", "\\r").replace("\n", "\\n")
+
+
 def report_errors(func):
     """Turn the library's one-line errors into a ClickException (one line, exit 1), and a
     signal that stopped the command outside a run's frame loop into the line
@@ -456,10 +462,10 @@ def report_errors(func):
             click.echo("interrupted", err=True)
             sys.exit(exit_code_of(exc))
         except JcmmError as exc:
-            raise click.ClickException(str(exc)) from None
+            raise click.ClickException(one_line(str(exc))) from None
         except OSError as exc:
             where = f"{exc.filename}: " if exc.filename else ""
-            raise click.ClickException(f"{where}{exc.strerror or exc}") from None
+            raise click.ClickException(one_line(f"{where}{exc.strerror or exc}")) from None
 
     return wrapper
 

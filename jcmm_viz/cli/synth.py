@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from jcmm_viz.cli.options import INTEGER, DeferredStop, exit_code_of
+from jcmm_viz.cli.options import INTEGER, DeferredStop, exit_code_of, one_line
 from jcmm_viz.cli.outputs import Output, check_outputs, output_folder
 from jcmm_viz.errors import JcmmError
 
@@ -239,7 +239,7 @@ def _write(out_dir, frames, seed, noise, motion, name, views, bvh, bvh_start) ->
         where = exc.filename or out_dir
         raise click.ClickException(f"cannot write the clip to {where}: {reason}") from None
     except (JcmmError, ValueError) as exc:
-        raise click.ClickException(str(exc)) from None
+        raise click.ClickException(one_line(str(exc))) from None
     if views == 1:
         click.echo(str(video))
     else:
