@@ -179,30 +179,16 @@ def remove_debris(folder: str | os.PathLike) -> list[Path]:
 
 def write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path``: through a temporary file renamed into place for a
-    regular file, straight through for a character device or a FIFO. Raises OSError (the
-    temporary file is removed) or ValueError for a target that cannot be written."""
-    kind = target_kind(path)
-    if kind == FIFO:
-        fd = hold_fifo(path)
-        if fd is None:
-            raise OSError(errno.ENXIO, "no process reads this FIFO", os.fspath(path))
-        _HELD.pop(os.fspath(real_target(path)))
-        with open(fd, "w", encoding="utf-8") as out:
-            out.write(text)
-        return
-    if kind == DEVICE:
-        with open(path, "w", encoding="utf-8") as out:
-            out.write(text)
-        return
-    if kind not in (REGULAR, MISSING):
-        raise ValueError(f"{path} is a {kind}, not a file")
-    temp = reserve_temp(path)
+    regular file, straight through for a character device or a FIFO (:class:`StreamedText`).
+    Raises OSError (the temporary file is removed) or ValueError for a target that cannot be
+    written."""
+    out = StreamedText(path)
     try:
-        temp.write_text(text, encoding="utf-8")
-        os.replace(temp, real_target(path))
+        out.file.write(text)
     except BaseException:
-        temp.unlink(missing_ok=True)
+        out.discard()
         raise
+    out.commit()
 
 
 class StreamedText:

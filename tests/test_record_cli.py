@@ -38,6 +38,21 @@ def frames_of(path: Path, entity: str) -> list[int]:
     return sorted(table.column("frame").to_pylist())
 
 
+def fail_at_frame_3(monkeypatch, error: BaseException) -> None:
+    """Make the pipeline's frame loop raise ``error`` when it reaches the fourth frame."""
+    import jcmm_viz.pipeline as pipeline
+
+    real_track = pipeline.track
+
+    def failing_track(*args, **kwargs):
+        for i, item in enumerate(real_track(*args, **kwargs)):
+            if i == 3:
+                raise error
+            yield item
+
+    monkeypatch.setattr(pipeline, "track", failing_track)
+
+
 @pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("bundle")
@@ -171,18 +186,11 @@ def test_ctrl_c_part_way_leaves_a_valid_recording(clip):
 
 def test_error_part_way_is_one_line_and_keeps_the_frames(clip, monkeypatch):
     """A library error after 3 frames: one line, exit 1, a valid file with those frames."""
-    import jcmm_viz.pipeline as pipeline
     from jcmm_viz.errors import TrackingError
 
-    real_track = pipeline.track
-
-    def failing_track(*args, **kwargs):
-        for i, item in enumerate(real_track(*args, **kwargs)):
-            if i == 3:
-                raise TrackingError("the estimate of right_wrist became non-finite at frame 3")
-            yield item
-
-    monkeypatch.setattr(pipeline, "track", failing_track)
+    fail_at_frame_3(
+        monkeypatch, TrackingError("the estimate of right_wrist became non-finite at frame 3")
+    )
     result = CliRunner().invoke(cli, [str(clip), *QUICK])
     assert result.exit_code == 1
     rrd = clip.with_suffix(".rrd")
@@ -238,18 +246,11 @@ def test_metrics_clashing_with_the_recording_is_refused_before_work(clip):
 def test_error_part_way_still_writes_the_metrics(clip, tmp_path, monkeypatch):
     import json
 
-    import jcmm_viz.pipeline as pipeline
     from jcmm_viz.errors import TrackingError
 
-    real_track = pipeline.track
-
-    def failing_track(*args, **kwargs):
-        for i, item in enumerate(real_track(*args, **kwargs)):
-            if i == 3:
-                raise TrackingError("the estimate of right_wrist became non-finite at frame 3")
-            yield item
-
-    monkeypatch.setattr(pipeline, "track", failing_track)
+    fail_at_frame_3(
+        monkeypatch, TrackingError("the estimate of right_wrist became non-finite at frame 3")
+    )
     out = tmp_path / "m.json"
     result = CliRunner().invoke(cli, [str(clip), "--metrics", str(out), *QUICK])
     assert result.exit_code == 1
@@ -335,17 +336,7 @@ def test_a_bug_part_way_keeps_every_frame_and_says_it_is_one(clip, tmp_path, mon
     table, --metrics and the recording with the frames tracked, then one line naming it."""
     import json
 
-    import jcmm_viz.pipeline as pipeline
-
-    real_track = pipeline.track
-
-    def buggy_track(*args, **kwargs):
-        for i, item in enumerate(real_track(*args, **kwargs)):
-            if i == 3:
-                raise ZeroDivisionError("float division by zero")
-            yield item
-
-    monkeypatch.setattr(pipeline, "track", buggy_track)
+    fail_at_frame_3(monkeypatch, ZeroDivisionError("float division by zero"))
     monkeypatch.delenv("JCMM_VIZ_TRACEBACK", raising=False)
     metrics = tmp_path / "m.json"
     args = [str(clip), *QUICK, "--metrics", str(metrics)]

@@ -585,6 +585,18 @@ def frame_memory_option(func):
     )(func)
 
 
+#: ``--metrics FILE.json`` (``track`` and ``record``), passed on as ``metrics_path``.
+metrics_option = click.option(
+    "--metrics",
+    "metrics_path",
+    type=click.Path(path_type=Path),
+    callback=output_file,
+    metavar="FILE.json",
+    help="Write the metrics as JSON here (a character device or a FIFO is written through; "
+    "with record --compare one document per algorithm, under jcmm and spf).",
+)
+
+
 def per_frame_options(func):
     """Add ``--trajectory FILE.csv`` and ``--fail-on-lost`` (``track`` and ``record``)."""
     decorators = [

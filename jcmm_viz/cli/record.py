@@ -25,6 +25,7 @@ from jcmm_viz.cli.options import (
     config_from_options,
     exit_code_of,
     frame_memory_option,
+    metrics_option,
     note_unseen_depth,
     open_trajectory,
     per_frame_options,
@@ -134,14 +135,7 @@ Examples:
     help="Leave the command line and the working directory out of the recording (the clip "
     "is then stored by file name only).",
 )
-@click.option(
-    "--metrics",
-    "metrics_path",
-    type=click.Path(path_type=Path),
-    callback=output_file,
-    help="Write the metrics as JSON here, as `jcmm-viz track --metrics` does (with --compare "
-    "one document per algorithm, under jcmm and spf).",
-)
+@metrics_option
 @per_frame_options
 @frame_memory_option
 @report_errors

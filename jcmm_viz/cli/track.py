@@ -18,6 +18,7 @@ from jcmm_viz.cli.options import (
     config_from_options,
     exit_code_of,
     frame_memory_option,
+    metrics_option,
     note_unseen_depth,
     open_trajectory,
     per_frame_options,
@@ -25,7 +26,7 @@ from jcmm_viz.cli.options import (
     stop_message,
     tracker_options,
 )
-from jcmm_viz.cli.outputs import check_outputs, output_file
+from jcmm_viz.cli.outputs import check_outputs
 
 __all__ = ["track", "format_table", "progress_observer", "write_metrics"]
 
@@ -104,13 +105,7 @@ Examples:
 )
 @click.argument("clip", type=click.Path(dir_okay=False, path_type=Path))
 @tracker_options
-@click.option(
-    "--metrics",
-    "metrics_path",
-    type=click.Path(path_type=Path),
-    callback=output_file,
-    help="Write the metrics as JSON here (a character device or a FIFO is written through).",
-)
+@metrics_option
 @per_frame_options
 @frame_memory_option
 @report_errors
