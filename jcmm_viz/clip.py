@@ -753,6 +753,19 @@ def _usable_cores() -> int:
         return os.cpu_count() or 1
 
 
+def _opencv_path(path: Path) -> str:
+    """``path`` as OpenCV takes it. A name that is not valid UTF-8 (Python keeps its bytes as
+    surrogates) crashes OpenCV's VideoCapture with a segmentation fault, so it is refused."""
+    text = str(path)
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise _fail(
+            path, "the file name is not valid UTF-8, which OpenCV cannot open; rename the file"
+        ) from None
+    return text
+
+
 def _open_video(path: Path, threads: int = 0) -> cv2.VideoCapture:
     """``path`` opened for decoding; ``threads`` > 0 asks FFmpeg for that many decoding
     threads (0: its own choice, one per core), falling back to any backend that opens it.
@@ -764,14 +777,15 @@ def _open_video(path: Path, threads: int = 0) -> cv2.VideoCapture:
     if not os.access(path, os.R_OK):
         raise _fail(path, "cannot read the video: permission denied")
     cap = None
+    name = _opencv_path(path)
     threads_property = getattr(cv2, "CAP_PROP_N_THREADS", None)  # not in every OpenCV
     if threads > 0 and threads_property is not None:
-        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [threads_property, int(threads)])
+        cap = cv2.VideoCapture(name, cv2.CAP_FFMPEG, [threads_property, int(threads)])
         if not cap.isOpened():
             cap.release()
             cap = None
     if cap is None:
-        cap = cv2.VideoCapture(str(path))
+        cap = cv2.VideoCapture(name)
     if not cap.isOpened():
         cap.release()
         raise _fail(path, "cannot open as a video (not a video file, damaged, or no codec for it)")
@@ -924,7 +938,7 @@ def check_background(path: str | os.PathLike, image_size, where: str = "backgrou
 
 
 def _open_background_video(path: Path, where: str) -> cv2.VideoCapture:
-    cap = cv2.VideoCapture(str(path))
+    cap = cv2.VideoCapture(_opencv_path(path))
     if not cap.isOpened():
         cap.release()
         raise _fail(

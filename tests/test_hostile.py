@@ -476,3 +476,42 @@ def test_a_line_break_in_a_file_name_stays_on_the_one_line(make_clip, tmp_path):
     assert result.output.strip().splitlines() == [
         f"Error: {tmp_path / 'clip.avi'}\\n: video not found"
     ]
+
+
+def test_a_file_name_that_is_not_utf8_is_one_line_not_a_crash(make_clip, tmp_path):
+    """OpenCV's VideoCapture segfaults on a name Python holds with surrogates (bytes that
+    are not UTF-8): refused before OpenCV sees it, the bytes shown as \\xff, in a real
+    process (a crash would be exit 139)."""
+    import os
+    import subprocess
+    import sys
+
+    files = make_clip()
+    folder = os.fsencode(tmp_path)
+    video = os.fsdecode(folder + b"/\xff\xfe.avi")
+    os.rename(files.video, video)
+    os.rename(files.sidecar, os.fsdecode(folder + b"/\xff\xfe.json"))
+    proc = subprocess.run(
+        [sys.executable, "-m", "jcmm_viz", "track", video, "-n", "4"],
+        capture_output=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 1, proc
+    assert proc.stderr.decode().strip().splitlines() == [
+        f"Error: {tmp_path}/\\xff\\xfe.avi: the file name is not valid UTF-8, which OpenCV "
+        "cannot open; rename the file"
+    ]
+
+
+def test_control_characters_in_an_output_path_stay_on_the_one_line(make_clip, tmp_path):
+    from click.testing import CliRunner
+
+    from jcmm_viz.cli.main import cli
+
+    files = make_clip()
+    target = tmp_path / "no\nsuch" / "x\x1b[2J.rrd"
+    result = CliRunner().invoke(cli, [str(files.video), "-o", str(target)])
+    assert result.exit_code == 2
+    assert result.output.strip().splitlines()[-1] == (
+        f"Error: --output {tmp_path}/no\\nsuch/x\\x1b[2J.rrd: the folder {tmp_path}/no\\nsuch "
+        "does not exist"
+    )

@@ -20,7 +20,7 @@ from pathlib import Path
 import click
 
 from jcmm_viz.cli import exits
-from jcmm_viz.cli.outputs import output_file
+from jcmm_viz.cli.outputs import one_line, output_file
 from jcmm_viz.config import KNOBS, PRESETS, ConfigError, Knob, TrackerConfig, preset
 from jcmm_viz.errors import JcmmError
 
@@ -433,20 +433,14 @@ def stop_message(exc: BaseException) -> str:
     """The line for an error that stopped a run: the library's own one-line message, or for
     anything else (a bug) its type and message and where to report it."""
     if isinstance(exc, JcmmError):
-        return str(exc)
+        return one_line(str(exc))
     if os.environ.get(TRACEBACK_ENV):
         traceback.print_exception(exc, file=sys.stderr)
-    text = " ".join(str(exc).split())
+    text = one_line(" ".join(str(exc).split()))
     return (
         f"internal error: {type(exc).__name__}{': ' + text if text else ''} (a bug: please "
         f"report it with the recording, docs/bug-reports.md; {TRACEBACK_ENV}=1 shows where)"
     )
-
-
-def one_line(message: str) -> str:
-    """``message`` on one line: a line break inside it (a file name from a sidecar may hold
-    one) written as ``\\n``, as Python writes it in a string."""
-    return message.replace("\r", "\\r").replace("\n", "\\n")
 
 
 def report_errors(func):

@@ -51,10 +51,26 @@ __all__ = [
 _META_KEY = "jcmm_viz.outputs"
 
 
+#: Control characters (C0 and DEL, but the tab) as Python writes them in a string: a line
+#: break would split the one line, an ESC could drive the terminal.
+_CONTROLS = {c: repr(chr(c))[1:-1] for c in [*range(32), 127] if c != 9}
+
+
+def one_line(message: str) -> str:
+    """``message`` printable on one line: control characters (a file name from a sidecar may
+    hold a line break) written as Python writes them (``\\n``, ``\\x1b``), and the bytes
+    of a file name that is not valid UTF-8 as ``\\xff``."""
+    raw = message.encode("utf-8", "surrogateescape")
+    return raw.decode("utf-8", "backslashreplace").translate(_CONTROLS)
+
+
 class OutputError(click.ClickException):
     """An output path that must not or cannot be written: one line, exit status 2."""
 
     exit_code = exits.USAGE
+
+    def __init__(self, message: str) -> None:
+        super().__init__(one_line(message))
 
 
 @dataclass(frozen=True)
