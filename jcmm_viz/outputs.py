@@ -18,6 +18,7 @@ Paths are followed through symbolic links: writing ``link.rrd -> runs/a.rrd`` re
 from __future__ import annotations
 
 import errno
+import fcntl
 import os
 import re
 import secrets
@@ -35,6 +36,7 @@ __all__ = [
     "release_fifo",
     "temp_name",
     "reserve_temp",
+    "release_temp",
     "is_debris",
     "remove_debris",
     "write_text",
@@ -118,9 +120,16 @@ def temp_name(path: str | os.PathLike, pid: int | None = None) -> str:
     return f".{Path(path).name}.{pid}.{secrets.token_hex(4)}.tmp"
 
 
+#: Descriptors holding the lock on this process's temporary files, by path.
+_LOCKS: dict[str, int] = {}
+
+
 def reserve_temp(path: str | os.PathLike) -> Path:
     """Create (empty, exclusively) a temporary file beside ``path``'s real target and return
-    it. Raises OSError (with the folder as ``filename``) when it cannot be created."""
+    it, locked (``flock``) until :func:`release_temp` or the process ends: the pid in its
+    name is not enough to tell it is in use, for a process in another PID namespace (a
+    container) has a pid this one cannot see. Raises OSError (with the folder as
+    ``filename``) when it cannot be created."""
     target = real_target(path)
     for _ in range(100):
         temp = target.parent / temp_name(target)
@@ -130,9 +139,37 @@ def reserve_temp(path: str | os.PathLike) -> Path:
             continue
         except OSError as exc:
             raise OSError(exc.errno, exc.strerror, str(target.parent)) from None
-        os.close(fd)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:  # a file system without locks: the pid alone tells
+            pass
+        _LOCKS[os.fspath(temp)] = fd
         return temp
     raise FileExistsError(errno.EEXIST, "no free temporary name", str(target.parent))
+
+
+def release_temp(temp: str | os.PathLike) -> None:
+    """Let go of the lock :func:`reserve_temp` took (once the file is renamed or removed)."""
+    fd = _LOCKS.pop(os.fspath(temp), None)
+    if fd is not None:
+        os.close(fd)
+
+
+def _in_use(path: str | os.PathLike) -> bool:
+    """Whether a process holds the lock on the temporary file ``path``."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False
+    finally:
+        os.close(fd)  # and with it the lock just taken
+    return False
 
 
 def _running(pid: int) -> bool:
@@ -152,7 +189,7 @@ def _running(pid: int) -> bool:
 def is_debris(path: str | os.PathLike) -> bool:
     """Whether ``path`` is a temporary file of this scheme whose process no longer runs."""
     match = _TEMP.match(Path(path).name)
-    return bool(match) and not _running(int(match.group("pid")))
+    return bool(match) and not _running(int(match.group("pid"))) and not _in_use(path)
 
 
 def remove_debris(folder: str | os.PathLike) -> list[Path]:
@@ -227,6 +264,7 @@ class StreamedText:
             self.file.close()
             if self.temp is not None:
                 os.replace(self.temp, real_target(self.path))
+                release_temp(self.temp)
         except BaseException:
             self.discard()
             raise
@@ -240,3 +278,4 @@ class StreamedText:
             pass
         if self.temp is not None:
             self.temp.unlink(missing_ok=True)
+            release_temp(self.temp)

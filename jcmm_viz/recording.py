@@ -58,6 +58,7 @@ from jcmm_viz.outputs import (
     hold_fifo,
     real_target,
     release_fifo,
+    release_temp,
     reserve_temp,
     target_kind,
 )
@@ -534,6 +535,7 @@ class Recording:
             stream.disconnect()
         if self.temp_path is not None:
             self.temp_path.unlink(missing_ok=True)
+            release_temp(self.temp_path)
         self.closed = True
 
     def close(self) -> Path | None:
@@ -577,14 +579,17 @@ class Recording:
         if self.failure is not None:
             if self.temp_path is not None:
                 self.temp_path.unlink(missing_ok=True)
+                release_temp(self.temp_path)
             raise RecordingError(self.failure)
         if flushed is not None:  # a live viewer that cannot be reached; the file is fine
             self.warnings.append(f"the live stream failed: {_one_line(flushed)}")
         if self.temp_path is not None and self.path is not None:
             try:
                 os.replace(self.temp_path, real_target(self.path))
+                release_temp(self.temp_path)
             except OSError as exc:
                 self.temp_path.unlink(missing_ok=True)
+                release_temp(self.temp_path)
                 raise RecordingError(
                     f"{self.path}: cannot write the recording ({exc.strerror or exc})"
                 ) from None

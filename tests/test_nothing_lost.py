@@ -479,6 +479,30 @@ def test_debris_is_recognised_by_name_and_a_dead_pid(tmp_path):
     assert sorted(dot_files(tmp_path)) == sorted([mine.name, ".x.rrd.0123abcd.tmp", ".x.rrd.tmp"])
 
 
+def test_a_temporary_file_still_locked_is_never_debris(tmp_path):
+    """A writer in another PID namespace (a container) has a pid that looks dead from here:
+    its lock on the file says it is in use, and the file stays until the lock is gone."""
+    import fcntl
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    temp = tmp_path / outputs.temp_name(tmp_path / "x.rrd", pid=dead.pid)
+    temp.write_bytes(b"being written")
+    holder = os.open(temp, os.O_RDONLY)  # as the other namespace's writer holds it
+    fcntl.flock(holder, fcntl.LOCK_EX)
+    assert not outputs.is_debris(temp) and outputs.remove_debris(tmp_path) == []
+    os.close(holder)
+    assert outputs.is_debris(temp) and outputs.remove_debris(tmp_path) == [temp]
+    # and this process's own temporary files carry the lock until released
+    mine = outputs.reserve_temp(tmp_path / "y.rrd")
+    probe = os.open(mine, os.O_RDONLY)
+    with pytest.raises(BlockingIOError):
+        fcntl.flock(probe, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    outputs.release_temp(mine)
+    fcntl.flock(probe, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    os.close(probe)
+
+
 def test_deferred_stop_handles_the_three_signals_alike():
     before = {s: signal.getsignal(s) for s in exits.STOP_SIGNALS}
     for signum in exits.STOP_SIGNALS:
