@@ -95,7 +95,12 @@ class TrajectoryWriter:
             raise TrajectoryError(f"{self.path}: cannot write ({_why(exc)})") from None
         self._file = self._out.file
         self._csv = csv.writer(self._file, lineterminator="\n")
-        self._write([HEADER])
+        try:
+            self._write([HEADER])
+        except TrajectoryError:  # a full disk already: leave nothing behind
+            self.closed = True
+            self._out.discard()
+            raise
 
     @property
     def temp_path(self) -> Path | None:

@@ -283,6 +283,29 @@ def test_a_full_disk_is_one_error_naming_the_file_and_the_device_stays():
     assert _is_device(FULL)
 
 
+def test_a_header_that_cannot_be_written_leaves_no_temporary_file(tmp_path, monkeypatch):
+    """A full disk at the first write: the error, and nothing left for a later run to call
+    debris."""
+    from jcmm_viz import outputs
+
+    real_open = outputs.StreamedText.__init__
+
+    def full_disk(self, path):
+        real_open(self, path)
+        real_flush = self.file.flush
+
+        def flush():
+            real_flush()
+            raise OSError(28, "No space left on device")
+
+        self.file.flush = flush
+
+    monkeypatch.setattr(outputs.StreamedText, "__init__", full_disk)
+    with pytest.raises(TrajectoryError, match="No space left on device"):
+        TrajectoryWriter(tmp_path / "t.csv", LostDetector())
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_failed_write_stops_the_run_and_removes_the_temporary_file(bundle, tmp_path):
     """A write failing part-way (as a disk filling up) is a TrajectoryError, which stops
     the run; close raises it again and leaves neither the target nor the temporary file."""
