@@ -33,6 +33,11 @@ def _check_names(joints: tuple) -> None:
                 f"joints[{i}] {name!r} contains '/', which separates the parts of a recording's "
                 f"entity paths (world/particles/<joint>); use another character, e.g. '_'"
             )
+        if name != name.strip():
+            raise ValueError(
+                f"joints[{i}] {name!r} begins or ends with white space, which a recording's "
+                f"entity path cannot hold at its end; remove it"
+            )
         if name in seen:
             raise ValueError(
                 f"joints[{i}] {name!r} repeats joints[{seen[name]}]; joint names must be unique"

@@ -242,6 +242,7 @@ CASES = [
     ("joints-object", _sidecar(_set("joints", {"a": 1})), BAD_DATA, ["joints must be"]),
     ("joints-empty-name", _sidecar(_set("joints.1", "")), BAD_DATA, ["joints[1]"]),
     ("joints-slash", _sidecar(_set("joints.2", "right/wrist")), BAD_DATA, ["'right/wrist'", "/"]),
+    ("joints-space", _sidecar(_set("joints.2", "right_wrist ")), BAD_DATA, ["white space"]),
     ("joints-repeat", _sidecar(_set("joints.2", "right_shoulder")), BAD_DATA, ["repeats"]),
     ("parents-unknown", _sidecar(_set("parents.2", "right_elbw")), BAD_DATA, ["right_elbw"]),
     ("parents-cycle", _sidecar(_cycle), BAD_DATA, ["cycle"]),

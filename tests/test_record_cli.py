@@ -401,3 +401,23 @@ def test_joint_names_are_escaped_in_entity_paths(clip):
         frames, errors = recorded.errors_3d("", joint)
         assert frames == [0, 1, 2, 3, 4] and errors[0] == 0.0
     assert set(recorded.components("", "right wrist", 3)) == {"colour"}
+
+
+@pytest.mark.parametrize(
+    "block", [{"seed": 0, "noise": None, "frames": 30}, {"seed": "x", "noise": 2, "frames": 5}]
+)
+def test_inspect_reads_a_synth_block_it_did_not_write(clip, block):
+    """A sidecar's synth block of other types: inspect shows no regenerate line rather than
+    a traceback, in text and JSON."""
+    import json
+
+    sidecar = clip.with_suffix(".json")
+    data = json.loads(sidecar.read_text())
+    data["synth"] = block
+    sidecar.write_text(json.dumps(data))
+    assert invoke(str(clip), *QUICK).exit_code == 0
+    rrd = clip.with_suffix(".rrd")
+    text = CliRunner().invoke(cli, ["inspect", str(rrd)])
+    assert text.exit_code == 0 and "regenerate" not in text.output, text.output
+    as_json = CliRunner().invoke(cli, ["inspect", str(rrd), "--json"])
+    assert as_json.exit_code == 0 and json.loads(as_json.output)["regenerate"] is None

@@ -63,10 +63,20 @@ def _bvh(synth: dict | None) -> dict | None:
     return None
 
 
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _regenerate(synth: dict | None, video: str | None, sidecar: str | None = None) -> str | None:
     """The ``jcmm-viz synth`` command line that renders the clip again, if it is known (a
     multi-view clip: ``--views N`` and the sidecar's name, which its videos are named by)."""
     if not synth or not {"seed", "noise", "frames"} <= synth.keys():
+        return None
+    # The block is the sidecar's: a command is given only for values synth itself writes.
+    whole = [synth["seed"], synth["frames"]]
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in whole):
+        return None
+    if not _is_number(synth["noise"]):
         return None
     rendered_views = synth.get("views")
     count = len(rendered_views) if isinstance(rendered_views, list) else 1
@@ -83,6 +93,8 @@ def _regenerate(synth: dict | None, video: str | None, sidecar: str | None = Non
             return None
         args += ["--bvh", str(bvh["file"])]
         if bvh.get("start_s"):
+            if not _is_number(bvh["start_s"]):
+                return None
             args += ["--bvh-start", f"{bvh['start_s']:g}"]
     elif motion:
         args += ["--motion", str(motion)]
