@@ -421,3 +421,22 @@ def test_inspect_reads_a_synth_block_it_did_not_write(clip, block):
     assert text.exit_code == 0 and "regenerate" not in text.output, text.output
     as_json = CliRunner().invoke(cli, ["inspect", str(rrd), "--json"])
     assert as_json.exit_code == 0 and json.loads(as_json.output)["regenerate"] is None
+
+
+def test_a_bug_before_the_frame_loop_is_one_line(clip, monkeypatch):
+    """Outside the frame loop (the background pass) a bug is the same one line, no
+    traceback, and nothing written."""
+    import jcmm_viz.pipeline as pipeline
+
+    def broken(*args, **kwargs):
+        raise KeyError("views")
+
+    monkeypatch.setattr(pipeline, "timed_background_pass", broken)
+    monkeypatch.delenv("JCMM_VIZ_TRACEBACK", raising=False)
+    result = CliRunner().invoke(cli, [str(clip), *QUICK])
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert result.output.strip().splitlines() == [
+        "Error: internal error: KeyError: 'views' (a bug: please report it with the "
+        "recording, docs/bug-reports.md; JCMM_VIZ_TRACEBACK=1 shows where)"
+    ]
+    assert not clip.with_suffix(".rrd").exists()

@@ -444,9 +444,10 @@ def stop_message(exc: BaseException) -> str:
 
 
 def report_errors(func):
-    """Turn the library's one-line errors into a ClickException (one line, exit 1), and a
-    signal that stopped the command outside a run's frame loop into the line
-    ``interrupted`` and its exit status (129, 130 or 143; not click's "Aborted!", exit 1)."""
+    """Turn the library's one-line errors into a ClickException (one line, exit 1), any other
+    exception (a bug) into the line :func:`stop_message` makes, and a signal that stopped the
+    command outside a run's frame loop into the line ``interrupted`` and its exit status
+    (129, 130 or 143; not click's "Aborted!", exit 1)."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
@@ -460,6 +461,10 @@ def report_errors(func):
         except OSError as exc:
             where = f"{exc.filename}: " if exc.filename else ""
             raise click.ClickException(one_line(f"{where}{exc.strerror or exc}")) from None
+        except (click.ClickException, click.exceptions.Exit, click.Abort):
+            raise
+        except Exception as exc:  # a bug outside a run's frame loop: one line too
+            raise click.ClickException(stop_message(exc)) from None
 
     return wrapper
 
