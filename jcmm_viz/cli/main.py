@@ -44,12 +44,16 @@ def cli() -> None:
 #: prints from C on stderr: off, so that a damaged video gives the command's one-line error
 #: alone. Set the variables to see them (e.g. OPENCV_FFMPEG_LOGLEVEL=24, OPENCV_LOG_LEVEL=INFO).
 QUIET_VIDEO_LOGS = {"OPENCV_FFMPEG_LOGLEVEL": "-8", "OPENCV_LOG_LEVEL": "SILENT"}
+#: The Rerun SDK's own log (``ERROR re_log_encoding ... No space left on device``), which it
+#: prints from Rust on stderr: off, for the same reason; the command says what happened in
+#: its own line. RUST_LOG=warn shows it again.
+QUIET_RERUN_LOG = {"RUST_LOG": "off"}
 
 
 def quiet_video_logs() -> None:
     """Silence OpenCV's and FFmpeg's logging unless the user set the variables. They are read
     when cv2 starts (the commands import it later), and inherited by bench's workers."""
-    for name, value in QUIET_VIDEO_LOGS.items():
+    for name, value in {**QUIET_VIDEO_LOGS, **QUIET_RERUN_LOG}.items():
         os.environ.setdefault(name, value)
 
 

@@ -262,7 +262,7 @@ def _record(
         if recording.failure is None:
             raise
     if recording.failure is not None:  # the file could not be written (a full disk)
-        frames = sum(result.frames for _, result in results)
+        frames = max(result.frames for _, result in results) if results else 0
         if not frames:
             raise click.ClickException(recording.failure)
         _report(results, bundle, metrics_path, writer)
