@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 
 from jcmm_viz.cues import ForegroundBinner, downscale
-from jcmm_viz.threads import configure_threads
+from jcmm_viz.threads import configure_threads, numba_cache_fallback
 
 __all__ = [
     "BinTables",
@@ -57,6 +57,7 @@ __all__ = [
     "HAVE_NUMBA",
 ]
 
+numba_cache_fallback()  # before numba reads its configuration
 try:  # pragma: no cover - exercised when numba is installed (it is a core dependency)
     import numba
 

@@ -11,8 +11,10 @@ heavy, so the CLI can call it without loading numba.
 from __future__ import annotations
 
 import os
+import tempfile
+from pathlib import Path
 
-__all__ = ["configure_threads"]
+__all__ = ["configure_threads", "numba_cache_fallback"]
 
 
 def configure_threads() -> None:
@@ -24,3 +26,26 @@ def configure_threads() -> None:
     once numba's threads run it changes nothing they do.
     """
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
+def numba_cache_fallback() -> None:
+    """Give numba a cache folder it can write when it has none, before numba is imported.
+
+    Numba caches compiled kernels in the package's ``__pycache__`` or, failing that, under
+    the user's ``~/.cache``; where it can write neither (another user running a shared
+    install with a read-only home) it refuses to define a cached kernel at all ("cannot
+    cache function ...: no locator available"). Then a folder of this user's own under the
+    temporary directory holds the cache. ``NUMBA_CACHE_DIR`` set by the user wins.
+    """
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    package = Path(__file__).resolve().parent
+    in_tree = package / "__pycache__"
+    if os.access(in_tree if in_tree.exists() else package, os.W_OK | os.X_OK):
+        return
+    cache = Path(os.path.expanduser("~")) / ".cache"
+    nearest = cache if cache.exists() else cache.parent
+    if os.access(nearest, os.W_OK | os.X_OK):
+        return
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    os.environ["NUMBA_CACHE_DIR"] = os.path.join(tempfile.gettempdir(), f"jcmm-viz-numba-{uid}")
