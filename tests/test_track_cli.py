@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import pathlib
 import re
 import subprocess
 import sys
@@ -343,3 +344,20 @@ def test_numpy_warnings_stay_out_of_a_commands_output(sample, tmp_path):
         return [line for line in out.splitlines() if not line.startswith("time per frame")]
 
     assert table(quiet.stdout) == table(loud.stdout)
+
+
+@pytest.mark.skipif(
+    not (pathlib.Path("/dev/full").exists() and pathlib.Path("/dev/full").is_char_device()),
+    reason="needs /dev/full",
+)
+def test_a_full_standard_output_is_one_line(sample):
+    """`jcmm-viz synth --help > /dev/full`: one line on stderr, exit 1, no traceback."""
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run(
+            [sys.executable, "-m", "jcmm_viz", "synth", "--help"],
+            stdout=full, stderr=subprocess.PIPE, text=True, timeout=120,
+        )  # fmt: skip
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == [
+        "Error: standard output: cannot write (No space left on device)"
+    ]

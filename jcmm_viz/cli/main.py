@@ -9,6 +9,7 @@ import warnings
 import click
 
 from jcmm_viz import __version__
+from jcmm_viz.cli import exits
 from jcmm_viz.threads import configure_threads
 
 
@@ -85,7 +86,26 @@ def quiet_numeric_warnings() -> None:
 
 def main() -> None:
     quiet_numeric_warnings()
-    cli.main(prog_name="jcmm-viz")
+    try:
+        cli.main(prog_name="jcmm-viz")
+    except OSError as exc:  # what the commands' own handling cannot: standard output full
+        _stdout_failed(exc)
+    finally:
+        try:
+            sys.stdout.flush()
+        except OSError as exc:
+            _stdout_failed(exc)
+
+
+def _stdout_failed(exc: OSError) -> None:
+    """One line on stderr for an output that could not be written (``> /dev/full``), and
+    exit 1 at once: Python's own flush at exit would print a traceback of the same."""
+    where = exc.filename or "standard output"
+    try:
+        sys.stderr.write(f"Error: {where}: cannot write ({exc.strerror or exc})\n")
+        sys.stderr.flush()
+    finally:
+        os._exit(exits.BAD_DATA)
 
 
 if __name__ == "__main__":
