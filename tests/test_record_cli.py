@@ -440,3 +440,44 @@ def test_a_bug_before_the_frame_loop_is_one_line(clip, monkeypatch):
         "recording, docs/bug-reports.md; JCMM_VIZ_TRACEBACK=1 shows where)"
     ]
     assert not clip.with_suffix(".rrd").exists()
+
+
+def test_inspect_and_replay_turn_a_bug_into_one_line(clip, monkeypatch):
+    import jcmm_viz.cli.inspect as inspecting
+    import jcmm_viz.cli.replay as replaying
+
+    assert invoke(str(clip), *QUICK).exit_code == 0
+    rrd = clip.with_suffix(".rrd")
+
+    def broken(*args, **kwargs):
+        raise IndexError("list index out of range")
+
+    monkeypatch.delenv("JCMM_VIZ_TRACEBACK", raising=False)
+    monkeypatch.setattr(inspecting, "describe", broken)
+    monkeypatch.setattr(replaying, "compare_run", broken)
+    line = (
+        "Error: internal error: IndexError: list index out of range (a bug: please report it "
+        "with the recording, docs/bug-reports.md; JCMM_VIZ_TRACEBACK=1 shows where)"
+    )
+    for command in ("inspect", "replay"):
+        result = CliRunner().invoke(cli, [command, str(rrd)])
+        assert result.exit_code == 1 and "Traceback" not in result.output
+        assert result.output.strip().splitlines()[-1] == line
+
+
+def test_inspect_says_cannot_read_for_a_series_it_cannot_read(clip, monkeypatch):
+    import jcmm_viz.cli.inspect as inspecting
+    from jcmm_viz.rrd import RecordingReadError
+
+    assert invoke(str(clip), *QUICK).exit_code == 0
+    rrd = clip.with_suffix(".rrd")
+
+    def damaged(*args, **kwargs):
+        raise RecordingReadError(f"{rrd}: cannot read /metrics/error/right_wrist")
+
+    monkeypatch.setattr(inspecting, "describe", damaged)
+    result = CliRunner().invoke(cli, ["inspect", str(rrd)])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert result.output.strip().splitlines()[-1] == (
+        f"Error: {rrd}: cannot read /metrics/error/right_wrist"
+    )

@@ -19,6 +19,8 @@ from typing import Any
 
 import click
 
+from jcmm_viz.cli.options import report_errors
+
 __all__ = ["inspect", "open_or_fail", "CannotRead", "describe"]
 
 #: Version fields shown on the first software line (the platform gets its own).
@@ -405,6 +407,7 @@ Examples:
 )
 @click.argument("recording", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print it all as one JSON object.")
+@report_errors
 def inspect(recording: Path, as_json: bool) -> None:
     """Print what RECORDING (a .rrd of `jcmm-viz CLIP`) was made from.
 
@@ -412,12 +415,17 @@ def inspect(recording: Path, as_json: bool) -> None:
     to render a synthetic clip again), the versions, the command line, the frames, the
     metrics and the lost frames. Tracks nothing. Exit status 2 when the file cannot be read.
     """
+    from jcmm_viz.rrd import RecordingReadError
+
     recorded = open_or_fail(recording)
-    info = describe(recorded)
+    try:  # the series are read as they are needed: a damaged one is found here
+        info = describe(recorded)
+        summaries = {
+            run.root: recorded.summary_text(run.root) for run in recorded.runs if run.result is None
+        }
+    except RecordingReadError as exc:
+        raise CannotRead(str(exc)) from None
     if as_json:
         click.echo(json.dumps(info, indent=2, allow_nan=False))
         return
-    summaries = {
-        run.root: recorded.summary_text(run.root) for run in recorded.runs if run.result is None
-    }
     click.echo(format_text(info, summaries))

@@ -25,6 +25,7 @@ import click
 import numpy as np
 
 from jcmm_viz.cli.inspect import CannotRead, open_or_fail
+from jcmm_viz.cli.options import report_errors
 from jcmm_viz.rrd import HUMANEVA_SCHEMA
 
 __all__ = [
@@ -391,6 +392,7 @@ Examples:
     type=click.Path(dir_okay=False, path_type=Path),
     help="The clip's JSON sidecar (default: CLIP with .json, or the recorded name beside it).",
 )
+@report_errors
 def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
     """Track CLIP again with RECORDING's configuration and seed; check every frame.
 
