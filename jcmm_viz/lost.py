@@ -307,8 +307,8 @@ def format_lost_lines(summary: dict[str, JointLost]) -> list[str]:
         if count:
             why = ", ".join(f"{r} {n}" for r, n in s.reasons.items())
             text += f", first at {s.first_lost} ({why})"
-        ess = "nan" if math.isnan(s.median_ess) else f"{s.median_ess:.1f}"
-        lines.append(f"{name:<16} {text}; median ESS {ess}")
+        ess = "" if math.isnan(s.median_ess) else f"; median ESS {s.median_ess:.1f}"
+        lines.append(f"{name:<16} {text}{ess}")  # no ESS: no frame after the start
     return lines
 
 

@@ -139,6 +139,8 @@ def background_share_of_total(seconds: float | None) -> str:
 def format_time_per_frame(tracking_ms: float, total_ms: float, background_s: float | None) -> str:
     """The ``time per frame`` line of ``track``, ``record`` and ``inspect``: the median
     tracking time, the total, and what the total holds of learning the backgrounds."""
+    if not (math.isfinite(tracking_ms) and math.isfinite(total_ms)):
+        return "time per frame: no frame after the start, nothing to time"
     share = background_share_of_total(background_s)
     return f"time per frame: {tracking_ms:.2f} ms tracking (median), {total_ms:.2f} ms total" + (
         f" ({share})" if share else ""
