@@ -668,8 +668,9 @@ def load_trial(
             )
         )
     described = ", ".join(f"{j} = {' + '.join(mapping[j])}" for j in JOINTS)
-    if joint_map is not None and not isinstance(joint_map, Mapping):
-        used(Path(joint_map), "joint mapping")
+    map_file = () if joint_map is None or isinstance(joint_map, Mapping) else (Path(joint_map),)
+    for path in map_file:
+        used(path, "joint mapping")
     used(c3d_path, f"ground truth, {mocap.frame_count} frames at {mocap.rate:g} Hz: {described}")
     views_t = tuple(loaded)
     _, length_notes = clips._common_frames(views_t, c3d_path)
@@ -683,10 +684,5 @@ def load_trial(
         frame_count=int(frame_count),
         views=views_t,
         notes=tuple(notes) + tuple(length_notes),
-        sources=tuple(view.sync.path for view in opened)
-        + (
-            (Path(joint_map),)
-            if joint_map is not None and not isinstance(joint_map, Mapping)
-            else ()
-        ),
+        sources=(*(view.sync.path for view in opened), *map_file),
     )

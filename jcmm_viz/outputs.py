@@ -37,6 +37,8 @@ __all__ = [
     "temp_name",
     "reserve_temp",
     "release_temp",
+    "remove_temp",
+    "move_into_place",
     "is_debris",
     "remove_debris",
     "write_text",
@@ -155,6 +157,18 @@ def release_temp(temp: str | os.PathLike) -> None:
         os.close(fd)
 
 
+def move_into_place(temp: str | os.PathLike, path: str | os.PathLike) -> None:
+    """Rename the temporary file ``temp`` onto ``path``'s real target, then drop its lock."""
+    os.replace(temp, real_target(path))
+    release_temp(temp)
+
+
+def remove_temp(temp: str | os.PathLike) -> None:
+    """Remove a temporary file of :func:`reserve_temp` (if it is still there) and its lock."""
+    Path(temp).unlink(missing_ok=True)
+    release_temp(temp)
+
+
 def _in_use(path: str | os.PathLike) -> bool:
     """Whether a process holds the lock on the temporary file ``path``."""
     try:
@@ -252,7 +266,7 @@ class StreamedText:
             try:
                 self.file = open(self.temp, "w", newline="", encoding="utf-8")  # noqa: SIM115
             except BaseException:
-                self.temp.unlink(missing_ok=True)
+                remove_temp(self.temp)
                 raise
         else:
             raise ValueError(f"{path} is a {kind}, not a file")
@@ -263,8 +277,7 @@ class StreamedText:
         try:
             self.file.close()
             if self.temp is not None:
-                os.replace(self.temp, real_target(self.path))
-                release_temp(self.temp)
+                move_into_place(self.temp, self.path)
         except BaseException:
             self.discard()
             raise
@@ -277,5 +290,4 @@ class StreamedText:
         except OSError:
             pass
         if self.temp is not None:
-            self.temp.unlink(missing_ok=True)
-            release_temp(self.temp)
+            remove_temp(self.temp)

@@ -248,11 +248,11 @@ def track(
     multi = len(views) > 1
     # At the scoring level, each view's frames are averaged down where they are decoded (in
     # the read-ahead threads, the views in parallel), not here.
-    levels = None
+    at = {}
     if level_frames:
         levels = view_levels(clip, config)
+        at = {"levels": levels} if multi else {"level": levels[0]}
     decode = clip.view_frames if multi else clip.frames
-    at = {} if levels is None else {"levels": levels} if multi else {"level": levels[0]}
     decoded = decode(start if kept is None else kept.stop, stop, read_ahead=read_ahead, **at)
     try:
         frames: Iterator = decoded

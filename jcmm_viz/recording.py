@@ -56,9 +56,10 @@ from jcmm_viz.outputs import (
     REGULAR,
     THROUGH,
     hold_fifo,
+    move_into_place,
     real_target,
     release_fifo,
-    release_temp,
+    remove_temp,
     reserve_temp,
     target_kind,
 )
@@ -70,7 +71,7 @@ from jcmm_viz.rrd import (
     ESTIMATE_F64,
     HUMANEVA_SCHEMA,
     applied_property,
-    joint_part,
+    path_part,
     result_property,
     tracker_property,
 )
@@ -262,7 +263,7 @@ def camera_views(clip=None) -> list[CameraView]:
         name = views[0].name if views else "camera"
         return [CameraView(0, name, getattr(clip, "camera", None), ONE_CAMERA)]
     return [
-        CameraView(i, v.name, v.camera, f"{CAMERAS}/{rr.escape_entity_path_part(v.name)}")
+        CameraView(i, v.name, v.camera, f"{CAMERAS}/{path_part(v.name)}")
         for i, v in enumerate(views)
     ]
 
@@ -520,12 +521,22 @@ class Recording:
             )
 
     def _fail(self, exc: BaseException) -> None:
-        """Record why the file cannot be written and raise it."""
+        """Record why the file cannot be written (:meth:`_failed`) and raise it."""
+        self._failed(exc)
+        raise RecordingError(self.failure) from None
+
+    def _failed(self, exc: BaseException) -> None:
+        """Record in :attr:`failure` why the file cannot be written: a full disk, or what
+        Rerun's writer said (``exc``)."""
         free = _free_bytes(real_target(self.path).parent)
         full = free is not None and free < _FULL_BYTES
         why = "no space left on the device" if full else f"Rerun's writer: {_one_line(exc)}"
         self.failure = f"{self.path}: cannot write the recording ({why})"
-        raise RecordingError(self.failure) from None
+
+    @property
+    def writable(self) -> bool:
+        """Whether what is logged still reaches the file: not closed, nor failed."""
+        return not self.closed and self.failure is None
 
     def discard(self) -> None:
         """Drop the recording: end the stream and remove the temporary file, leaving ``path``
@@ -534,8 +545,7 @@ class Recording:
         if stream is not None and not self.closed:
             stream.disconnect()
         if self.temp_path is not None:
-            self.temp_path.unlink(missing_ok=True)
-            release_temp(self.temp_path)
+            remove_temp(self.temp_path)
         self.closed = True
 
     def close(self) -> Path | None:
@@ -572,24 +582,18 @@ class Recording:
                 else flushed is not None and not self.live
             )
             if cut_short:
-                try:
-                    self._fail(flushed or RuntimeError("the file has no footer"))
-                except RecordingError:
-                    pass
+                self._failed(flushed or RuntimeError("the file has no footer"))
         if self.failure is not None:
             if self.temp_path is not None:
-                self.temp_path.unlink(missing_ok=True)
-                release_temp(self.temp_path)
+                remove_temp(self.temp_path)
             raise RecordingError(self.failure)
         if flushed is not None:  # a live viewer that cannot be reached; the file is fine
             self.warnings.append(f"the live stream failed: {_one_line(flushed)}")
         if self.temp_path is not None and self.path is not None:
             try:
-                os.replace(self.temp_path, real_target(self.path))
-                release_temp(self.temp_path)
+                move_into_place(self.temp_path, self.path)
             except OSError as exc:
-                self.temp_path.unlink(missing_ok=True)
-                release_temp(self.temp_path)
+                remove_temp(self.temp_path)
                 raise RecordingError(
                     f"{self.path}: cannot write the recording ({exc.strerror or exc})"
                 ) from None
@@ -809,14 +813,14 @@ class Recorder:
             "threshold": f"{r}metrics/error/threshold",
             "summary": f"{r}summary",
         }
-        self._p3d = [f"{r}world/particles/{joint_part(j)}" for j in sk.joints]
-        self._sphere = [f"{r}world/constraints/{joint_part(j)}" for j in sk.joints]
+        self._p3d = [f"{r}world/particles/{path_part(j)}" for j in sk.joints]
+        self._sphere = [f"{r}world/constraints/{path_part(j)}" for j in sk.joints]
         #: Per view: this root's 2D overlays under the view's image.
         self._overlays = [_Overlays(view.image, r, sk.joints) for view in self._views]
-        self._error = [f"{r}metrics/error/{joint_part(j)}" for j in sk.joints]
-        self._ess = [f"{r}metrics/ess/{joint_part(j)}" for j in sk.joints]
-        self._lost = [f"{r}metrics/lost/{joint_part(j)}" for j in sk.joints]
-        self._likelihood = [f"{r}metrics/likelihood/{joint_part(j)}" for j in sk.joints]
+        self._error = [f"{r}metrics/error/{path_part(j)}" for j in sk.joints]
+        self._ess = [f"{r}metrics/ess/{path_part(j)}" for j in sk.joints]
+        self._lost = [f"{r}metrics/lost/{path_part(j)}" for j in sk.joints]
+        self._likelihood = [f"{r}metrics/likelihood/{path_part(j)}" for j in sk.joints]
         #: Per joint, the names of the log-likelihood components recorded so far, in the order
         #: they first came (a name once recorded is recorded at every later frame).
         self._components: list[list[str]] = [[] for _ in sk.joints]
@@ -1178,7 +1182,7 @@ class Recorder:
         is kept, checks that the disk has room for as much again
         (:meth:`Recording.check_room`)."""
         kept = self._kept
-        if not kept or self.recording.closed or self.recording.failure is not None:
+        if not kept or not self.recording.writable:
             return
         send = self.rec.send_columns
         every = _index(kept)
@@ -1456,7 +1460,7 @@ class Recorder:
     # -- the end -----------------------------------------------------------------------------
     def finish(self, result=None, *, error: BaseException | None = None) -> None:
         """Send what is kept and write the summary (markdown) from a pipeline ``RunResult``."""
-        if self.recording.closed or self.recording.failure is not None:
+        if not self.recording.writable:
             return
         self.flush()
         text = summary_markdown(
@@ -1514,12 +1518,7 @@ class Recorder:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         try:
-            if (
-                not self.finished
-                and exc is not None
-                and not self.recording.closed
-                and self.recording.failure is None
-            ):
+            if not self.finished and exc is not None and self.recording.writable:
                 self.finish(None, error=exc)
         finally:
             self.close()
@@ -1631,8 +1630,8 @@ class _Overlays:
 
     def __init__(self, image: str, root: str, joints: Sequence[str]) -> None:
         self.estimate = f"{image}/{root}estimate"
-        self.particles = [f"{image}/{root}particles/{joint_part(j)}" for j in joints]
-        self.rects = [f"{image}/{root}rects/{joint_part(j)}" for j in joints]
+        self.particles = [f"{image}/{root}particles/{path_part(j)}" for j in joints]
+        self.rects = [f"{image}/{root}rects/{path_part(j)}" for j in joints]
         self.image_motion = f"{image}/{root}image_motion"
 
 
@@ -1709,7 +1708,7 @@ def _components_columns(parts: dict[str, np.ndarray]):
 
 def _component_path(name: str) -> str:
     """A component's name as entity path parts: ``C1/colour`` -> ``C1/colour`` (escaped)."""
-    return "/".join(rr.escape_entity_path_part(part) for part in name.split("/"))
+    return "/".join(path_part(part) for part in name.split("/"))
 
 
 def _view_components(parts: dict[str, np.ndarray], view: CameraView, views: int) -> dict:

@@ -39,7 +39,7 @@ __all__ = [
     "RecordedFile",
     "RecordedRun",
     "estimate_column",
-    "joint_part",
+    "path_part",
     "frame_ranges",
     "open_recording",
     "result_property",
@@ -276,7 +276,7 @@ class RecordedFile:
         ``(N,)`` float32, in particle order (empty when none were recorded: an SPF run, a
         recording made before they were, a frame or joint without particles)."""
         prefix = f"/{root}/" if root else "/"
-        entity = f"{prefix}world/particles/{joint_part(joint)}"
+        entity = f"{prefix}world/particles/{path_part(joint)}"
         if entity not in self.entities:
             return {}
         table = self._table(entity)
@@ -298,7 +298,7 @@ class RecordedFile:
         components of ``joint`` (``metrics/likelihood/<joint>/...``): name -> (frames,
         values), NaN where no particle scored; empty when not recorded."""
         prefix = f"/{root}/" if root else "/"
-        base = f"{prefix}metrics/likelihood/{joint_part(joint)}/"
+        base = f"{prefix}metrics/likelihood/{path_part(joint)}/"
         out: dict[str, tuple[list[int], list[float]]] = {}
         for entity in self.entities:
             if not entity.startswith(base):
@@ -326,7 +326,7 @@ class RecordedFile:
     def errors_3d(self, root: str, joint: str) -> tuple[list[int], list[float]]:
         """The recorded 3D error series of ``joint`` (frames, mm): empty when absent."""
         prefix = f"/{root}/" if root else "/"
-        entity = f"{prefix}metrics/error/{joint_part(joint)}"
+        entity = f"{prefix}metrics/error/{path_part(joint)}"
         if entity not in self.entities:
             return [], []
         table = self._table(entity)
@@ -408,9 +408,10 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
-def joint_part(name: str) -> str:
-    """A joint's name as one entity path part, escaped (``right_elbow`` stays itself; a
-    sidecar's ``a\\b`` or ``right elbow`` must not merge with another joint's entity)."""
+def path_part(name: str) -> str:
+    """A name (a joint's, a view's, a component's part) as one entity path part, escaped:
+    ``right_elbow`` stays itself, and a sidecar's ``a\\b`` or ``right elbow`` must not merge
+    with another joint's entity."""
     import rerun as rr  # here: `jcmm-viz --help` need not load Rerun
 
     return rr.escape_entity_path_part(name)

@@ -1,4 +1,5 @@
-"""Process-wide settings of numba's worker threads, applied explicitly, never on import.
+"""Process-wide settings numba reads when it starts: its worker threads' wait policy and,
+where it could write none, a folder for its cache. Applied explicitly, never on import.
 
 OpenMP (numba's threading layer here) reads its settings once, when numba starts its threads:
 at the first parallel kernel call or ``numba.get_num_threads()``. So they must be in the

@@ -113,8 +113,12 @@ class TrajectoryWriter:
             self._csv.writerows(rows)
             self._file.flush()
         except OSError as exc:
-            self.failure = f"{self.path}: cannot write the trajectory ({_why(exc)})"
-            raise TrajectoryError(self.failure) from None
+            raise self._failed(exc) from None
+
+    def _failed(self, exc: OSError) -> TrajectoryError:
+        """Record in :attr:`failure` why writing failed; the error to raise."""
+        self.failure = f"{self.path}: cannot write the trajectory ({_why(exc)})"
+        return TrajectoryError(self.failure)
 
     def __call__(self, event: FrameEvent, image=None) -> None:
         if self.closed:
@@ -160,8 +164,7 @@ class TrajectoryWriter:
         try:
             self._out.commit()
         except OSError as exc:
-            self.failure = f"{self.path}: cannot write the trajectory ({_why(exc)})"
-            raise TrajectoryError(self.failure) from None
+            raise self._failed(exc) from None
         return self.path
 
     def discard(self) -> None:

@@ -80,7 +80,9 @@ def quiet_numeric_warnings() -> None:
     """numpy's RuntimeWarnings (an overflow with --sigma 1e308) off: the command's checks
     judge the outcome and say it in one line, and a warning's source line means nothing to a
     user. JCMM_VIZ_TRACEBACK=1 shows them, with the traceback of an internal error."""
-    if not os.environ.get("JCMM_VIZ_TRACEBACK"):
+    from jcmm_viz.cli.options import TRACEBACK_ENV
+
+    if not os.environ.get(TRACEBACK_ENV):
         warnings.filterwarnings("ignore", category=RuntimeWarning)
 
 

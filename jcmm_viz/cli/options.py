@@ -214,11 +214,6 @@ class ClipSource:
         check_start(clip, start, self.path)
         return clip, start, stop
 
-    def inputs(self, clip) -> list[Path]:
-        """Every file the loaded ``clip`` was read from (:attr:`Clip.input_files`, and the
-        options that named them): no output may be one of them."""
-        return [self.path, self.sidecar, self.camera, self.joint_map, *clip.input_files]
-
 
 def tracker_options(func):
     """Add ``--sidecar``, ``--views``, ``--camera``, ``--keep-first-frames``, ``--joint-map``,

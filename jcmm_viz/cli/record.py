@@ -181,9 +181,7 @@ def _record(
 
     bundle, start, stop_frame = source.load(frame_range)
     target = output if output is not None else source.path.with_suffix(".rrd")
-    check_outputs(
-        inputs=source.inputs(bundle), extra=[] if output is not None else [Output(target)]
-    )
+    check_outputs(inputs=bundle.input_files, extra=[] if output is not None else [Output(target)])
     if compare:
         configs = [
             ("jcmm", config.replace(algorithm="jcmm")),

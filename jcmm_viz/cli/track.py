@@ -130,7 +130,7 @@ def track(
         check_spf(config, bundle.skeleton)
         check_memory(config, bundle.skeleton, source.path)
         note_unseen_depth(config, bundle)
-        check_outputs(inputs=source.inputs(bundle))
+        check_outputs(inputs=bundle.input_files)
         writer = open_trajectory(trajectory, lost)
         progress = progress_observer(stop_frame - start)
         observers = [stop] + ([writer] if writer else []) + ([progress] if progress else [])
