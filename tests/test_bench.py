@@ -560,6 +560,8 @@ def test_bench_jobs_run_clips_in_parallel_with_the_same_results(tiny, tmp_path) 
         (["--particles", "0,5"], "at least 1"),
         (["--particles", "a,b"], "not a comma-separated list of integers"),
         (["--particles", "5,5"], "twice"),
+        (["--particles", "1_0"], "not a comma-separated list of integers"),
+        (["--repeats", "1_0"], "'1_0' is not a whole number (no underscores)"),
         (["--algorithms", "jcmm,foo"], "subset of jcmm, spf"),
         (["--presets", "fast"], "subset of paper, robust"),
         (["--repeats", "0"], "at least 1"),

@@ -328,6 +328,8 @@ CASES = [
     ("frames-reversed", _args("--frames", "3:2"), USAGE, ["--frames", "empty"]),
     ("frames-text", _args("--frames", "x"), USAGE, ["--frames", "A:B"]),
     ("frames-negative", _args("--frames", "-1:3"), USAGE, ["negative"]),
+    ("seed-underscore", _args("--seed", "1_000"), USAGE, ["--seed", "no underscores"]),
+    ("sigma-underscore", _args("--sigma", "1_600"), USAGE, ["--sigma", "no underscores"]),
     ("frames-past-end", _args("--frames", "0:99"), USAGE, ["clip.avi", "5 frames"]),
     ("frames-start-past-end", _args("--frames", "7:"), USAGE, ["clip.avi", "starts at frame 7"]),
     ("frames-5000-digits", _args("--frames", DIGITS_5000 + ":"), USAGE, ["5000 digits"]),

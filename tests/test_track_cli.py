@@ -82,6 +82,11 @@ def test_track_options_reach_the_config(sample, tmp_path):
         (["--sigma", "-1"], "must be >= 0"),
         (["--preset", "fast"], "Invalid value for '--preset'"),
         (["--resample-threshold", "2"], "between 0 and 1"),
+        # Python reads 1_000 as 1000; no option does (as --frames never did)
+        (["--seed", "1_000"], "'1_000' is not a whole number (no underscores)"),
+        (["-n", "2_0"], "'2_0' is not a whole number (no underscores)"),
+        (["--sigma", "1_600"], "'1_600' is not a number (no underscores)"),
+        (["--hs-bins", "1_2x4"], "is not HUExSAT"),
     ],
 )
 def test_track_bad_options(sample, args, phrase):
@@ -355,6 +360,25 @@ def test_a_full_standard_output_is_one_line(sample):
     with open("/dev/full", "w") as full:
         proc = subprocess.run(
             [sys.executable, "-m", "jcmm_viz", "synth", "--help"],
+            stdout=full, stderr=subprocess.PIPE, text=True, timeout=120,
+        )  # fmt: skip
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == [
+        "Error: standard output: cannot write (No space left on device)"
+    ]
+
+
+@pytest.mark.skipif(
+    not (pathlib.Path("/dev/full").exists() and pathlib.Path("/dev/full").is_char_device()),
+    reason="needs /dev/full",
+)
+def test_a_full_standard_output_is_named_by_a_command(sample):
+    """`jcmm-viz track clip > /dev/full`: the table's write fails inside the command, whose
+    one-line error names standard output (it said only "No space left on device")."""
+    video, _ = sample
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run(
+            [sys.executable, "-m", "jcmm_viz", "track", str(video), "-n", "5", "--frames", "0:3"],
             stdout=full, stderr=subprocess.PIPE, text=True, timeout=120,
         )  # fmt: skip
     assert proc.returncode == 1

@@ -11,6 +11,7 @@ from pathlib import Path
 import click
 
 from jcmm_viz.cli.options import (
+    INTEGER,
     DeferredStop,
     _frame_range,
     check_memory,
@@ -20,6 +21,7 @@ from jcmm_viz.cli.options import (
     knob_callback,
     load_clip_or_fail,
     report_errors,
+    whole_number,
 )
 from jcmm_viz.cli.outputs import Output, check_outputs, output_folder
 from jcmm_viz.config import PRESETS, preset
@@ -35,7 +37,7 @@ def _int_list(ctx, param, value):
     what = "view count" if param.name == "view_counts" else "particle count"
     items = [v.strip() for v in str(value).split(",")]
     try:
-        numbers = [int(v) for v in items]
+        numbers = [whole_number(v) for v in items]
     except ValueError:
         raise click.BadParameter(
             f"{value!r} is not a comma-separated list of integers (e.g. 50,100,150,200)"
@@ -114,7 +116,7 @@ repeat a fresh worker process; with --jobs > 1 the runs share the cores, so use
 @click.option(
     "--repeats",
     "-r",
-    type=int,
+    type=INTEGER,
     default=3,
     show_default=True,
     callback=_at_least_one,
@@ -123,7 +125,7 @@ repeat a fresh worker process; with --jobs > 1 the runs share the cores, so use
 @click.option(
     "--jobs",
     "-j",
-    type=int,
+    type=INTEGER,
     default=1,
     show_default=True,
     callback=_at_least_one,
@@ -147,7 +149,7 @@ repeat a fresh worker process; with --jobs > 1 the runs share the cores, so use
 )
 @click.option(
     "--spf-frames",
-    type=int,
+    type=INTEGER,
     callback=_at_least_one,
     metavar="M",
     help="Track SPF on the first M frames of the range only (N^K combinations per frame).",
@@ -161,7 +163,7 @@ repeat a fresh worker process; with --jobs > 1 the runs share the cores, so use
     "count show what each camera adds. Default: every view of each clip.",
 )
 @click.option(
-    "--seed", type=int, default=0, show_default=True, callback=knob_callback("seed"),
+    "--seed", type=INTEGER, default=0, show_default=True, callback=knob_callback("seed"),
     help="Tracker seed.",
 )  # fmt: skip
 @click.option(

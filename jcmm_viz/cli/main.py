@@ -10,6 +10,7 @@ import click
 
 from jcmm_viz import __version__
 from jcmm_viz.cli import exits
+from jcmm_viz.errors import JcmmError
 from jcmm_viz.threads import configure_threads
 
 
@@ -86,25 +87,59 @@ def quiet_numeric_warnings() -> None:
         warnings.filterwarnings("ignore", category=RuntimeWarning)
 
 
+class StandardOutputError(JcmmError):
+    """Standard output could not be written (``> /dev/full``, a closed pipe)."""
+
+    def __init__(self, exc: OSError) -> None:
+        super().__init__(f"standard output: cannot write ({exc.strerror or exc})")
+
+
+class NamedStandardOutput:
+    """``sys.stdout``, except that a write or flush that fails says it was standard output
+    that failed: a bare OSError (``No space left on device``) names no file, and the
+    commands' one-line errors would name none either."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except OSError as exc:
+            raise StandardOutputError(exc) from None
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except OSError as exc:
+            raise StandardOutputError(exc) from None
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
 def main() -> None:
     quiet_numeric_warnings()
+    if sys.stdout is not None and not isinstance(sys.stdout, NamedStandardOutput):
+        sys.stdout = NamedStandardOutput(sys.stdout)
     try:
         cli.main(prog_name="jcmm-viz")
-    except OSError as exc:  # what the commands' own handling cannot: standard output full
+    except (OSError, StandardOutputError) as exc:  # what the commands' handling cannot
         _stdout_failed(exc)
     finally:
         try:
             sys.stdout.flush()
-        except OSError as exc:
+        except (OSError, StandardOutputError) as exc:
             _stdout_failed(exc)
 
 
-def _stdout_failed(exc: OSError) -> None:
+def _stdout_failed(exc: OSError | StandardOutputError) -> None:
     """One line on stderr for an output that could not be written (``> /dev/full``), and
     exit 1 at once: Python's own flush at exit would print a traceback of the same."""
-    where = exc.filename or "standard output"
+    if isinstance(exc, OSError):
+        exc = StandardOutputError(exc)
     try:
-        sys.stderr.write(f"Error: {where}: cannot write ({exc.strerror or exc})\n")
+        sys.stderr.write(f"Error: {exc}\n")
         sys.stderr.flush()
     finally:
         os._exit(exits.BAD_DATA)

@@ -40,18 +40,33 @@ __all__ = [
     "memory_needed",
     "knob_option",
     "report_errors",
+    "INTEGER",
+    "FLOAT",
 ]
+
+
+def whole_number(text: str) -> int:
+    """``int(text)`` without Python's grouped digits (``1_000``), which no option takes."""
+    if "_" in text:
+        raise ValueError(f"{text!r} has an underscore")
+    return int(text)
 
 
 class Integer(click.types.IntParamType):
     """click's integer, but a value of more digits than any count or seed (or Python's
-    int-from-text limit) is refused in a short line rather than echoed whole."""
+    int-from-text limit) is refused in a short line rather than echoed whole, and digits
+    grouped by underscores (``1_000``, Python's literal syntax) are refused as ``--frames``
+    refuses them, rather than read as 1000."""
 
     #: More digits than this is no count or seed (2^63 has 19).
     MAX_DIGITS = 30
 
     def convert(self, value, param, ctx):
         if isinstance(value, str):
+            if "_" in value:
+                self.fail(
+                    f"{value.strip()[:12]!r} is not a whole number (no underscores)", param, ctx
+                )
             digits = len(value.strip().lstrip("+-"))
             if digits > self.MAX_DIGITS:
                 self.fail(
@@ -61,6 +76,19 @@ class Integer(click.types.IntParamType):
 
 
 INTEGER = Integer()
+
+
+class Float(click.types.FloatParamType):
+    """click's float, but ``1_600`` (Python's grouped digits) is refused, as :class:`Integer`
+    refuses it, rather than read as 1600."""
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, str) and "_" in value:
+            self.fail(f"{value.strip()[:12]!r} is not a number (no underscores)", param, ctx)
+        return super().convert(value, param, ctx)
+
+
+FLOAT = Float()
 
 
 def _frame_range(ctx, param, value):
@@ -119,7 +147,7 @@ def _checked(declared: Knob):
             value = value == "on"
         elif declared.kind == "pair":
             try:
-                value = tuple(int(v) for v in value.lower().split("x"))
+                value = tuple(whole_number(v) for v in value.lower().split("x"))
             except ValueError:
                 raise click.BadParameter(f"{value!r} is not HUExSAT, e.g. 12x4") from None
         try:
@@ -149,7 +177,7 @@ def knob_option(declared: Knob):
     """The click option of one declared knob: its type, range check, and help with the unit
     and each preset's value."""
     kinds = {
-        "float": dict(type=float),
+        "float": dict(type=FLOAT),
         "int": dict(type=INTEGER),
         "switch": dict(type=click.Choice(["on", "off"])),
         "choice": dict(type=click.Choice(list(declared.choices))),
@@ -569,7 +597,7 @@ def frame_memory_option(func):
     (:func:`default_frame_memory` when not given)."""
     return click.option(
         "--frame-memory",
-        type=int,
+        type=INTEGER,
         callback=_frame_memory,
         metavar="MIB",
         help="Memory for the frames the background pass keeps for the tracker, so that each "

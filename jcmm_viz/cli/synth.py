@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from jcmm_viz.cli.options import INTEGER, DeferredStop, exit_code_of, one_line
+from jcmm_viz.cli.options import FLOAT, INTEGER, DeferredStop, exit_code_of, one_line
 from jcmm_viz.cli.outputs import Output, check_outputs, output_folder
 from jcmm_viz.errors import JcmmError
 
@@ -111,7 +111,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
 )
 @click.option(
     "--noise",
-    type=float,
+    type=FLOAT,
     default=2.0,
     show_default=True,
     callback=_noise,
@@ -159,7 +159,7 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
 )
 @click.option(
     "--bvh-start",
-    type=float,
+    type=FLOAT,
     default=None,
     callback=_start,
     metavar="SECONDS",
