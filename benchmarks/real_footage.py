@@ -58,6 +58,7 @@ LOST_MM = 100.0
 #: The cues of the robust preset, each set to its paper value (off) in an ablation row.
 CUES = {
     "root's image motion off (root_flow off)": {"root_flow": False},
+    "root's image motion not followed": {"moving_root_follow_flow": False},
     "foreground off": {"foreground": False},
     "moving root held (Eqn 13)": {"track_moving_root": False},
     "full resolution": {"max_image_side": 0},

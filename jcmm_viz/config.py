@@ -211,6 +211,13 @@ class TrackerConfig:
         True, "A tracked root steps as the body's pixels around it move in the views (KLT).",
         before=False,
     )  # fmt: skip
+    root_follow_flow: bool = knob(
+        False, "A tracked root whose image motion was measured steps by exactly that; its "
+        "likelihood then only shapes its cloud.", before=False,
+    )  # fmt: skip
+    moving_root_follow_flow: bool = knob(
+        True, "The same for a root tracked because it moves (a lunge).", before=False
+    )
     root_flow_sigma: float = knob(
         64.0, "Sigma of that root around the step its image motion gives.", unit="mm^2",
         valid="[0, inf)", before=64.0,
@@ -347,19 +354,25 @@ class TrackerConfig:
     def for_clip(self, root_moves: bool) -> TrackerConfig:
         """This configuration as it applies to a clip whose ground-truth root
         ``root_moves``: with ``track_moving_root``, a moving root is tracked
-        (``track_root`` on) with ``moving_root_sigma`` as its sigma and
-        ``moving_root_max_step`` as its longest step. Applying it twice
-        changes nothing more.
+        (``track_root`` on) with ``moving_root_sigma`` as its sigma,
+        ``moving_root_max_step`` as its longest step and ``moving_root_follow_flow`` as its
+        ``root_follow_flow``. Applying it twice changes nothing more.
 
         Several views alone do not track a root that stays put: measured on the rendered
         3-view clips, tracking their still shoulder took the mean wrist error from 14.5 to
-        17.4 mm (docs/benchmarks.md)."""
+        17.4 mm (docs/benchmarks.md). A still root tracked on purpose does not follow its
+        image motion by default: where its children's look-ahead is good evidence it holds
+        the root better than the image motion, which drifts (the rendered CMU punch with 2
+        views: shoulder 29.1 mm against 74.8 when following, docs/benchmarks.md); where the
+        body moves, as on the real footage, the look-ahead pulls the root into the chest and
+        following is better (shoulder 106.5 -> 66.3 mm, docs/real-footage.md)."""
         if not (self.track_moving_root and root_moves):
             return self
         return self.replace(
             track_root=True,
             root_sigma=self.moving_root_sigma,
             root_max_step=self.moving_root_max_step,
+            root_follow_flow=self.moving_root_follow_flow,
         )
 
     def changes_for_clip(self, root_moves: bool) -> dict[str, Any]:
@@ -423,6 +436,7 @@ _PAPER = TrackerConfig(
     multi_view_arm_height=10.0,
     track_moving_root=False,
     root_flow=False,
+    moving_root_follow_flow=False,
     max_image_side=0,
     multi_view_row_step=1,
     row_step=1,

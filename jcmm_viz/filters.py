@@ -323,6 +323,15 @@ class _FilterBase:
         predicted = self.parts.predict(self.particles[joint], mu, root=root, rng=self.rng)
         return predicted, mu
 
+    def _followed(self, joint: int, estimate, particles) -> tuple[np.ndarray, np.ndarray]:
+        """A root's estimate at its last one plus its measured image-motion step, its cloud
+        moved with it (FollowImageMotion, when composed and a step was found); any other
+        joint's as it was."""
+        motion = self.root_motion.get(joint)
+        if self.parts.follow_root is None or motion is None or not motion.found:
+            return estimate, particles
+        return self.parts.follow_root(particles, estimate, self.estimate[joint], motion.step)
+
     def _constrain(self, joint: int, points, centre, radius) -> np.ndarray:
         """Eqn 10 for a child, nothing for a root."""
         part = self.parts.constrain_root if np.isnan(radius) else self.parts.constrain
@@ -465,6 +474,7 @@ class JCMMPF(_FilterBase):
             est, particles = self.parts.estimate(
                 particles, weights, centre, radius, self.estimate[j]
             )
+            est, particles = self._followed(j, est, particles)
         held, bounded = self._bounded(j, est, frame)
         if bounded:
             particles = self.parts.bound_root.recentre(particles, est, held)
@@ -601,6 +611,7 @@ class SPF(_FilterBase):
                 est, positions[j] = self.parts.estimate(
                     positions[j], weights, centre, radius, self.estimate[j], own_centres
                 )
+                est, positions[j] = self._followed(j, est, positions[j])
             estimate[j], bounded[j] = self._bounded(j, est, frame)
             if bounded[j]:
                 positions[j] = self.parts.bound_root.recentre(positions[j], est, estimate[j])

@@ -50,6 +50,7 @@ __all__ = [
     "WeightedMean",
     "DepthBranchMean",
     "OnSphere",
+    "FollowImageMotion",
     "RootStepBound",
     "ESSResampling",
     "Parts",
@@ -326,6 +327,27 @@ class OnSphere:
 
 
 @dataclass(frozen=True)
+class FollowImageMotion:
+    """A tracked root whose image motion was measured (:class:`RootFlow` found a step) is
+    estimated at its last estimate plus that step, not at its cloud's weighted mean; the
+    weights still shape the cloud (which is moved to centre on the estimate) and decide the
+    estimate on frames where no view saw the region move. Returns ``(estimate, particles)``.
+
+    Why: a shoulder's own evidence is small beside its children's look-ahead, which wherever
+    an upper-arm-long strip of skin reaches the guessed elbow pulls the weighted mean into the
+    chest; a share of that pull every frame adds up (docs/real-footage.md). On the real
+    footage (four views, N=200, seeds 0-2) the shoulder went from 106.5 to 66.6 mm, the elbow
+    from 47.1 to 38.3 and the wrist from 33.8 to 27.7; trusting the mean by a share instead (a
+    tenth, a quarter) gave 30.0 / 37.3 mm at the wrist, with 8 frames lost at a quarter."""
+
+    def __call__(
+        self, particles: np.ndarray, estimate: np.ndarray, previous: np.ndarray, step: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        followed = previous + step
+        return followed, particles + (followed - estimate)
+
+
+@dataclass(frozen=True)
 class RootStepBound:
     """Keeps a tracked root's estimate in the scene: a root has no sphere to hold it, and the
     paper's unbounded Eqn 12 fit ran it off to 1e50 mm. An estimate that moved more than
@@ -410,6 +432,7 @@ class Parts:
     lookahead: ChildLookahead | None
     refine: AnnealedRefinement | None
     estimate: WeightedMean | DepthBranchMean | OnSphere
+    follow_root: FollowImageMotion | None
     bound_root: RootStepBound
     resample: ESSResampling
 
@@ -468,6 +491,11 @@ def compose(
             else None
         ),
         estimate=estimate,
+        follow_root=(
+            FollowImageMotion()
+            if config.root_follow_flow and config.root_flow and config.track_root
+            else None
+        ),
         bound_root=RootStepBound(
             config.root_step_bound, cameras[0], cameras[1:], stride=config.root_max_step
         ),

@@ -149,13 +149,37 @@ PINNED = {
     # on the AMD EPYCs only, so skipped on the Xeon's kind until re-pinned there.
     "jcmm-robust-root-flow": (
         "robust",
-        dict(particles=20, algorithm="jcmm", track_root=True, root_flow=True),
+        dict(
+            particles=20,
+            algorithm="jcmm",
+            track_root=True,
+            root_flow=True,
+            root_follow_flow=False,
+        ),
         {"avx512-libm": "3a4272f82c633f8c", "avx2": "6f2cb06d726364d3"},
     ),
     "spf-robust-root-flow": (
         "robust",
-        dict(particles=4, algorithm="spf", track_root=True, root_flow=True),
+        dict(particles=4, algorithm="spf", track_root=True, root_flow=True, root_follow_flow=False),
         {"avx512-libm": "eb4a36dc366825bd", "avx2": "1f0f3214af0b99e6"},
+    ),
+    # The root estimated at its image-motion step (root_follow_flow, later again): taken on
+    # the AMD EPYC (Zen 5) only.
+    "jcmm-robust-root-follow": (
+        "robust",
+        dict(
+            particles=20,
+            algorithm="jcmm",
+            track_root=True,
+            root_flow=True,
+            root_follow_flow=True,
+        ),
+        {"avx512-libm": "5dfbf41d9f854e2c"},
+    ),
+    "spf-robust-root-follow": (
+        "robust",
+        dict(particles=4, algorithm="spf", track_root=True, root_flow=True, root_follow_flow=True),
+        {"avx512-libm": "edca81b26797c572"},
     ),
 }
 

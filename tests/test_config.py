@@ -27,6 +27,7 @@ EXPECTED_SWITCHES = {
     "multi_view_row_step",
     "row_step",
     "root_flow",
+    "moving_root_follow_flow",
 }
 
 

@@ -534,7 +534,9 @@ def test_for_clip_tracks_a_moving_root() -> None:
         track_root=True,
         root_sigma=robust.moving_root_sigma,
         root_max_step=robust.moving_root_max_step,
+        root_follow_flow=robust.moving_root_follow_flow,
     )
+    assert applied.root_follow_flow and not robust.root_follow_flow
     assert applied.for_clip(True) == applied  # idempotent
     # The paper preset does not: unchanged whatever the clip.
     paper = preset("paper")

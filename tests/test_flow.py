@@ -14,10 +14,10 @@ from jcmm_viz.camera import Camera
 from jcmm_viz.clip import load_clip
 from jcmm_viz.config import preset
 from jcmm_viz.cues import Background, ForegroundBinner
-from jcmm_viz.filters import JCMMPF, ArmModel
+from jcmm_viz.filters import JCMMPF, SPF, ArmModel
 from jcmm_viz.flow import MIN_TRACKS, RegionMotion, region_motion, step_from_motions
 from jcmm_viz.likelihood import ColourBinner
-from jcmm_viz.parts import Prediction, RootFlow, RootMotion, compose
+from jcmm_viz.parts import FollowImageMotion, Prediction, RootFlow, RootMotion, compose
 from jcmm_viz.scoring import ViewFrame
 
 SIZE = (320, 240)  # the level's width, height
@@ -281,6 +281,87 @@ def test_a_filter_predicts_a_root_around_its_image_motion_step(make_clip) -> Non
     assert root.predicted_from_image and list(root.image_motion) == [0]
     assert root.image_motion[0].shape == (MIN_TRACKS, 2, 2)
     assert not event.joints[1].predicted_from_image  # children keep Eqn 11-12
+
+
+def _tracked_with_step(make_clip, filter_class, step, **changes):
+    """Two frames of a tracked root whose image motion is ``step``: (start event, event)."""
+    clip = load_clip(make_clip(3, name="moving").video)
+    config = preset("robust", particles=12, track_root=True, root_follow_flow=True)
+    config = config.replace(**changes)
+    frames = list(clip.frames(0, 2))
+    model = ArmModel.build(
+        clip.camera, clip.skeleton, frames[0][1], clip.ground_truth_at(0), config
+    )
+    parts = compose(config, model.cameras, model.likelihood())
+    tracker = filter_class(
+        model, config, parts=dataclasses.replace(parts, root_flow=_FixedFlow(step))
+    )
+    return tracker.step(0, frames[0][1]), tracker.step(1, frames[1][1])
+
+
+@pytest.mark.parametrize("filter_class", [JCMMPF, SPF])
+def test_a_root_follows_its_image_motion_step(make_clip, filter_class) -> None:
+    """The root's estimate is its last one plus the measured step, exactly; its cloud, spread
+    by the prediction's noise and weighed by the likelihood, is moved to centre on it."""
+    first, event = _tracked_with_step(make_clip, filter_class, [5.0, -3.0, 2.0])
+    root = event.joints[0]
+    np.testing.assert_allclose(
+        root.estimate, first.joints[0].estimate + [5.0, -3.0, 2.0], rtol=0, atol=1e-9
+    )
+    if filter_class is JCMMPF:  # SPF's events show the marginal view of its combinations
+        centre = np.average(root.particles, axis=0, weights=root.weights)
+        np.testing.assert_allclose(centre, root.estimate, rtol=0, atol=1e-9)
+    assert np.ptp(root.particles, axis=0).min() > 1.0  # a cloud, not a point
+
+
+@pytest.mark.parametrize("filter_class", [JCMMPF, SPF])
+def test_a_root_with_follow_off_is_its_clouds_weighted_mean(make_clip, filter_class) -> None:
+    first, event = _tracked_with_step(
+        make_clip, filter_class, [5.0, -3.0, 2.0], root_follow_flow=False
+    )
+    moved = event.joints[0].estimate - first.joints[0].estimate
+    assert np.linalg.norm(moved - [5.0, -3.0, 2.0]) > 0.1  # the noise and weights count
+    if filter_class is JCMMPF:
+        root = event.joints[0]
+        centre = np.average(root.particles, axis=0, weights=root.weights)
+        np.testing.assert_allclose(centre, root.estimate, rtol=0, atol=1e-9)
+
+
+def test_without_a_step_a_root_is_its_clouds_weighted_mean(make_clip) -> None:
+    first, event = _tracked_with_step(make_clip, JCMMPF, [np.nan] * 3)
+    root = event.joints[0]
+    assert not root.predicted_from_image
+    centre = np.average(root.particles, axis=0, weights=root.weights)
+    np.testing.assert_allclose(centre, root.estimate, rtol=0, atol=1e-9)
+
+
+def test_follow_image_motion_moves_the_cloud_onto_the_step() -> None:
+    cloud = np.array([[0.0, 0.0, 0.0], [2.0, 4.0, 6.0]])
+    estimate, moved = FollowImageMotion()(
+        cloud, np.array([1.0, 2.0, 3.0]), np.array([10.0, 10.0, 10.0]), np.array([1.0, 0, -1])
+    )
+    np.testing.assert_array_equal(estimate, [11.0, 10.0, 9.0])
+    np.testing.assert_array_equal(moved, [[10.0, 8.0, 6.0], [12.0, 12.0, 12.0]])
+
+
+def test_follow_is_composed_with_a_tracked_roots_image_motion_only() -> None:
+    """robust: a root tracked because it moves follows its image motion; a still root
+    tracked on purpose does not (its children's look-ahead holds it better), unless asked."""
+    cams = _cameras()
+    moving = preset("robust").for_clip(root_moves=True)
+    assert (
+        moving.root_follow_flow and compose(moving, cams, None).follow_root == FollowImageMotion()
+    )
+    assert compose(preset("robust"), cams, None).follow_root is None  # the root is held
+    still = preset("robust", track_root=True).for_clip(root_moves=False)
+    assert compose(still, cams, None).follow_root is None
+    asked = preset("robust", track_root=True, root_follow_flow=True)
+    assert compose(asked, cams, None).follow_root == FollowImageMotion()
+    no = preset("robust", moving_root_follow_flow=False).for_clip(root_moves=True)
+    assert not no.root_follow_flow and compose(no, cams, None).follow_root is None
+    assert compose(moving.replace(root_flow=False), cams, None).follow_root is None
+    paper = preset("paper", track_moving_root=True).for_clip(root_moves=True)
+    assert paper.track_root and compose(paper, cams, None).follow_root is None
 
 
 def test_without_a_step_the_speed_model_predicts(make_clip) -> None:

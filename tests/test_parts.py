@@ -679,9 +679,10 @@ def test_compose_paper_preset() -> None:
     assert parts.bound_root.max_step == 150.0 and parts.bound_root.camera is camera
     assert set(parts.describe()) == {
         "predict", "root_flow", "constrain", "constrain_root", "likelihood", "weigh",
-        "lookahead", "refine", "estimate", "bound_root", "resample",
+        "lookahead", "refine", "estimate", "follow_root", "bound_root", "resample",
     }  # fmt: skip
     assert parts.root_flow is None  # the paper's root is held, and has no image motion
+    assert parts.follow_root is None
 
 
 def test_compose_robust_preset() -> None:

@@ -286,6 +286,7 @@ def test_a_recording_says_what_the_clip_changed_in_its_configuration(sample, tmp
     assert run.tracker["track_root"] is False and run.tracker["root_sigma"] == 40.0
     assert run.applied == {
         "reason": ROOT_MOVES_REASON,
+        "root_follow_flow": True,
         "root_max_step": 30.0,
         "root_sigma": 400.0,
         "track_root": True,
@@ -294,11 +295,11 @@ def test_a_recording_says_what_the_clip_changed_in_its_configuration(sample, tmp
     summary = open_recording(out).summary_text("")
     assert (
         f"Applied to this clip, because {ROOT_MOVES_REASON}: `track_root` `True`, "
-        "`root_sigma` `400.0`, `root_max_step` `30.0`." in summary
+        "`root_sigma` `400.0`, `root_follow_flow` `True`, `root_max_step` `30.0`." in summary
     )
     shown = _invoke("inspect", out).output
     assert f"run: applied to this clip, because {ROOT_MOVES_REASON}\n" in shown
-    assert "  track_root     on\n" in shown.split("run: applied")[1]
+    assert "  track_root        on\n" in shown.split("run: applied")[1]
     assert json.loads(_invoke("inspect", out, "--json").output)["runs"][0]["applied"] == run.applied
     still = tmp_path / "still.rrd"
     assert _invoke("record", *args, "-o", still).exit_code == 0
