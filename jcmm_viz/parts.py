@@ -336,9 +336,13 @@ class FollowImageMotion:
     Why: a shoulder's own evidence is small beside its children's look-ahead, which wherever
     an upper-arm-long strip of skin reaches the guessed elbow pulls the weighted mean into the
     chest; a share of that pull every frame adds up (docs/real-footage.md). On the real
-    footage (four views, N=200, seeds 0-2) the shoulder went from 106.5 to 66.6 mm, the elbow
-    from 47.1 to 38.3 and the wrist from 33.8 to 27.7; trusting the mean by a share instead (a
-    tenth, a quarter) gave 30.0 / 37.3 mm at the wrist, with 8 frames lost at a quarter."""
+    footage (four views, N=200, seeds 0-2) the shoulder went from 106.5 to 66.3 mm, the elbow
+    from 47.1 to 38.1 and the wrist from 33.8 to 28.8; going only part of the way from the mean
+    to the step (nine tenths, three quarters) gave 30.0 / 37.3 mm at the wrist in a first
+    version, with 8 frames lost at three quarters. Where the children's evidence is good, as
+    on the rendered clips, the look-ahead holds a still root better than its image motion,
+    which drifts: the presets follow only a root tracked because it moves
+    (:meth:`~jcmm_viz.config.TrackerConfig.for_clip`)."""
 
     def __call__(
         self, particles: np.ndarray, estimate: np.ndarray, previous: np.ndarray, step: np.ndarray

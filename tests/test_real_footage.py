@@ -77,10 +77,11 @@ def test_four_views_follow_the_arm_while_it_hangs(tracked) -> None:
     assert errors.shape == (FRAMES - 1, 3)
     wrist = errors[:, joints.index("right_wrist")]
     elbow = errors[:, joints.index("right_elbow")]
-    # Measured at N=60, seed 0: wrist 29.7 mm on average, at most 48 mm; elbow 26.9 mm
-    # (26.9, 48 and 27.4 before the root followed its image motion).
-    assert wrist.mean() < 40.0 and wrist.max() < 90.0
-    assert elbow.mean() < 45.0
+    # Measured at N=60, seed 0: wrist 22.4 mm on average, at most 29 mm; elbow 21.2 mm
+    # (29.7, 48 and 26.9 before the root stepped by its image motion, and 26.9, 48 and 27.4
+    # before it was predicted from it).
+    assert wrist.mean() < 35.0 and wrist.max() < 60.0
+    assert elbow.mean() < 35.0
     # The shoulder is tracked with the body (not held, Eqn 13), and every joint was judged.
     judged = tracked.lost.summary()
     assert list(judged) == joints and not judged["right_shoulder"].held
@@ -89,13 +90,15 @@ def test_four_views_follow_the_arm_while_it_hangs(tracked) -> None:
 
 def test_the_shoulder_follows_the_bodys_image_motion(clip, config, backgrounds) -> None:
     """The root is predicted from the image motion around it on every frame after the
-    first, and that step points where the reference's shoulder went (measured, seed 0,
-    frames 1-14: cosine 0.77-1.00 with the reference's step, its length 0.57-1.52 times
-    the reference's; two or three of the four views see the region move)."""
+    first, its estimate steps by it, and that step points where the reference's shoulder
+    went (measured, seed 0, frames 1-14: cosine 0.71-0.99 with the reference's step, its length
+    0.57-1.83 times the reference's; one to three of the four views see the region move)."""
     gt = clip.ground_truth
     cosines, ratios, views = [], [], []
+    last = None
     for event, _ in track(clip, config, stop=FRAMES, backgrounds=backgrounds):
         root = event.joints[0]
+        previous, last = last, root.estimate.copy()
         if event.frame == 0:
             assert not root.predicted_from_image
             continue
@@ -107,6 +110,8 @@ def test_the_shoulder_follows_the_bodys_image_motion(clip, config, backgrounds) 
         views.append(len(root.image_motion))
         for tracks in root.image_motion.values():
             assert tracks.ndim == 3 and tracks.shape[1:] == (2, 2) and len(tracks) >= MIN_TRACKS
+        # and its estimate steps by exactly that (moving_root_follow_flow): 1e-13 mm
+        np.testing.assert_allclose(root.estimate - previous, step, rtol=0, atol=1e-9)
     assert min(cosines) > 0.6 and np.median(cosines) > 0.85
     assert 0.5 < np.median(ratios) < 1.5
     assert min(views) >= 1 and np.median(views) >= 2
