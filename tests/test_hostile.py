@@ -518,3 +518,17 @@ def test_control_characters_in_an_output_path_stay_on_the_one_line(make_clip, tm
         f"Error: --output {tmp_path}/no\\nsuch/x\\x1b[2J.rrd: the folder {tmp_path}/no\\nsuch "
         "does not exist"
     )
+
+
+def test_every_command_error_is_put_on_one_line() -> None:
+    """The commands' errors are one class (CommandError, and OutputError and CannotRead
+    beneath it, exit 1 / 2 / 2), which escapes a message's control characters and undecodable
+    bytes itself, so no raise site can forget to."""
+    from jcmm_viz.cli.inspect import CannotRead
+    from jcmm_viz.cli.outputs import CommandError, OutputError
+
+    message = "out\ndir/x\x1b.rrd \udcff: cannot write"
+    for error, status in ((CommandError, 1), (OutputError, 2), (CannotRead, 2)):
+        raised = error(message)
+        assert isinstance(raised, CommandError) and raised.exit_code == status
+        assert raised.format_message() == "out\\ndir/x\\x1b.rrd \\xff: cannot write"

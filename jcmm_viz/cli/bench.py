@@ -23,7 +23,7 @@ from jcmm_viz.cli.options import (
     report_errors,
     whole_number,
 )
-from jcmm_viz.cli.outputs import Output, check_outputs, output_folder
+from jcmm_viz.cli.outputs import CommandError, Output, check_outputs, output_folder
 from jcmm_viz.config import PRESETS, preset
 
 __all__ = ["bench"]
@@ -220,7 +220,7 @@ def bench(
         key = lib.clip_id(str(path), chosen[0])
         start, stop = frame_bounds(frame_range, clip.frame_count, path)
         if clip.ground_truth_at(start) is None:
-            raise click.ClickException(f"{path}: frame {start} has no ground truth to start from")
+            raise CommandError(f"{path}: frame {start} has no ground truth to start from")
         parents = clip.skeleton.parents
         k = len(tracked_joints(clip.skeleton, PRESETS[presets[0]].track_root))
         if "spf" in algorithms:

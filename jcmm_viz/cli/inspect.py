@@ -20,6 +20,7 @@ from typing import Any
 import click
 
 from jcmm_viz.cli.options import report_errors
+from jcmm_viz.cli.outputs import CommandError
 
 __all__ = ["inspect", "open_or_fail", "CannotRead", "describe"]
 
@@ -27,7 +28,7 @@ __all__ = ["inspect", "open_or_fail", "CannotRead", "describe"]
 _SOFTWARE = ("jcmm_viz", "rerun_sdk", "numpy", "opencv", "numba", "python")
 
 
-class CannotRead(click.ClickException):
+class CannotRead(CommandError):
     """A recording that cannot be read or used: one line, exit status 2."""
 
     exit_code = 2
@@ -69,14 +70,17 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _is_whole(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def _regenerate(synth: dict | None, video: str | None, sidecar: str | None = None) -> str | None:
     """The ``jcmm-viz synth`` command line that renders the clip again, if it is known (a
     multi-view clip: ``--views N`` and the sidecar's name, which its videos are named by)."""
     if not synth or not {"seed", "noise", "frames"} <= synth.keys():
         return None
     # The block is the sidecar's: a command is given only for values synth itself writes.
-    whole = [synth["seed"], synth["frames"]]
-    if not all(isinstance(v, int) and not isinstance(v, bool) for v in whole):
+    if not (_is_whole(synth["seed"]) and _is_whole(synth["frames"])):
         return None
     if not _is_number(synth["noise"]):
         return None

@@ -20,7 +20,7 @@ from pathlib import Path
 import click
 
 from jcmm_viz.cli import exits
-from jcmm_viz.cli.outputs import one_line, output_file
+from jcmm_viz.cli.outputs import CommandError, output_file_option
 from jcmm_viz.config import KNOBS, PRESETS, ConfigError, Knob, TrackerConfig, preset
 from jcmm_viz.errors import JcmmError
 
@@ -52,21 +52,29 @@ def whole_number(text: str) -> int:
     return int(text)
 
 
-class Integer(click.types.IntParamType):
-    """click's integer, but a value of more digits than any count or seed (or Python's
-    int-from-text limit) is refused in a short line rather than echoed whole, and digits
-    grouped by underscores (``1_000``, Python's literal syntax) are refused as ``--frames``
-    refuses them, rather than read as 1000."""
+class _NoGroupedDigits:
+    """A click number type that refuses Python's grouped digits (``1_000``), as ``--frames``
+    does, rather than read them as 1000; ``what`` is the number it expects."""
 
+    what = "number"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, str) and "_" in value:
+            self.fail(f"{value.strip()[:12]!r} is not a {self.what} (no underscores)", param, ctx)
+        return super().convert(value, param, ctx)
+
+
+class Integer(_NoGroupedDigits, click.types.IntParamType):
+    """click's integer, but a value of more digits than any count or seed (or Python's
+    int-from-text limit) is refused in a short line rather than echoed whole, and grouped
+    digits are refused (:class:`_NoGroupedDigits`)."""
+
+    what = "whole number"
     #: More digits than this is no count or seed (2^63 has 19).
     MAX_DIGITS = 30
 
     def convert(self, value, param, ctx):
         if isinstance(value, str):
-            if "_" in value:
-                self.fail(
-                    f"{value.strip()[:12]!r} is not a whole number (no underscores)", param, ctx
-                )
             digits = len(value.strip().lstrip("+-"))
             if digits > self.MAX_DIGITS:
                 self.fail(
@@ -78,14 +86,8 @@ class Integer(click.types.IntParamType):
 INTEGER = Integer()
 
 
-class Float(click.types.FloatParamType):
-    """click's float, but ``1_600`` (Python's grouped digits) is refused, as :class:`Integer`
-    refuses it, rather than read as 1600."""
-
-    def convert(self, value, param, ctx):
-        if isinstance(value, str) and "_" in value:
-            self.fail(f"{value.strip()[:12]!r} is not a number (no underscores)", param, ctx)
-        return super().convert(value, param, ctx)
+class Float(_NoGroupedDigits, click.types.FloatParamType):
+    """click's float, but ``1_600`` is refused (:class:`_NoGroupedDigits`)."""
 
 
 FLOAT = Float()
@@ -438,7 +440,7 @@ def load_clip_or_fail(
             joint_map=joint_map,
         )
     except JcmmError as exc:
-        raise click.ClickException(one_line(str(exc))) from None
+        raise CommandError(str(exc)) from None
     for note in clip.notes:
         click.echo(f"note: {note}", err=True)
     return clip
@@ -453,13 +455,14 @@ TRACEBACK_ENV = "JCMM_VIZ_TRACEBACK"
 
 
 def stop_message(exc: BaseException) -> str:
-    """The line for an error that stopped a run: the library's own one-line message, or for
-    anything else (a bug) its type and message and where to report it."""
+    """The message of an error that stopped a run (for :class:`CommandError`, which puts it
+    on one line): the library's own, or for anything else (a bug) its type and message and
+    where to report it."""
     if isinstance(exc, JcmmError):
-        return one_line(str(exc))
+        return str(exc)
     if os.environ.get(TRACEBACK_ENV):
         traceback.print_exception(exc, file=sys.stderr)
-    text = one_line(" ".join(str(exc).split()))
+    text = " ".join(str(exc).split())
     return (
         f"internal error: {type(exc).__name__}{': ' + text if text else ''} (a bug: please "
         f"report it with the recording, docs/bug-reports.md; {TRACEBACK_ENV}=1 shows where)"
@@ -480,14 +483,14 @@ def report_errors(func):
             click.echo("interrupted", err=True)
             sys.exit(exit_code_of(exc))
         except JcmmError as exc:
-            raise click.ClickException(one_line(str(exc))) from None
+            raise CommandError(str(exc)) from None
         except OSError as exc:
             where = f"{exc.filename}: " if exc.filename else ""
-            raise click.ClickException(one_line(f"{where}{exc.strerror or exc}")) from None
+            raise CommandError(f"{where}{exc.strerror or exc}") from None
         except (click.ClickException, click.exceptions.Exit, click.Abort):
             raise
         except Exception as exc:  # a bug outside a run's frame loop: one line too
-            raise click.ClickException(stop_message(exc)) from None
+            raise CommandError(stop_message(exc)) from None
 
     return wrapper
 
@@ -608,11 +611,9 @@ def frame_memory_option(func):
 
 
 #: ``--metrics FILE.json`` (``track`` and ``record``), passed on as ``metrics_path``.
-metrics_option = click.option(
+metrics_option = output_file_option(
     "--metrics",
     "metrics_path",
-    type=click.Path(path_type=Path),
-    callback=output_file,
     metavar="FILE.json",
     help="Write the metrics as JSON here (a character device or a FIFO is written through; "
     "with record --compare one document per algorithm, under jcmm and spf).",
@@ -622,10 +623,8 @@ metrics_option = click.option(
 def per_frame_options(func):
     """Add ``--trajectory FILE.csv`` and ``--fail-on-lost`` (``track`` and ``record``)."""
     decorators = [
-        click.option(
+        output_file_option(
             "--trajectory",
-            type=click.Path(path_type=Path),
-            callback=output_file,
             metavar="FILE.csv",
             help="Write one CSV row per frame and joint: the estimate (mm, px), the error where "
             "there is ground truth, the ESS, and whether the joint was lost (and why).",

@@ -14,7 +14,7 @@ path fixes it):
 
 Use it on a new option like this::
 
-    @click.option("--trajectory", type=click.Path(path_type=Path), callback=output_file)
+    @output_file_option("--trajectory", metavar="FILE.csv", help="...")
 
 and, in the command, once the inputs are known and before any work::
 
@@ -40,11 +40,13 @@ from jcmm_viz import outputs as files
 from jcmm_viz.cli import exits
 
 __all__ = [
+    "CommandError",
     "Output",
     "OutputError",
     "check_output",
     "check_outputs",
     "output_file",
+    "output_file_option",
     "output_folder",
 ]
 
@@ -64,13 +66,18 @@ def one_line(message: str) -> str:
     return raw.decode("utf-8", "backslashreplace").translate(_CONTROLS)
 
 
-class OutputError(click.ClickException):
-    """An output path that must not or cannot be written: one line, exit status 2."""
-
-    exit_code = exits.USAGE
+class CommandError(click.ClickException):
+    """A command's error, printed as ``Error: MESSAGE`` on one line (:func:`one_line`: a file
+    name in it may hold a line break), exit status 1."""
 
     def __init__(self, message: str) -> None:
         super().__init__(one_line(message))
+
+
+class OutputError(CommandError):
+    """An output path that must not or cannot be written: one line, exit status 2."""
+
+    exit_code = exits.USAGE
 
 
 @dataclass(frozen=True)
@@ -215,6 +222,14 @@ def output_file(ctx: click.Context, param: click.Parameter, value):
     check_output(output.path, hint=output.hint)
     _register(ctx, output)
     return output.path
+
+
+def output_file_option(*declarations: str, **attrs):
+    """A click option naming an output file (``--metrics``, ``--trajectory``, ``-o``): a path,
+    checked by :func:`output_file`. ``attrs`` are click's (``metavar``, ``help``, ...)."""
+    return click.option(
+        *declarations, type=click.Path(path_type=Path), callback=output_file, **attrs
+    )
 
 
 def output_folder(ctx: click.Context, param: click.Parameter, value):

@@ -33,7 +33,7 @@ from jcmm_viz.cli.options import (
     stop_message,
     tracker_options,
 )
-from jcmm_viz.cli.outputs import Output, check_outputs, output_file
+from jcmm_viz.cli.outputs import CommandError, Output, check_outputs, output_file_option
 from jcmm_viz.cli.track import format_table, write_metrics
 
 __all__ = ["record", "INTERRUPTED_EXIT"]
@@ -101,11 +101,9 @@ Examples:
 )
 @click.argument("clip", type=click.Path(dir_okay=False, path_type=Path))
 @tracker_options
-@click.option(
+@output_file_option(
     "-o",
     "--output",
-    type=click.Path(path_type=Path),
-    callback=output_file,
     help="Write the recording here (default: CLIP with the suffix .rrd, beside it); a "
     "character device or a FIFO is written through.",
 )
@@ -262,9 +260,9 @@ def _record(
     if recording.failure is not None:  # the file could not be written (a full disk)
         frames = max(result.frames for _, result in results) if results else 0
         if not frames:
-            raise click.ClickException(recording.failure)
+            raise CommandError(recording.failure)
         _report(results, bundle, metrics_path, writer)
-        raise click.ClickException(f"{recording.failure}; {frames} frames tracked, none kept")
+        raise CommandError(f"{recording.failure}; {frames} frames tracked, none kept")
     path = recording.close()
     for warning in recording.warnings:
         click.echo(f"warning: {warning}", err=True)
@@ -276,7 +274,7 @@ def _record(
         if isinstance(stopped, KeyboardInterrupt):
             click.echo(f"interrupted after 0 frames{where}; nothing written", err=True)
             sys.exit(exit_code_of(stopped))
-        raise click.ClickException(
+        raise CommandError(
             stop_message(stopped) if stopped else "no frame tracked; nothing written"
         )
     wrote = f"; wrote {path}" + _report(
@@ -286,8 +284,6 @@ def _record(
         click.echo(f"interrupted after {last.frames} frames{where}{wrote}", err=True)
         sys.exit(exit_code_of(stopped))
     if stopped is not None:
-        raise click.ClickException(
-            f"{stop_message(stopped)} (stopped after {last.frames} frames{wrote})"
-        )
+        raise CommandError(f"{stop_message(stopped)} (stopped after {last.frames} frames{wrote})")
     if fail_on_lost and any(d.any_lost for d in detectors):
         sys.exit(exits.TRACKING_LOST)

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import click
 
-from jcmm_viz.cli.options import FLOAT, INTEGER, DeferredStop, exit_code_of, one_line
-from jcmm_viz.cli.outputs import Output, check_outputs, output_folder
+from jcmm_viz.cli.options import FLOAT, INTEGER, DeferredStop, exit_code_of
+from jcmm_viz.cli.outputs import CommandError, Output, check_outputs, output_folder
 from jcmm_viz.errors import JcmmError
 
 MOTION_CHOICES = ("mixed", "frontal", "depth", "across", "fast")
@@ -237,9 +237,9 @@ def _write(out_dir, frames, seed, noise, motion, name, views, bvh, bvh_start) ->
     except OSError as exc:
         reason = exc.strerror or str(exc)
         where = exc.filename or out_dir
-        raise click.ClickException(f"cannot write the clip to {where}: {reason}") from None
+        raise CommandError(f"cannot write the clip to {where}: {reason}") from None
     except (JcmmError, ValueError) as exc:
-        raise click.ClickException(one_line(str(exc))) from None
+        raise CommandError(str(exc)) from None
     if views == 1:
         click.echo(str(video))
     else:

@@ -26,7 +26,7 @@ from jcmm_viz.cli.options import (
     stop_message,
     tracker_options,
 )
-from jcmm_viz.cli.outputs import check_outputs
+from jcmm_viz.cli.outputs import CommandError, check_outputs
 
 __all__ = ["track", "format_table", "progress_observer", "write_metrics"]
 
@@ -85,7 +85,7 @@ def write_metrics(path: Path, document: dict) -> None:
     try:
         write_text(path, json.dumps(document, indent=2, allow_nan=False, default=float) + "\n")
     except (OSError, ValueError) as exc:
-        raise click.ClickException(
+        raise CommandError(
             f"{path}: cannot write metrics ({getattr(exc, 'strerror', None) or exc})"
         ) from None
 
@@ -152,7 +152,7 @@ def track(
         if isinstance(stopped, KeyboardInterrupt):
             click.echo("interrupted after 0 frames", err=True)
             sys.exit(exit_code_of(stopped))
-        raise click.ClickException(stop_message(stopped))
+        raise CommandError(stop_message(stopped))
     click.echo(format_table(result, bundle))
     wrote = ""
     if metrics_path is not None:
@@ -164,8 +164,6 @@ def track(
         click.echo(f"interrupted after {result.frames} frames", err=True)
         sys.exit(exit_code_of(stopped))
     if stopped is not None:
-        raise click.ClickException(
-            f"{stop_message(stopped)} (stopped after {result.frames} frames{wrote})"
-        )
+        raise CommandError(f"{stop_message(stopped)} (stopped after {result.frames} frames{wrote})")
     if fail_on_lost and lost.any_lost:
         sys.exit(exits.TRACKING_LOST)
