@@ -150,11 +150,7 @@ PINNED = {
     "jcmm-robust-root-flow": (
         "robust",
         dict(
-            particles=20,
-            algorithm="jcmm",
-            track_root=True,
-            root_flow=True,
-            root_follow_flow=False,
+            particles=20, algorithm="jcmm", track_root=True, root_flow=True, root_follow_flow=False
         ),
         {"avx512-libm": "3a4272f82c633f8c", "avx2": "6f2cb06d726364d3"},
     ),
@@ -168,11 +164,7 @@ PINNED = {
     "jcmm-robust-root-follow": (
         "robust",
         dict(
-            particles=20,
-            algorithm="jcmm",
-            track_root=True,
-            root_flow=True,
-            root_follow_flow=True,
+            particles=20, algorithm="jcmm", track_root=True, root_flow=True, root_follow_flow=True
         ),
         {"avx512-libm": "5dfbf41d9f854e2c"},
     ),
