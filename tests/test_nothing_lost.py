@@ -519,6 +519,107 @@ def test_deferred_stop_handles_the_three_signals_alike():
         os.kill(os.getpid(), signal.SIGTERM)
 
 
+def test_a_second_signal_waits_while_the_files_are_written(capsys):
+    with DeferredStop() as stop:
+        with stop.writing("out.rrd and m.json"):
+            os.kill(os.getpid(), signal.SIGTERM)  # the first: noted, and told why it waits
+            assert stop.signum == signal.SIGTERM
+            assert capsys.readouterr().err == (
+                "stopping: still writing out.rrd and m.json, which keeps every frame tracked; "
+                "SIGTERM again stops at once and loses it\n"
+            )
+            with pytest.raises(Interrupted) as info:  # the next one stops at once
+                os.kill(os.getpid(), signal.SIGINT)
+            assert info.value.exit_code == 143  # the first signal's status
+    with DeferredStop() as stop:
+        os.kill(os.getpid(), signal.SIGINT)  # during the frames: noted, nothing said
+        assert capsys.readouterr().err == ""
+        with stop.writing("out.rrd"):
+            os.kill(os.getpid(), signal.SIGINT)  # the second waits for the file
+            assert "Ctrl-C again stops at once" in capsys.readouterr().err
+            with stop.tracking(), pytest.raises(Interrupted):  # inside a frame loop: at once
+                os.kill(os.getpid(), signal.SIGINT)
+            with pytest.raises(Interrupted):  # and the third, after the wait was told
+                os.kill(os.getpid(), signal.SIGINT)
+    with DeferredStop() as stop, stop.writing(""):  # nothing to write: nothing waits
+        os.kill(os.getpid(), signal.SIGINT)
+        with pytest.raises(Interrupted):
+            os.kill(os.getpid(), signal.SIGINT)
+
+
+def _signal_before(monkeypatch, owner, name, signum, times=1):
+    """Make ``owner.name`` send ``signum`` to this process ``times`` times on its first call,
+    before doing its work."""
+    real = getattr(owner, name)
+    calls = []
+
+    def patched(*args, **kwargs):
+        if not calls:
+            calls.append(1)
+            for _ in range(times):
+                os.kill(os.getpid(), signum)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(owner, name, patched)
+
+
+def test_ctrl_c_twice_keeps_the_recording_and_the_metrics(make_clip, tmp_path, monkeypatch):
+    """People press Ctrl-C twice: the first stops at a frame boundary, the second lands while
+    the recording is closed. The recording still holds every frame tracked."""
+    import jcmm_viz.pipeline as pipeline
+
+    clip = make_clip(frames=8)
+    _kill_self_after(pipeline, "track", monkeypatch, signal.SIGINT)
+    _signal_before(monkeypatch, Recording, "close", signal.SIGINT)
+    out, metrics = tmp_path / "out.rrd", tmp_path / "m.json"
+    result = invoke(clip.video, "-n", "8", "--no-video", "-o", out, "--metrics", metrics)
+    assert result.exit_code == 130, result.output
+    assert (
+        f"stopping: still writing {out} and {metrics}, which keeps every frame tracked; "
+        "Ctrl-C again stops at once and loses it"
+    ) in result.output
+    assert result.output.strip().splitlines()[-1] == (
+        f"interrupted after 2 frames; wrote {out} and {metrics}"
+    )
+    verify(out)
+    assert frames_of(out) == [0, 1]
+    assert "Interrupted after 2 frames** (Ctrl-C)" in summary_of(out)
+    assert json.loads(metrics.read_text())["frames"] == 2
+    assert dot_files(tmp_path) == []
+
+
+def test_a_third_signal_stops_at_once_and_keeps_the_older_file(make_clip, tmp_path, monkeypatch):
+    import jcmm_viz.pipeline as pipeline
+
+    clip = make_clip(frames=8)
+    _kill_self_after(pipeline, "track", monkeypatch, signal.SIGINT)
+    _signal_before(monkeypatch, Recording, "close", signal.SIGINT, times=2)
+    out = tmp_path / "out.rrd"
+    out.write_bytes(b"an older recording")
+    result = invoke(clip.video, "-n", "8", "--no-video", "-o", out)
+    assert result.exit_code == 130, result.output
+    assert "Ctrl-C again stops at once and loses it" in result.output
+    assert result.output.strip().splitlines()[-1] == "interrupted"
+    assert out.read_bytes() == b"an older recording"
+
+
+def test_track_writes_its_metrics_through_a_second_signal(make_clip, tmp_path, monkeypatch):
+    import jcmm_viz.cli.track as track_command
+    import jcmm_viz.pipeline as pipeline
+
+    clip = make_clip(frames=8)
+    _kill_self_after(pipeline, "track", monkeypatch, signal.SIGTERM, after=3)
+    _signal_before(monkeypatch, track_command, "write_metrics", signal.SIGTERM)
+    metrics, rows = tmp_path / "m.json", tmp_path / "t.csv"
+    result = invoke("track", clip.video, "-n", "8", "--metrics", metrics, "--trajectory", rows)
+    assert result.exit_code == 143, result.output
+    assert f"still writing {metrics} and {rows}," in result.output
+    assert result.output.strip().splitlines()[-1] == "interrupted after 3 frames"
+    assert json.loads(metrics.read_text())["frames"] == 3
+    frames = [line.split(",")[0] for line in rows.read_text().splitlines()[1:]]
+    assert frames == [str(f) for f in range(3) for _ in range(3)]  # three joints a frame
+
+
 def _kill_self_after(module, name, monkeypatch, signum, after=2):
     """Make ``module.name`` (a generator function) send ``signum`` to this process after
     ``after`` items."""

@@ -8,12 +8,14 @@ turns the parsed values into a TrackerConfig.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import signal
 import sys
 import threading
 import traceback
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +31,7 @@ __all__ = [
     "DeferredStop",
     "Interrupted",
     "exit_code_of",
+    "listed",
     "tracker_options",
     "config_from_options",
     "load_clip_or_fail",
@@ -538,8 +541,11 @@ class DeferredStop:
     frame in half. So the handler only notes the request and this observer, first in the
     list, raises :class:`Interrupted` before the recorder sees the next frame
     (``pipeline.run`` catches KeyboardInterrupt). A second signal interrupts at once (with
-    the first one's exit status). ``at_once=True`` interrupts at the first signal, for
-    commands without frame boundaries (``bench``, ``synth``).
+    the first one's exit status), but not while the command writes what it tracked
+    (:meth:`writing`): people press Ctrl-C twice, and a second press there would throw away
+    every frame of the recording. There the signal is told to wait (one line on stderr) and
+    only the next one interrupts at once. ``at_once=True`` interrupts at the first
+    signal, for commands without frame boundaries (``bench``, ``synth``).
 
     While the block runs the three signals are handled alike; leaving it restores the
     previous handlers. Outside the main thread it installs nothing.
@@ -549,12 +555,56 @@ class DeferredStop:
         self.at_once = at_once
         #: The first signal received, or None.
         self.signum: int | None = None
+        #: What :meth:`writing` names while it writes (and no frame loop runs), else None.
+        self._writing: str | None = None
+        self._told = False
         self._previous: dict[int, object] = {}
 
     def _handle(self, signum, frame) -> None:
-        if self.signum is not None or self.at_once:
-            raise Interrupted(self.signum if self.signum is not None else signum)
-        self.signum = signum
+        if self.at_once:
+            raise Interrupted(signum)
+        if self.signum is not None and (self._writing is None or self._told):
+            raise Interrupted(self.signum)
+        if self.signum is None:
+            self.signum = signum
+        if self._writing is not None:
+            self._told = True
+            again = Interrupted(signum).name
+            try:
+                click.echo(
+                    f"stopping: still writing {self._writing}, which keeps every frame "
+                    f"tracked; {again} again stops at once and loses it",
+                    err=True,
+                )
+            except (OSError, ValueError):  # a closed or full stderr: the wait still holds
+                pass
+
+    @contextlib.contextmanager
+    def writing(self, what: str) -> Iterator[None]:
+        """While the block writes ``what`` (the recording, ``--metrics``, ...), a second
+        signal waits for it (a third does not); inside it, :meth:`tracking` marks the frame
+        loops, where a second signal stops at once as before. With ``what`` empty (nothing
+        to write) it changes nothing."""
+        if not what:
+            yield
+            return
+        outer = self._writing
+        self._writing = what
+        try:
+            yield
+        finally:
+            self._writing = outer
+
+    @contextlib.contextmanager
+    def tracking(self) -> Iterator[None]:
+        """A frame loop inside :meth:`writing`: a second signal stops it at once (``run``
+        keeps the frames before it), as it would a frame that takes minutes."""
+        outer = self._writing
+        self._writing = None
+        try:
+            yield
+        finally:
+            self._writing = outer
 
     def __call__(self, event, image) -> None:
         if self.signum is not None:
@@ -570,6 +620,15 @@ class DeferredStop:
         for signum, previous in self._previous.items():
             signal.signal(signum, previous)
         self._previous = {}
+
+
+def listed(*paths: Path | str | None) -> str:
+    """The paths given (None left out) as words: ``a.rrd``, ``a.rrd and m.json``, ``a.rrd,
+    m.json and t.csv``; for what :meth:`DeferredStop.writing` names."""
+    names = [str(path) for path in paths if path is not None]
+    if len(names) < 2:
+        return "".join(names)
+    return ", ".join(names[:-1]) + " and " + names[-1]
 
 
 def _frame_memory(ctx, param, value):

@@ -25,6 +25,7 @@ from jcmm_viz.cli.options import (
     config_from_options,
     exit_code_of,
     frame_memory_option,
+    listed,
     metrics_option,
     note_unseen_depth,
     open_trajectory,
@@ -202,88 +203,93 @@ def _record(
     )
     writer = open_trajectory(trajectory, detectors[0])
 
-    recording = Recording(
-        target,
-        blueprint=make_blueprint(bundle, [root for root, _ in configs], fps=bundle.fps),
-        spawn=spawn,
-        connect=connect,
-        recording_name=bundle.title,
-        lazy=True,  # opened at the first frame: a run that fails before it writes nothing
-    )
-    results = []
-    try:
-        with recording:
-            for i, (root, cfg) in enumerate(configs):
-                with Recorder(
-                    recording,
-                    bundle,
-                    cfg,
-                    video=not no_video,
-                    video_size=video_size,
-                    root=root,
-                    shared=i == 0,
-                    command=["jcmm-viz", *sys.argv[1:]],  # as typed, not python -m ...
-                    redact=redact,
-                    lost=detectors[i],
-                    backgrounds=backgrounds,
-                    clip_options=source.loading_options(),
-                ) as recorder:
-                    label = f"recording {root or cfg.algorithm}"
-                    progress = _progress(stop_frame - start, label)
-                    observers = [stop, lambda event, image: recording.begin(), recorder]
-                    observers += [writer] if writer else []
-                    observers += [progress] if progress else []
-                    result = run(
+    # From here on, a second signal waits for the files that keep what was tracked
+    with stop.writing(listed(target, metrics_path, trajectory)):
+        recording = Recording(
+            target,
+            blueprint=make_blueprint(bundle, [root for root, _ in configs], fps=bundle.fps),
+            spawn=spawn,
+            connect=connect,
+            recording_name=bundle.title,
+            lazy=True,  # opened at the first frame: a run that fails before it writes nothing
+        )
+        results = []
+        try:
+            with recording:
+                for i, (root, cfg) in enumerate(configs):
+                    with Recorder(
+                        recording,
                         bundle,
                         cfg,
-                        start=start,
-                        stop=stop_frame,
-                        observers=observers,
-                        catch=RUN_STOPS,
+                        video=not no_video,
+                        video_size=video_size,
+                        root=root,
+                        shared=i == 0,
+                        command=["jcmm-viz", *sys.argv[1:]],  # as typed, not python -m ...
+                        redact=redact,
                         lost=detectors[i],
                         backgrounds=backgrounds,
-                        level_frames=level,
-                        kept=kept,
-                        # the first run's total holds the pass (compare's second shares it)
-                        background_s=background_s if i == 0 else 0.0,
-                    )
-                    results.append((root, result))  # before finish, which can fail too
-                    if progress is not None:
-                        progress.close()
-                    if result.frames or recording.begun:
-                        recorder.finish(result)
-                if result.interrupted is not None:
-                    break
-    except RecordingError:
-        if recording.failure is None:
-            raise
-    if recording.failure is not None:  # the file could not be written (a full disk)
-        frames = max(result.frames for _, result in results) if results else 0
-        if not frames:
-            raise CommandError(recording.failure)
-        _report(results, bundle, metrics_path, writer)
-        raise CommandError(f"{recording.failure}; {frames} frames tracked, none kept")
-    path = recording.close()
-    for warning in recording.warnings:
-        click.echo(f"warning: {warning}", err=True)
+                        clip_options=source.loading_options(),
+                    ) as recorder:
+                        label = f"recording {root or cfg.algorithm}"
+                        progress = _progress(stop_frame - start, label)
+                        observers = [stop, lambda event, image: recording.begin(), recorder]
+                        observers += [writer] if writer else []
+                        observers += [progress] if progress else []
+                        with stop.tracking():  # a second signal stops a frame at once
+                            result = run(
+                                bundle,
+                                cfg,
+                                start=start,
+                                stop=stop_frame,
+                                observers=observers,
+                                catch=RUN_STOPS,
+                                lost=detectors[i],
+                                backgrounds=backgrounds,
+                                level_frames=level,
+                                kept=kept,
+                                # the first run's total holds the pass (compare's second shares it)
+                                background_s=background_s if i == 0 else 0.0,
+                            )
+                        results.append((root, result))  # before finish, which can fail too
+                        if progress is not None:
+                            progress.close()
+                        if result.frames or recording.begun:
+                            recorder.finish(result)
+                    if result.interrupted is not None:
+                        break
+        except RecordingError:
+            if recording.failure is None:
+                raise
+        if recording.failure is not None:  # the file could not be written (a full disk)
+            frames = max(result.frames for _, result in results) if results else 0
+            if not frames:
+                raise CommandError(recording.failure)
+            _report(results, bundle, metrics_path, writer)
+            raise CommandError(f"{recording.failure}; {frames} frames tracked, none kept")
+        path = recording.close()
+        for warning in recording.warnings:
+            click.echo(f"warning: {warning}", err=True)
 
-    root, last = results[-1]
-    stopped = last.interrupted
-    where = f" ({root})" if root else ""
-    if path is None:  # stopped before the first frame: nothing written, the target untouched
-        if isinstance(stopped, KeyboardInterrupt):
-            click.echo(f"interrupted after 0 frames{where}; nothing written", err=True)
-            sys.exit(exit_code_of(stopped))
-        raise CommandError(
-            stop_message(stopped) if stopped else "no frame tracked; nothing written"
+        root, last = results[-1]
+        stopped = last.interrupted
+        where = f" ({root})" if root else ""
+        if path is None:  # stopped before the first frame: nothing written, the target untouched
+            if isinstance(stopped, KeyboardInterrupt):
+                click.echo(f"interrupted after 0 frames{where}; nothing written", err=True)
+                sys.exit(exit_code_of(stopped))
+            raise CommandError(
+                stop_message(stopped) if stopped else "no frame tracked; nothing written"
+            )
+        wrote = f"; wrote {path}" + _report(
+            results, bundle, metrics_path, writer, recording=f"wrote {path}{_size(path)}"
         )
-    wrote = f"; wrote {path}" + _report(
-        results, bundle, metrics_path, writer, recording=f"wrote {path}{_size(path)}"
-    )
-    if isinstance(stopped, KeyboardInterrupt):
-        click.echo(f"interrupted after {last.frames} frames{where}{wrote}", err=True)
-        sys.exit(exit_code_of(stopped))
-    if stopped is not None:
-        raise CommandError(f"{stop_message(stopped)} (stopped after {last.frames} frames{wrote})")
-    if fail_on_lost and any(d.any_lost for d in detectors):
-        sys.exit(exits.TRACKING_LOST)
+        if isinstance(stopped, KeyboardInterrupt):
+            click.echo(f"interrupted after {last.frames} frames{where}{wrote}", err=True)
+            sys.exit(exit_code_of(stopped))
+        if stopped is not None:
+            raise CommandError(
+                f"{stop_message(stopped)} (stopped after {last.frames} frames{wrote})"
+            )
+        if fail_on_lost and any(d.any_lost for d in detectors):
+            sys.exit(exits.TRACKING_LOST)

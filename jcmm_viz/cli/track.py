@@ -18,6 +18,7 @@ from jcmm_viz.cli.options import (
     config_from_options,
     exit_code_of,
     frame_memory_option,
+    listed,
     metrics_option,
     note_unseen_depth,
     open_trajectory,
@@ -147,23 +148,25 @@ def track(
         )
         if progress is not None:
             progress.close()
-    stopped = result.interrupted
+        stopped = result.interrupted
+        if result.frames or stopped is None:
+            # a second signal waits for the files that keep what was tracked
+            with stop.writing(listed(metrics_path, trajectory)):
+                click.echo(format_table(result, bundle))
+                if metrics_path is not None:
+                    write_metrics(metrics_path, result.as_dict(bundle.title))
+                if writer is not None:
+                    click.echo(f"wrote {writer.close()} ({writer.rows} rows)")
     if result.frames == 0 and stopped is not None:  # nothing tracked: nothing written
         if isinstance(stopped, KeyboardInterrupt):
             click.echo("interrupted after 0 frames", err=True)
             sys.exit(exit_code_of(stopped))
         raise CommandError(stop_message(stopped))
-    click.echo(format_table(result, bundle))
-    wrote = ""
-    if metrics_path is not None:
-        write_metrics(metrics_path, result.as_dict(bundle.title))
-        wrote = f"; wrote {metrics_path}"
-    if writer is not None:
-        click.echo(f"wrote {writer.close()} ({writer.rows} rows)")
     if isinstance(stopped, KeyboardInterrupt):
         click.echo(f"interrupted after {result.frames} frames", err=True)
         sys.exit(exit_code_of(stopped))
     if stopped is not None:
+        wrote = f"; wrote {metrics_path}" if metrics_path is not None else ""
         raise CommandError(f"{stop_message(stopped)} (stopped after {result.frames} frames{wrote})")
     if fail_on_lost and lost.any_lost:
         sys.exit(exits.TRACKING_LOST)
