@@ -192,6 +192,22 @@ def _to_folder(command: str, option: str):
     return setup
 
 
+def _read_only(command: str, option: str, name: str = "kept.rrd"):
+    def setup(clip, tmp: Path) -> list[str]:
+        (tmp / name).write_bytes(b"a recording someone keeps")
+        (tmp / name).chmod(0o444)
+        return [command, str(clip.video), option, str(tmp / name)]
+
+    return setup
+
+
+def _synth_over_read_only(clip, tmp: Path) -> list[str]:
+    (tmp / "s").mkdir()
+    (tmp / "s" / "clip.json").write_text("{}")
+    (tmp / "s" / "clip.json").chmod(0o444)
+    return ["synth", str(tmp / "s"), "--frames", "3"]
+
+
 def _synth(*args: str):
     def setup(clip, tmp: Path) -> list[str]:
         return ["synth", *(a.format(tmp=tmp) for a in args)]
@@ -385,6 +401,15 @@ CASES = [
         USAGE,
         ["x.csv"],
     ),  # fmt: skip
+    ("output-read-only", _read_only("record", "-o"), USAGE, ["kept.rrd", "read-only"]),
+    ("metrics-read-only", _read_only("track", "--metrics", "m.json"), USAGE, ["read-only"]),
+    (
+        "trajectory-read-only",
+        _read_only("track", "--trajectory", "t.csv"),
+        USAGE,
+        ["t.csv", "read-only"],
+    ),  # fmt: skip
+    ("synth-over-read-only", _synth_over_read_only, USAGE, ["clip.json", "read-only"]),
     ("synth-into-file", _synth_into_file, USAGE, ["file.txt"]),
     ("synth-under-file", _synth_under_file, USAGE, ["file.txt"]),
 ]

@@ -212,11 +212,8 @@ def test_a_folder_that_takes_no_new_file_is_refused_before_work(make_clip, comma
         flag = "--metrics" if command == "track" else "--output"
         head = ["track", clip.video, "--metrics"] if command == "track" else [clip.video, "-o"]
         args, message = (
-            [*head, "/proc/version", *QUICK],
-            (
-                f"Error: {flag} /proc/version: cannot write in the folder /proc (No such file or "
-                "directory)"
-            ),
+            [*head, "/proc/x", *QUICK],
+            f"Error: {flag} /proc/x: cannot write in the folder /proc (No such file or directory)",
         )
     if os.access("/proc", os.W_OK):  # root: the probe is what refuses it
         assert one_error(invoke(*args), exits.USAGE) == message

@@ -10,7 +10,9 @@ path fixes it):
 * a file output that is a character device or a FIFO is written straight through (a FIFO
   needs a reader), never replaced; inside an output folder such files are refused, as are
   block devices and sockets anywhere;
-* two outputs of one run are never the same file.
+* two outputs of one run are never the same file;
+* an existing file that is read-only (to this user, or to everyone by its mode) is never
+  replaced, though renaming into place would need only the folder's permission.
 
 Use it on a new option like this::
 
@@ -139,6 +141,8 @@ def _problem(path: Path, *, folder: bool, through: bool, parents: bool) -> str |
         return None
     if kind not in (files.REGULAR, files.MISSING):
         return f"is a {kind}; choose a regular file"
+    if kind == files.REGULAR and _read_only(path):
+        return "is read-only, so it is not replaced; make it writable or choose another path"
     parent = _folder_of(path)
     if parents and not parent.exists():
         return _problem(parent, folder=True, through=False, parents=True)
@@ -151,6 +155,18 @@ def _problem(path: Path, *, folder: bool, through: bool, parents: bool) -> str |
         return f"cannot write in the folder {real_parent} (permission denied)"
     why = _cannot_create_in(real_parent, folder=False)
     return f"cannot write in the folder {real_parent} ({why})" if why else None
+
+
+def _read_only(path: Path) -> bool:
+    """Whether the existing file ``path`` (links followed) is read-only to this user, or to
+    everyone by its mode (``chmod a-w``: root, whom permissions do not stop, respects it too).
+    Outputs are renamed into place, which the folder's permissions alone would allow: the
+    file's own say whether someone meant to keep it."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return not mode & 0o222 or not os.access(path, os.W_OK)
 
 
 def _cannot_create_in(where: Path, *, folder: bool) -> str | None:
