@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import operator
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -163,7 +164,11 @@ def background_pass(
             return None, []
         sampled = set(indices)
         samples, kept = [], []
-        for index, image in clip.sampled_frames(v, sorted(sampled.union(kept_range))):
+        frames = clip.sampled_frames(v, sorted(sampled.union(kept_range)))
+        for index, image in frames:
+            if abandoned.is_set():  # the caller was interrupted: nobody waits for the rest
+                frames.close()
+                return None, []
             level = downscale(image, scale)
             if index in sampled:
                 samples.append(level)
@@ -172,8 +177,17 @@ def background_pass(
         threshold, share = config.foreground_threshold, config.background_share
         return learn_background(samples, threshold, share), kept
 
-    with ThreadPoolExecutor(len(views), thread_name_prefix="jcmm-viz-bg") as pool:
+    # A Ctrl-C reaches the main thread while it waits here; the pool's exit would then wait
+    # for every view's whole pass (seconds of 1080p decoding), so the workers are told first.
+    abandoned = threading.Event()
+    pool = ThreadPoolExecutor(len(views), thread_name_prefix="jcmm-viz-bg")
+    try:
         results = list(pool.map(one, range(len(views))))
+    except BaseException:
+        abandoned.set()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
     backgrounds = tuple(background for background, _ in results)
     if not kept_range:
         return backgrounds, None

@@ -544,6 +544,52 @@ def test_a_second_signal_waits_while_the_files_are_written(capsys):
             os.kill(os.getpid(), signal.SIGINT)
 
 
+@pytest.mark.parametrize(
+    "command, said",
+    [
+        ("record", "interrupted after 0 frames; nothing written"),
+        ("track", "interrupted after 0 frames"),
+    ],
+)
+def test_a_signal_during_the_background_pass_stops_it_at_once(
+    make_clip, tmp_path, monkeypatch, command, said
+):
+    """Nothing is tracked before the first frame, so Ctrl-C there stops at once: the pass's
+    workers stop at their next frame instead of decoding the rest (seconds on 1080p)."""
+    from jcmm_viz.clip import Clip
+
+    clip = make_clip(40)  # its root moves: the foreground cue learns a background first
+    real = Clip.sampled_frames
+    decoded = []
+
+    def sampled_then_signalled(self, v, indices):
+        for i, item in enumerate(real(self, v, indices)):
+            if i == 2:
+                os.kill(os.getpid(), signal.SIGTERM)
+            if i >= 2:
+                time.sleep(0.02)  # time enough for the main thread to be told
+            decoded.append(item[0])
+            yield item
+
+    monkeypatch.setattr(Clip, "sampled_frames", sampled_then_signalled)
+    out = tmp_path / "out.rrd"
+    args = [clip.video, "-o", out] if command == "record" else ["track", clip.video]
+    result = invoke(*args, "-n", "8")
+    assert result.exit_code == 143, result.output
+    assert result.output.strip().splitlines()[-1] == said
+    assert 3 <= len(decoded) < 10  # of the 40 the pass decodes (and keeps for tracking)
+    assert not out.exists() and dot_files(tmp_path) == []
+
+
+def test_a_signal_noted_before_the_pass_stops_on_entering_it(capsys):
+    with DeferredStop() as stop:
+        os.kill(os.getpid(), signal.SIGHUP)  # noted: no frame boundary yet
+        with pytest.raises(SystemExit) as info, stop.preparing("interrupted after 0 frames"):
+            raise AssertionError("not reached")
+        assert info.value.code == 129
+    assert capsys.readouterr().err == "interrupted after 0 frames\n"
+
+
 def _signal_before(monkeypatch, owner, name, signum, times=1):
     """Make ``owner.name`` send ``signum`` to this process ``times`` times on its first call,
     before doing its work."""

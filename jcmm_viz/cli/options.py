@@ -544,8 +544,9 @@ class DeferredStop:
     the first one's exit status), but not while the command writes what it tracked
     (:meth:`writing`): people press Ctrl-C twice, and a second press there would throw away
     every frame of the recording. There the signal is told to wait (one line on stderr) and
-    only the next one interrupts at once. ``at_once=True`` interrupts at the first
-    signal, for commands without frame boundaries (``bench``, ``synth``).
+    only the next one interrupts at once. Before the first frame (:meth:`preparing`) and
+    with ``at_once=True`` (commands without frame boundaries: ``bench``, ``synth``) the
+    first signal interrupts at once.
 
     While the block runs the three signals are handled alike; leaving it restores the
     previous handlers. Outside the main thread it installs nothing.
@@ -558,11 +559,12 @@ class DeferredStop:
         #: What :meth:`writing` names while it writes (and no frame loop runs), else None.
         self._writing: str | None = None
         self._told = False
+        self._preparing = False
         self._previous: dict[int, object] = {}
 
     def _handle(self, signum, frame) -> None:
-        if self.at_once:
-            raise Interrupted(signum)
+        if self.at_once or self._preparing:
+            raise Interrupted(signum if self.signum is None else self.signum)
         if self.signum is not None and (self._writing is None or self._told):
             raise Interrupted(self.signum)
         if self.signum is None:
@@ -578,6 +580,23 @@ class DeferredStop:
                 )
             except (OSError, ValueError):  # a closed or full stderr: the wait still holds
                 pass
+
+    @contextlib.contextmanager
+    def preparing(self, said: str) -> Iterator[None]:
+        """Before the first frame (loading the clip, learning the backgrounds): nothing is
+        tracked that a stop could keep, so a signal stops at once, not after a background
+        pass that takes seconds on 1080p footage. The command then ends: ``said`` on stderr
+        and the signal's exit status."""
+        self._preparing = True
+        try:
+            if self.signum is not None:
+                raise Interrupted(self.signum)
+            yield
+        except KeyboardInterrupt as exc:
+            click.echo(said, err=True)
+            sys.exit(exit_code_of(exc))
+        finally:
+            self._preparing = False
 
     @contextlib.contextmanager
     def writing(self, what: str) -> Iterator[None]:

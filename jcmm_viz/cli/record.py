@@ -178,29 +178,32 @@ def _record(
     from jcmm_viz.pipeline import run, timed_background_pass
     from jcmm_viz.recording import Recorder, Recording, RecordingError, make_blueprint
 
-    bundle, start, stop_frame = source.load(frame_range)
-    target = output if output is not None else source.path.with_suffix(".rrd")
-    check_outputs(inputs=bundle.input_files, extra=[] if output is not None else [Output(target)])
-    if compare:
-        configs = [
-            ("jcmm", config.replace(algorithm="jcmm")),
-            ("spf", config.replace(algorithm="spf")),
-        ]
-    else:
-        configs = [("", config)]
-    for _, cfg in configs:
-        check_spf(cfg, bundle.skeleton)
-        check_memory(cfg, bundle.skeleton, source.path, command="record")
-    note_unseen_depth(config, bundle)
-    detectors = [LostDetector(cfg) for _, cfg in configs]
-    # Learnt once, for the tracker and for the recording that shows them (compare's two
-    # algorithms share the configuration they come from). Without full-size video to show,
-    # the frames the pass decodes are kept for tracking: each view is decoded once.
-    level = no_video or video_size == "level"
-    keep = (start, stop_frame) if level else None
-    backgrounds, kept, background_s = timed_background_pass(
-        bundle, config, keep=keep, keep_bytes=frame_memory
-    )
+    with stop.preparing("interrupted after 0 frames; nothing written"):
+        bundle, start, stop_frame = source.load(frame_range)
+        target = output if output is not None else source.path.with_suffix(".rrd")
+        check_outputs(
+            inputs=bundle.input_files, extra=[] if output is not None else [Output(target)]
+        )
+        if compare:
+            configs = [
+                ("jcmm", config.replace(algorithm="jcmm")),
+                ("spf", config.replace(algorithm="spf")),
+            ]
+        else:
+            configs = [("", config)]
+        for _, cfg in configs:
+            check_spf(cfg, bundle.skeleton)
+            check_memory(cfg, bundle.skeleton, source.path, command="record")
+        note_unseen_depth(config, bundle)
+        detectors = [LostDetector(cfg) for _, cfg in configs]
+        # Learnt once, for the tracker and for the recording that shows them (compare's two
+        # algorithms share the configuration they come from). Without full-size video to show,
+        # the frames the pass decodes are kept for tracking: each view is decoded once.
+        level = no_video or video_size == "level"
+        keep = (start, stop_frame) if level else None
+        backgrounds, kept, background_s = timed_background_pass(
+            bundle, config, keep=keep, keep_bytes=frame_memory
+        )
     writer = open_trajectory(trajectory, detectors[0])
 
     # From here on, a second signal waits for the files that keep what was tracked

@@ -122,16 +122,21 @@ def track(
     """Track CLIP (video + JSON sidecar, or the sidecar of a multi-view clip, tracked with
     every view; --views picks some) and print the accuracy table and the lost frames."""
     from jcmm_viz.lost import LostDetector
-    from jcmm_viz.pipeline import run
+    from jcmm_viz.pipeline import run, timed_background_pass
 
     config = config_from_options(options)
     lost = LostDetector(config)
     with DeferredStop() as stop:
-        bundle, start, stop_frame = source.load(frame_range)
-        check_spf(config, bundle.skeleton)
-        check_memory(config, bundle.skeleton, source.path)
-        note_unseen_depth(config, bundle)
-        check_outputs(inputs=bundle.input_files)
+        with stop.preparing("interrupted after 0 frames"):
+            bundle, start, stop_frame = source.load(frame_range)
+            check_spf(config, bundle.skeleton)
+            check_memory(config, bundle.skeleton, source.path)
+            note_unseen_depth(config, bundle)
+            check_outputs(inputs=bundle.input_files)
+            # nothing here shows the video: each view is decoded once, by this pass
+            backgrounds, kept, background_s = timed_background_pass(
+                bundle, config, keep=(start, stop_frame), keep_bytes=frame_memory
+            )
         writer = open_trajectory(trajectory, lost)
         progress = progress_observer(stop_frame - start)
         observers = [stop] + ([writer] if writer else []) + ([progress] if progress else [])
@@ -143,8 +148,10 @@ def track(
             observers=observers,
             catch=RUN_STOPS,
             lost=lost,
-            level_frames=True,  # nothing here shows the video: each view is decoded once
-            keep_bytes=frame_memory,
+            backgrounds=backgrounds,
+            background_s=background_s,
+            level_frames=True,
+            kept=kept,
         )
         if progress is not None:
             progress.close()
