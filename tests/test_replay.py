@@ -333,6 +333,43 @@ def test_replay_names_the_first_difference(recorded, monkeypatch):
     assert "replayed (" in line
 
 
+def test_ctrl_c_during_a_replay_says_how_far_it_got(recorded, monkeypatch):
+    """A signal stops the replay at the next frame boundary (never inside numba's kernels,
+    whose compiler left a traceback behind when interrupted), saying what was compared."""
+    import signal
+
+    import jcmm_viz.pipeline as pipeline
+
+    real = pipeline.track
+
+    def signalled(*args, **kwargs):
+        for i, item in enumerate(real(*args, **kwargs)):
+            if i == 3:
+                os.kill(os.getpid(), signal.SIGINT)
+            yield item
+
+    monkeypatch.setattr(pipeline, "track", signalled)
+    result = invoke("replay", recorded)
+    assert result.exit_code == 130, result.output
+    assert result.stdout == ""
+    assert result.output.splitlines()[-1] == "interrupted: frames 0-2 identical so far (3 compared)"
+
+
+def test_ctrl_c_before_the_first_frame_of_a_replay(recorded, monkeypatch):
+    import signal
+
+    import jcmm_viz.pipeline as pipeline
+
+    def interrupted_pass(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise AssertionError("not stopped at once")
+
+    monkeypatch.setattr(pipeline, "timed_backgrounds", interrupted_pass)
+    result = invoke("replay", recorded)
+    assert result.exit_code == 143, result.output
+    assert result.output.splitlines()[-1] == "interrupted: no frame compared yet"
+
+
 def test_replay_of_a_different_seed_recording(bundle, monkeypatch, tmp_path):
     """Two recordings of different seeds: each replays identical, and the estimates differ
     (what replay would report if one were checked against the other)."""

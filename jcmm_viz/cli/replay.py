@@ -25,7 +25,7 @@ import click
 import numpy as np
 
 from jcmm_viz.cli.inspect import CannotRead, open_or_fail
-from jcmm_viz.cli.options import report_errors
+from jcmm_viz.cli.options import DeferredStop, exit_code_of, report_errors
 from jcmm_viz.rrd import HUMANEVA_SCHEMA
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
     "check_views",
     "load_options",
     "compare_run",
+    "StoppedReplay",
 ]
 
 #: Versions, and the CPU's SIMD kernels, that can change the numbers (a replay under others
@@ -312,8 +313,36 @@ class Difference:
         )
 
 
-def compare_run(clip, config, frames: np.ndarray, expected: np.ndarray) -> Difference | None:
-    """Track ``clip`` over the recorded frames and compare each estimate bit for bit."""
+class StoppedReplay(KeyboardInterrupt):
+    """Ctrl-C during :func:`compare_run`: ``frames``, the recorded frames compared (all of
+    them identical, or the comparison would have ended there)."""
+
+    def __init__(self, frames: list[int]) -> None:
+        super().__init__()
+        self.frames = frames
+
+    @property
+    def so_far(self) -> str:
+        if not self.frames:
+            return "no frame compared yet"
+        first, last = self.frames[0], self.frames[-1]
+        return f"frames {first}-{last} identical so far ({len(self.frames)} compared)"
+
+
+def compare_run(
+    clip,
+    config,
+    frames: np.ndarray,
+    expected: np.ndarray,
+    *,
+    stop=None,
+    backgrounds=None,
+) -> Difference | None:
+    """Track ``clip`` over the recorded frames and compare each estimate bit for bit.
+
+    ``stop`` (a :class:`~jcmm_viz.cli.options.DeferredStop`) is asked at every frame
+    boundary; a signal ends the comparison there (:class:`StoppedReplay`). ``backgrounds``:
+    the foreground cue's, learnt by the caller (else here)."""
     from jcmm_viz.cli.track import progress_observer
     from jcmm_viz.errors import JcmmError
     from jcmm_viz.pipeline import track
@@ -322,12 +351,14 @@ def compare_run(clip, config, frames: np.ndarray, expected: np.ndarray) -> Diffe
         return None
     row = {int(f): i for i, f in enumerate(frames)}
     joints = clip.skeleton.joints
-    start, stop = int(frames[0]), int(frames[-1]) + 1
-    progress = progress_observer(stop - start, "replaying")
+    start, stop_frame = int(frames[0]), int(frames[-1]) + 1
+    progress = progress_observer(stop_frame - start, "replaying")
     seen: set[int] = set()
-    stream = track(clip, config, start=start, stop=stop)
+    stream = track(clip, config, start=start, stop=stop_frame, backgrounds=backgrounds)
     try:
         for event, image in stream:
+            if stop is not None:
+                stop(event, image)
             if progress is not None:
                 progress(event, image)
             i = row.get(event.frame)
@@ -351,6 +382,8 @@ def compare_run(clip, config, frames: np.ndarray, expected: np.ndarray) -> Diffe
     except JcmmError as exc:
         after = max(seen) if seen else start - 1
         return Difference(after + 1, None, None, None, f"the replay failed: {exc}")
+    except KeyboardInterrupt as exc:
+        raise StoppedReplay(sorted(seen)) from exc
     finally:
         stream.close()
         if progress is not None:
@@ -405,48 +438,62 @@ def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
     first frame and joint that differ and exits 1. Exit status 2: the recording or the clip
     cannot be replayed.
     """
+    with DeferredStop() as stop:
+        _replay(stop, recording, clip, sidecar)
+
+
+def _replay(stop, recording: Path, clip: Path | None, sidecar: Path | None) -> None:
     from jcmm_viz.cli.options import check_spf, load_clip_or_fail
     from jcmm_viz.clip import SCHEMA
+    from jcmm_viz.pipeline import timed_backgrounds
     from jcmm_viz.rrd import RecordingReadError
 
-    recorded = open_or_fail(recording)
-    for run in recorded.runs:
-        if not run.lossless:
-            raise CannotRead(
-                f"{recording}: {run.label} has no lossless estimates (recorded before jcmm-viz "
-                "stored them as float64), so a replay cannot be checked bit for bit"
-            )
-    configs = [(run, config_from_recording(run.tracker)) for run in recorded.runs]
-    video, sidecar_path = find_clip(recorded, clip, sidecar)
-    # A one-view clip's video is checked before loading; the views of a multi-view clip or
-    # a HumanEva-I trial (CLIP may then be any view's video) once the clip names them.
-    one_view = recorded.clip.get("schema", SCHEMA) == SCHEMA
-    check_digests(recorded, video if one_view else None, sidecar_path)
-    options = load_options(recorded)
-    try:
-        bundle = load_clip_or_fail(video, sidecar_path, **options)
-    except click.ClickException as exc:
-        raise CannotRead(exc.message) from None
-    check_views(recorded, bundle)
-    for run, config in configs:
+    with stop.preparing("interrupted: no frame compared yet"):
+        recorded = open_or_fail(recording)
+        for run in recorded.runs:
+            if not run.lossless:
+                raise CannotRead(
+                    f"{recording}: {run.label} has no lossless estimates (recorded before jcmm-viz "
+                    "stored them as float64), so a replay cannot be checked bit for bit"
+                )
+        configs = [(run, config_from_recording(run.tracker)) for run in recorded.runs]
+        video, sidecar_path = find_clip(recorded, clip, sidecar)
+        # A one-view clip's video is checked before loading; the views of a multi-view clip or
+        # a HumanEva-I trial (CLIP may then be any view's video) once the clip names them.
+        one_view = recorded.clip.get("schema", SCHEMA) == SCHEMA
+        check_digests(recorded, video if one_view else None, sidecar_path)
+        options = load_options(recorded)
         try:
-            check_spf(config, bundle.skeleton)
-        except click.BadParameter as exc:
-            raise CannotRead(f"{run.label}: {exc.message}") from None
-    for warning in _version_warnings(recorded):
-        click.echo(f"warning: {warning}", err=True)
-    for run, _ in configs:
-        added = knobs_added_since(run.tracker)
-        if added:
-            where = f"{run.label}: " if len(configs) > 1 else ""
-            shown = ", ".join(f"{name}={value}" for name, value in added.items())
-            click.echo(
-                f"note: {where}recorded before {len(added)} knob(s) existed; replayed as the "
-                f"tracker ran then: {shown}",
-                err=True,
-            )
-    shown = video if video is not None else sidecar_path
-    click.echo(f"replaying {shown} ({len(configs)} run(s)) from {recording}", err=True)
+            bundle = load_clip_or_fail(video, sidecar_path, **options)
+        except click.ClickException as exc:
+            raise CannotRead(exc.message) from None
+        check_views(recorded, bundle)
+        for run, config in configs:
+            try:
+                check_spf(config, bundle.skeleton)
+            except click.BadParameter as exc:
+                raise CannotRead(f"{run.label}: {exc.message}") from None
+        for warning in _version_warnings(recorded):
+            click.echo(f"warning: {warning}", err=True)
+        for run, _ in configs:
+            added = knobs_added_since(run.tracker)
+            if added:
+                where = f"{run.label}: " if len(configs) > 1 else ""
+                shown = ", ".join(f"{name}={value}" for name, value in added.items())
+                click.echo(
+                    f"note: {where}recorded before {len(added)} knob(s) existed; replayed as the "
+                    f"tracker ran then: {shown}",
+                    err=True,
+                )
+        shown = video if video is not None else sidecar_path
+        click.echo(f"replaying {shown} ({len(configs)} run(s)) from {recording}", err=True)
+        # Learnt here, where a signal stops at once (the frames defer it to their boundary);
+        # the runs of a --compare recording differ only in their algorithm and share it.
+        learnt = {}
+        for _, config in configs:
+            key = config.replace(algorithm="jcmm")
+            if key not in learnt:
+                learnt[key] = timed_backgrounds(bundle, config)[0]
     differ = False
     for run, config in configs:
         try:
@@ -454,7 +501,18 @@ def replay(recording: Path, clip: Path | None, sidecar: Path | None) -> None:
         except RecordingReadError as exc:
             raise CannotRead(str(exc)) from None
         prefix = f"{run.root}/: " if run.root else ""
-        difference = compare_run(bundle, config, frames, expected)
+        try:
+            difference = compare_run(
+                bundle,
+                config,
+                frames,
+                expected,
+                stop=stop,
+                backgrounds=learnt[config.replace(algorithm="jcmm")],
+            )
+        except StoppedReplay as stopped:
+            click.echo(f"interrupted: {prefix}{stopped.so_far}", err=True)
+            sys.exit(exit_code_of(stopped))
         if difference is None:
             click.echo(f"{prefix}identical")
             click.echo(
