@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import pathlib
 import re
 import subprocess
@@ -386,3 +387,58 @@ def test_a_full_standard_output_is_named_by_a_command(sample):
     assert proc.stderr.strip().splitlines() == [
         "Error: standard output: cannot write (No space left on device)"
     ]
+
+
+def _with_closed(fd: int):
+    return lambda: os.close(fd)
+
+
+def test_a_closed_standard_output_is_one_line_and_keeps_the_recording(sample, tmp_path):
+    """`jcmm-viz CLIP -o x.rrd >&-`: Python makes sys.stdout None, and click dropped the
+    table without a word (and main's flush printed a traceback). Now the table's write fails
+    as on a full disk; the recording, finished before it, is kept."""
+    video, _ = sample
+    out = tmp_path / "x.rrd"
+    proc = subprocess.run(
+        [sys.executable, "-m", "jcmm_viz", str(video), "-n", "5", "--frames", "0:3", "-o", str(out)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, timeout=120,
+        preexec_fn=_with_closed(1),
+    )  # fmt: skip
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == [
+        "Error: standard output: cannot write (it is closed)"
+    ]
+    from jcmm_viz.rrd import open_recording
+
+    assert open_recording(out).runs[0].frames == [0, 1, 2]
+
+
+def test_a_closed_standard_error_leaves_the_run_alone(sample):
+    """`2>&-` asks for no diagnostics: the progress check asked None for isatty and the run
+    ended in an internal error, printed on stdout."""
+    video, _ = sample
+    proc = subprocess.run(
+        [sys.executable, "-m", "jcmm_viz", "track", str(video), "-n", "5", "--frames", "0:3"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, timeout=120,
+        preexec_fn=_with_closed(2),
+    )  # fmt: skip
+    assert proc.returncode == 0
+    assert proc.stdout.splitlines()[0].startswith(f"{video.name}  algorithm=jcmm")
+    assert "Error" not in proc.stdout
+
+
+def test_a_closed_descriptor_is_never_a_file_the_command_opens(monkeypatch):
+    """With descriptor 1 closed, the next file opened would become "standard output" for
+    FFmpeg's and Rerun's C and Rust code; /dev/null holds it instead."""
+    from jcmm_viz.cli import main as main_module
+
+    saved = os.dup(1)
+    try:
+        os.close(1)
+        monkeypatch.setattr(sys, "stdout", None)
+        main_module.hold_standard_descriptors()
+        assert os.path.samefile("/proc/self/fd/1", os.devnull)
+        assert isinstance(sys.stdout, main_module.ClosedOutput)
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)

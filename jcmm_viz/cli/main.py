@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import sys
 import warnings
@@ -118,9 +119,44 @@ class NamedStandardOutput:
         return getattr(self._stream, name)
 
 
+class ClosedOutput:
+    """Standard output when its descriptor was closed (``jcmm-viz track clip.avi >&-``):
+    Python leaves ``sys.stdout`` None and print and click drop what is written without a
+    word, so the table a user asked for would vanish; here writing fails as on a full disk."""
+
+    def write(self, text: str) -> int:
+        raise OSError(errno.EBADF, "it is closed")
+
+    def flush(self) -> None:
+        pass
+
+    def isatty(self) -> bool:
+        return False
+
+
+def hold_standard_descriptors() -> None:
+    """Put /dev/null on a closed descriptor 0, 1 or 2. Otherwise the next file opened (the
+    recording, a video) would get that number, and whatever writes to "standard output"
+    from C or Rust (FFmpeg, Rerun's log) would write into it. A closed stderr (``2>&-``)
+    asks for no diagnostics: they go to /dev/null; a closed stdout is :class:`ClosedOutput`."""
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            held = os.open(os.devnull, os.O_RDWR)
+            if held != fd:
+                os.dup2(held, fd)
+                os.close(held)
+    if sys.stderr is None:
+        sys.stderr = open(os.devnull, "w")  # for the rest of the process
+    if sys.stdout is None:
+        sys.stdout = ClosedOutput()
+
+
 def main() -> None:
     quiet_numeric_warnings()
-    if sys.stdout is not None and not isinstance(sys.stdout, NamedStandardOutput):
+    hold_standard_descriptors()
+    if not isinstance(sys.stdout, NamedStandardOutput):
         sys.stdout = NamedStandardOutput(sys.stdout)
     try:
         cli.main(prog_name="jcmm-viz")
