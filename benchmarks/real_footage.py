@@ -72,6 +72,7 @@ VARIANTS = {
     "background known at 3 in 4 (share 0.75)": {"background_share": 0.75},
     "root context on (weight 1)": {"root_context": 1.0},
     "edges on (weight 0.03)": {"edge_weight": 0.03},
+    "moving tracks where no body is found (2 px)": {"root_flow_moving_px": 2.0},
 }
 
 

@@ -226,6 +226,11 @@ class TrackerConfig:
         150.0, "Radius of the region around the root whose image motion it follows.",
         unit="mm", valid="(0, inf)", before=150.0,
     )  # fmt: skip
+    root_flow_moving_px: float = knob(
+        0.0, "Where a view's foreground leaves that region no tracks, its motion from the "
+        "region's tracks that moved at least this far (0: none).", unit="px",
+        valid="[0, inf)", before=0.0,
+    )  # fmt: skip
     root_context: float = knob(
         0.0, "With several views, weight of the rectangle above a tracked root (its frame-0 look).",
         valid="[0, inf)", before=0.0,

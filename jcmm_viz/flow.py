@@ -103,20 +103,27 @@ def region_motion(
     radius: float,
     *,
     foreground: Callable[[np.ndarray], np.ndarray] | None = None,
+    moving_px: float = 0.0,
 ) -> RegionMotion:
     """How the pixels within ``radius`` px of ``centre`` ``(2,)`` in ``previous`` moved in
     ``current`` (both ``(H, W, 3)`` BGR or ``(H, W)`` grey uint8 of one size).
 
     ``foreground(window)``: ``(x0, y0, x1, y1)`` -> ``(y1 - y0, x1 - x0)`` bool, the pixels of
     ``previous`` in that window that are the body (a static background does not move, and
-    would pull the motion to zero); None: every pixel. No motion (``shift`` NaN) when the
-    disc leaves the image, or fewer than :data:`MIN_TRACKS` tracks are kept.
+    would pull the motion to zero); None: every pixel. ``moving_px`` > 0: where the
+    foreground leaves fewer than :data:`MIN_TRACKS` tracks, the disc's tracks are taken
+    without it, keeping those that moved at least ``moving_px`` px (a static background's
+    do not): a background learnt from the clip holds the body wherever it rested, and there
+    the test finds no body at all. No motion (``shift`` NaN) when the disc leaves the image,
+    or fewer than :data:`MIN_TRACKS` tracks are kept.
     """
     if previous.shape != current.shape:
         raise ValueError(f"frames of two sizes: {previous.shape} and {current.shape}")
     centre = np.asarray(centre, np.float64)
     if centre.shape != (2,):
         raise ValueError(f"centre must be (2,), got {centre.shape}")
+    if not (np.isfinite(moving_px) and moving_px >= 0):
+        raise ValueError(f"moving_px must be a number >= 0, got {moving_px}")
     if not (np.isfinite(centre).all() and np.isfinite(radius) and radius > 0):
         return RegionMotion.none()
     height, width = previous.shape[:2]
@@ -131,34 +138,46 @@ def region_motion(
     disc = np.zeros(before.shape, np.uint8)
     cx, cy = (int(round(c)) for c in centre - (x0, y0))
     cv2.circle(disc, (cx, cy), int(round(radius)), 255, -1)
+    mask = disc
     if foreground is not None:
         # A corner's whole window on the body: one on the silhouette's border is half
         # static background, and its track lags the body's.
         body = np.asarray(foreground((x0, y0, x1, y1)), bool).astype(np.uint8) * 255
-        body = cv2.erode(body, _WINDOW)
-        disc &= body
-    corners = cv2.goodFeaturesToTrack(
-        before, MAX_CORNERS, CORNER_QUALITY, MIN_CORNER_DISTANCE_PX, mask=disc
-    )
-    if corners is None:
-        return RegionMotion.none()
-    corners = corners.reshape(-1, 2)
-    if len(corners) < MIN_TRACKS:
-        return RegionMotion.none()
-    corners = np.ascontiguousarray(corners, np.float32).reshape(-1, 1, 2)
-    lk = dict(winSize=(LK_WINDOW_PX, LK_WINDOW_PX), maxLevel=LK_LEVELS, criteria=_LK_CRITERIA)
-    ahead, status, _ = cv2.calcOpticalFlowPyrLK(before, after, corners, None, **lk)
-    back, status_back, _ = cv2.calcOpticalFlowPyrLK(after, before, ahead, None, **lk)
-    returned = np.linalg.norm((back - corners).reshape(-1, 2), axis=1)
-    kept = (status.ravel() == 1) & (status_back.ravel() == 1) & (returned < FORWARD_BACKWARD_PX)
-    starts = corners.reshape(-1, 2)[kept].astype(np.float64) + (x0, y0)
-    ends = ahead.reshape(-1, 2)[kept].astype(np.float64) + (x0, y0)
+        mask = disc & cv2.erode(body, _WINDOW)
+    starts, ends = _tracks(before, after, mask)
+    if len(starts) < MIN_TRACKS and foreground is not None and moving_px > 0:
+        starts, ends = _tracks(before, after, disc)
+        moved = np.linalg.norm(ends - starts, axis=1) >= moving_px
+        starts, ends = starts[moved], ends[moved]
+    starts, ends = starts + (x0, y0), ends + (x0, y0)
     if len(starts) < MIN_TRACKS:
         return RegionMotion.none(starts, ends)
     similarity, _ = cv2.estimateAffinePartial2D(starts, ends, method=cv2.LMEDS)
     if similarity is None:  # degenerate tracks (all on a line): their median motion
         return RegionMotion(np.median(ends - starts, axis=0), starts, ends)
     return RegionMotion(similarity[:, :2] @ centre + similarity[:, 2] - centre, starts, ends)
+
+
+def _tracks(
+    before: np.ndarray, after: np.ndarray, mask: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(starts, ends)`` ``(T, 2)`` float64 in the crop's pixels: the corners of ``before``
+    within ``mask`` tracked into ``after`` and back to within :data:`FORWARD_BACKWARD_PX`
+    (none when fewer than :data:`MIN_TRACKS` corners are found)."""
+    empty = np.zeros((0, 2))
+    corners = cv2.goodFeaturesToTrack(
+        before, MAX_CORNERS, CORNER_QUALITY, MIN_CORNER_DISTANCE_PX, mask=mask
+    )
+    if corners is None or len(corners) < MIN_TRACKS:
+        return empty, empty
+    corners = np.ascontiguousarray(corners, np.float32).reshape(-1, 1, 2)
+    lk = dict(winSize=(LK_WINDOW_PX, LK_WINDOW_PX), maxLevel=LK_LEVELS, criteria=_LK_CRITERIA)
+    ahead, status, _ = cv2.calcOpticalFlowPyrLK(before, after, corners, None, **lk)
+    back, status_back, _ = cv2.calcOpticalFlowPyrLK(after, before, ahead, None, **lk)
+    returned = np.linalg.norm((back - corners).reshape(-1, 2), axis=1)
+    kept = (status.ravel() == 1) & (status_back.ravel() == 1) & (returned < FORWARD_BACKWARD_PX)
+    starts = corners.reshape(-1, 2)[kept].astype(np.float64)
+    return starts, ahead.reshape(-1, 2)[kept].astype(np.float64)
 
 
 def step_from_motions(jacobians: Sequence[np.ndarray], shifts: Sequence[np.ndarray]) -> np.ndarray:

@@ -128,6 +128,9 @@ class RootFlow:
 
     radius: float
     min_views: int = 1
+    #: Where a view's foreground leaves the region no tracks, its motion from the tracks that
+    #: moved at least this many px (full resolution; 0: none), :func:`jcmm_viz.flow.region_motion`.
+    moving_px: float = 0.0
 
     def __call__(
         self,
@@ -162,7 +165,7 @@ class RootFlow:
         radius_px = scale * float(camera.K[0, 0]) * self.radius / depth
         found = region_motion(
             before.level, after.level, to_level(uv, scale), radius_px,
-            foreground=before.foreground,
+            foreground=before.foreground, moving_px=scale * self.moving_px,
         )  # fmt: skip
         return RegionMotion(
             found.shift / scale, from_level(found.starts, scale), from_level(found.ends, scale)
@@ -482,7 +485,9 @@ def compose(
             float(np.sqrt(config.root_flow_sigma)),
         ),  # fmt: skip
         root_flow=(
-            RootFlow(config.root_flow_radius) if config.root_flow and config.track_root else None
+            RootFlow(config.root_flow_radius, moving_px=config.root_flow_moving_px)
+            if config.root_flow and config.track_root
+            else None
         ),
         constrain=SphereConstraint(),
         constrain_root=Unconstrained(),

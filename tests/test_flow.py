@@ -101,6 +101,46 @@ def test_only_the_foreground_is_followed() -> None:
     np.testing.assert_allclose(without.shift, [0.0, 0.0], atol=0.1)
 
 
+def test_where_the_foreground_finds_no_body_the_moving_tracks_say_where_it_went() -> None:
+    """The same square, but the foreground (a background learnt with the body's ghost in it)
+    says nothing in the disc is the body: with ``moving_px`` the disc's tracks are taken
+    without the test, and those that moved (the square's, not the static background's) give
+    its motion. Without ``moving_px`` there is no motion, as before."""
+    background = texture(2)
+    body = texture(3)
+    square = np.zeros(background.shape[:2], bool)
+    square[60:180, 100:220] = True
+    before = background.copy()
+    before[square] = body[square]
+    after = background.copy()
+    square_after = np.roll(square, 4, axis=1)
+    after[square_after] = moved(body, shift(4.0, 0.0))[square_after]
+
+    def ghost(window):
+        x0, y0, x1, y1 = window
+        return np.zeros((y1 - y0, x1 - x0), bool)
+
+    centre = np.array([92.0, 120.0])
+    assert not region_motion(before, after, centre, 45.0, foreground=ghost).found
+    found = region_motion(before, after, centre, 45.0, foreground=ghost, moving_px=1.0)
+    np.testing.assert_allclose(found.shift, [4.0, 0.0], atol=0.1)
+    assert len(found.starts) >= MIN_TRACKS
+    assert (np.linalg.norm(found.ends - found.starts, axis=1) >= 1.0).all()
+
+    # where the foreground does find the body, moving_px changes nothing
+    def body_only(window):
+        x0, y0, x1, y1 = window
+        return square[y0:y1, x0:x1]
+
+    a = region_motion(before, after, centre, 45.0, foreground=body_only)
+    b = region_motion(before, after, centre, 45.0, foreground=body_only, moving_px=1.0)
+    assert a.shift.tobytes() == b.shift.tobytes() and a.starts.tobytes() == b.starts.tobytes()
+    # a still region: nothing moved, so nothing is found rather than a static background's 0
+    assert not region_motion(before, before, centre, 45.0, foreground=ghost, moving_px=1.0).found
+    with pytest.raises(ValueError, match="moving_px"):
+        region_motion(before, after, centre, 45.0, moving_px=-1.0)
+
+
 def test_no_motion_without_corners_or_outside_the_image() -> None:
     flat = np.full((SIZE[1], SIZE[0], 3), 128, np.uint8)
     none = region_motion(flat, flat, np.array([160.0, 120.0]), 30.0)
@@ -208,6 +248,23 @@ def test_root_flow_finds_the_step_from_every_view() -> None:
         uv = cam.project(root)[0]
         assert np.linalg.norm(np.median(m.starts, axis=0) - uv) < 60.0
         np.testing.assert_allclose(m.shift, cam.projection_jacobian(root) @ step, atol=0.3)
+
+
+def test_root_flow_reads_moving_px_in_full_resolution_pixels() -> None:
+    """Every view's foreground finds no body (a ghost in the background): no step, unless
+    ``moving_px`` lets the moving tracks speak. Its pixels are full resolution's, the
+    frames a level at half of it: a threshold of 0.8 of the smallest motion keeps every
+    view's tracks (it is 0.4 of it at the level), one of 1.2 of the largest keeps none."""
+    root = np.array([0.0, 0.0, 1300.0])
+    step = np.array([10.0, -6.0, 4.0])
+    ghost = lambda window: np.zeros((window[3] - window[1], window[2] - window[0]), bool)  # noqa: E731
+    before, after = _views(root, step, scale=0.5, foreground=ghost)
+    full = [np.linalg.norm(cam.projection_jacobian(root) @ step) for cam in _cameras()]
+    assert not RootFlow(radius=150.0)(before, after, root).found
+    motion = RootFlow(radius=150.0, moving_px=0.8 * min(full))(before, after, root)
+    assert motion.found and all(m.found for m in motion.views)
+    assert np.linalg.norm(motion.step - step) < 1.0
+    assert not RootFlow(radius=150.0, moving_px=1.2 * max(full))(before, after, root).found
 
 
 def test_root_flow_without_enough_views_has_no_step() -> None:

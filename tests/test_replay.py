@@ -637,6 +637,7 @@ ADDED_SINCE = {
     "root_flow_radius": 150.0,
     "root_follow_flow": False,
     "moving_root_follow_flow": False,
+    "root_flow_moving_px": 0.0,
 }
 
 
@@ -686,4 +687,4 @@ def test_a_recording_made_before_the_knobs_replays_with_a_note(bundle, monkeypat
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines() == ["identical"]
     (note,) = [line for line in result.stderr.splitlines() if line.startswith("note:")]
-    assert "recorded before 22 knob(s) existed" in note and "max_image_side=0" in note
+    assert "recorded before 23 knob(s) existed" in note and "max_image_side=0" in note
