@@ -20,6 +20,7 @@ import json
 import os
 import platform
 import shlex
+import shutil
 import sys
 import threading
 import time
@@ -451,7 +452,12 @@ class Recording:
             self.stream = rr.RecordingStream(APPLICATION_ID, send_properties=True)
             if spawn:
                 try:
-                    rr.spawn(connect=False, recording=self.stream, hide_welcome_screen=True)
+                    rr.spawn(
+                        connect=False,
+                        recording=self.stream,
+                        hide_welcome_screen=True,
+                        executable_path=viewer_executable(),
+                    )
                 except Exception as exc:
                     raise RecordingError(
                         f"cannot start the Rerun viewer: {_one_line(exc)}"
@@ -623,6 +629,18 @@ class Recording:
 
     def __exit__(self, *exc_info) -> None:
         self.close()
+
+
+def viewer_executable() -> str | None:
+    """The ``rerun`` viewer to spawn: the one on PATH, else the one installed beside this
+    Python (a virtual environment run without activating it, ``venv/bin/jcmm-viz``, has
+    rerun-sdk's ``rerun`` in its ``bin`` but not on PATH), else None (the SDK's own search
+    and its message)."""
+    found = shutil.which("rerun")
+    if found:
+        return found
+    beside = Path(sys.executable).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+    return str(beside) if beside.is_file() and os.access(beside, os.X_OK) else None
 
 
 def _free_bytes(folder: Path) -> int | None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -304,3 +305,23 @@ def test_lost_frames_on_the_timeline_and_in_the_summary(dark_clip, tmp_path):
         f"{frame_ranges(wrist.lost_frames)} |"
     ) in summary
     assert "| right_shoulder | held |" in summary
+
+
+def test_the_viewer_to_spawn_is_found_beside_this_python(tmp_path, monkeypatch):
+    """`venv/bin/jcmm-viz CLIP --spawn` without the venv activated: rerun-sdk's `rerun` is
+    in venv/bin but not on PATH, and the SDK's spawn gave up ("Failed to find Rerun Viewer
+    executable in PATH")."""
+    import shutil
+
+    from jcmm_viz import recording
+
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    monkeypatch.setattr(sys, "executable", str(tmp_path / "python"))
+    assert recording.viewer_executable() is None
+    viewer = tmp_path / "rerun"
+    viewer.write_text("#!/bin/sh\n")
+    assert recording.viewer_executable() is None  # not executable
+    viewer.chmod(0o755)
+    assert recording.viewer_executable() == str(viewer)
+    monkeypatch.setattr(shutil, "which", lambda name: "/usr/local/bin/rerun")
+    assert recording.viewer_executable() == "/usr/local/bin/rerun"  # PATH first
