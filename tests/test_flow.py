@@ -72,10 +72,9 @@ def test_a_turning_region_gives_its_centres_motion_not_its_corners_average() -> 
     np.testing.assert_allclose(motion.shift, expected, atol=0.1)
 
 
-def test_only_the_foreground_is_followed() -> None:
-    """A textured square moves by (4, 0) over a static textured background: the foreground
-    test keeps its corners only (their whole window inside it), so the region moves with it;
-    without the test most of the disc is the static background, and the region stays."""
+def moving_square() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(before, after, square)``: a textured square that moves by (4, 0) px over a static
+    textured background, and where it is in ``before`` (bool)."""
     background = texture(2)
     body = texture(3)
     square = np.zeros(background.shape[:2], bool)
@@ -83,9 +82,16 @@ def test_only_the_foreground_is_followed() -> None:
     before = background.copy()
     before[square] = body[square]
     after = background.copy()
-    body_after = moved(body, shift(4.0, 0.0))
     square_after = np.roll(square, 4, axis=1)
-    after[square_after] = body_after[square_after]
+    after[square_after] = moved(body, shift(4.0, 0.0))[square_after]
+    return before, after, square
+
+
+def test_only_the_foreground_is_followed() -> None:
+    """A textured square moves by (4, 0) over a static textured background: the foreground
+    test keeps its corners only (their whole window inside it), so the region moves with it;
+    without the test most of the disc is the static background, and the region stays."""
+    before, after, square = moving_square()
 
     def foreground(window):
         x0, y0, x1, y1 = window
@@ -106,15 +112,7 @@ def test_where_the_foreground_finds_no_body_the_moving_tracks_say_where_it_went(
     says nothing in the disc is the body: with ``moving_px`` the disc's tracks are taken
     without the test, and those that moved (the square's, not the static background's) give
     its motion. Without ``moving_px`` there is no motion, as before."""
-    background = texture(2)
-    body = texture(3)
-    square = np.zeros(background.shape[:2], bool)
-    square[60:180, 100:220] = True
-    before = background.copy()
-    before[square] = body[square]
-    after = background.copy()
-    square_after = np.roll(square, 4, axis=1)
-    after[square_after] = moved(body, shift(4.0, 0.0))[square_after]
+    before, after, square = moving_square()
 
     def ghost(window):
         x0, y0, x1, y1 = window
