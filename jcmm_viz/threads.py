@@ -15,7 +15,7 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["configure_threads", "numba_cache_fallback"]
+__all__ = ["configure_threads", "numba_cache_fallback", "thread_setting_problem"]
 
 
 def configure_threads() -> None:
@@ -50,3 +50,30 @@ def numba_cache_fallback() -> None:
         return
     uid = os.getuid() if hasattr(os, "getuid") else "user"
     os.environ["NUMBA_CACHE_DIR"] = os.path.join(tempfile.gettempdir(), f"jcmm-viz-numba-{uid}")
+
+
+#: The thread counts numba reads from the environment when it starts.
+THREAD_VARIABLES = ("NUMBA_NUM_THREADS",)
+
+
+def thread_setting_problem() -> str | None:
+    """What is wrong with a thread count the environment sets for numba, or None.
+
+    Numba reads ``NUMBA_NUM_THREADS`` when the tracker first loads it: ``0`` stops it with a
+    ``ValueError`` there (which the commands could only call a bug), and a word such as
+    ``abc`` is ignored with a warning nobody sees, so a run would not use the count the user
+    asked for. Either is said before any work instead.
+    """
+    for name in THREAD_VARIABLES:
+        value = os.environ.get(name)
+        if value is None:
+            continue
+        text = value.strip()
+        if not text:  # set but empty: numba reads it as unset, and so does a shell user
+            continue
+        if not (text.isascii() and text.isdigit() and int(text) >= 1):
+            return (
+                f"the environment's {name}={value!r} is not a number of threads (a whole "
+                f"number, 1 or more); unset it or set it to one"
+            )
+    return None

@@ -12,7 +12,7 @@ import click
 from jcmm_viz import __version__
 from jcmm_viz.cli import exits
 from jcmm_viz.errors import JcmmError
-from jcmm_viz.threads import configure_threads
+from jcmm_viz.threads import configure_threads, thread_setting_problem
 
 
 class DefaultToRecord(click.Group):
@@ -28,6 +28,13 @@ class DefaultToRecord(click.Group):
         return super().parse_args(ctx, args)
 
 
+class ThreadSettingError(click.ClickException):
+    """An environment variable numba reads that it cannot use: one line, exit status 2
+    (another setting fixes it)."""
+
+    exit_code = exits.USAGE
+
+
 @click.group(
     cls=DefaultToRecord,
     context_settings={"help_option_names": ["-h", "--help"]},
@@ -39,6 +46,9 @@ def cli() -> None:
 
     `jcmm-viz CLIP` tracks CLIP and writes CLIP.rrd (a Rerun recording) beside it.
     """
+    problem = thread_setting_problem()
+    if problem is not None:
+        raise ThreadSettingError(problem)
     configure_threads()  # before any command starts numba's threads
     quiet_video_logs()  # before any command imports cv2
 
