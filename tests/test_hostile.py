@@ -410,6 +410,9 @@ CASES = [
         ["t.csv", "read-only"],
     ),  # fmt: skip
     ("synth-over-read-only", _synth_over_read_only, USAGE, ["clip.json", "read-only"]),
+    ("output-dash", _args("-o", "-", command="record"), USAGE, ["file called '-'", "/dev/stdout"]),
+    ("metrics-dash", _args("--metrics", "-"), USAGE, ["--metrics -", "/dev/stdout"]),
+    ("synth-dash", _synth("-", "--frames", "3"), USAGE, ["folder called '-'"]),
     ("synth-into-file", _synth_into_file, USAGE, ["file.txt"]),
     ("synth-under-file", _synth_under_file, USAGE, ["file.txt"]),
 ]

@@ -11,6 +11,8 @@ path fixes it):
   needs a reader), never replaced; inside an output folder such files are refused, as are
   block devices and sockets anywhere;
 * two outputs of one run are never the same file;
+* ``-`` is refused (most tools read it as standard output; here it would be a file called
+  ``-``): ``/dev/stdout`` is written through;
 * an existing file that is read-only (to this user, or to everyone by its mode) is never
   replaced, though renaming into place would need only the folder's permission.
 
@@ -111,6 +113,12 @@ def _folder_of(path: Path) -> Path:
 
 def _problem(path: Path, *, folder: bool, through: bool, parents: bool) -> str | None:
     """What is wrong with writing ``path`` on its own (no inputs), or None."""
+    if os.fspath(path) == "-":
+        # Most tools read '-' as standard output; these options take file names, so a
+        # run would leave a file called '-' behind (and the next such run replace it).
+        if folder:
+            return "would be a folder called '-'; name the folder"
+        return "would be a file called '-'; for standard output give /dev/stdout"
     try:
         kind = files.target_kind(path)
     except OSError as exc:  # e.g. a loop of links, a folder that cannot be searched
