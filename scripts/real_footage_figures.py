@@ -12,13 +12,15 @@ N=200, seed 0) over frames 0-59 and writes, with OpenCV only:
   shoulder at those frames, with the corner tracks its image-motion step came from
   (``JointStep.image_motion``, yellow, drawn 4 times as long as they are), the shoulder's
   estimate (red) and its reference (green);
+* with ``--moving-px PX``, ``docs/images/real_footage_moving_tracks.png``: the shoulder's
+  and the wrist's 3D error over time with ``root_flow_moving_px`` PX against the defaults;
 * with ``--single FRAMES``, ``docs/images/real_footage_single_views.png``: each view tracked
   alone with the reference's shoulder and elbow handed to it every frame
   (``benchmarks/real_footage.py --given``), at those frames: what one view makes of the
   forearm when everything above it is right.
 
     python scripts/real_footage_figures.py [--frames 12,24,40] [--seed 0] [--single 5,20,30,45]
-        [--late 62,70,78,86,94] [--motion 10,20,70]
+        [--late 62,70,78,86,94] [--motion 10,20,70] [--moving-px 2]
 """
 
 from __future__ import annotations
@@ -94,7 +96,9 @@ def _label(tile: np.ndarray, text: str) -> None:
     cv2.putText(tile, text, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1)
 
 
-def _plot(errors: np.ndarray, names, width: int = 900, height: int = 320) -> np.ndarray:
+def _plot(
+    errors: np.ndarray, names, width: int = 900, height: int = 320, colours=JOINT_COLOURS
+) -> np.ndarray:
     canvas = np.full((height, width, 3), 255, np.uint8)
     left, right, top, bottom = 60, 20, 20, 40
     top_mm = max(200.0, float(np.nanmax(errors)) * 1.05)
@@ -113,14 +117,17 @@ def _plot(errors: np.ndarray, names, width: int = 900, height: int = 320) -> np.
         cv2.putText(canvas, f"{f}", (xy(max(f, 1), 0)[0] - 6, height - 18), 0, 0.4, (90,) * 3, 1)
     cv2.putText(canvas, "frame", (width // 2 - 20, height - 4), 0, 0.45, (60,) * 3, 1)
     cv2.putText(canvas, "mm", (8, 14), 0, 0.45, (60,) * 3, 1)
+    legend = max(170, 20 + max(cv2.getTextSize(n, 0, 0.5, 2)[0][0] for n in names))
     for j, name in enumerate(names):
         pts = [xy(f, e) for f, e in zip(frames, errors[:, j], strict=True) if np.isfinite(e)]
-        cv2.polylines(canvas, [np.array(pts)], False, JOINT_COLOURS[j], 2, cv2.LINE_AA)
-        cv2.putText(canvas, name, (width - 170, 30 + 18 * j), 0, 0.5, JOINT_COLOURS[j], 2)
+        cv2.polylines(canvas, [np.array(pts)], False, colours[j], 2, cv2.LINE_AA)
+        cv2.putText(canvas, name, (width - legend, 30 + 18 * j), 0, 0.5, colours[j], 2)
     return canvas
 
 
-def _tracked_tiles(clip, wanted, seed: int, label, make=None, stop: int | None = FRAMES, motion=()):
+def _tracked_tiles(
+    clip, wanted, seed: int, label, make=None, stop: int | None = FRAMES, motion=(), changes=None
+):
     """Track ``clip`` (robust, N=200, frames 0 to ``stop`` - 1): its metrics, per frame in
     ``wanted`` one drawn tile per view, labelled ``label(view name, frame, wrist mm)`` (the
     wrist None past the reference), and per frame in ``motion`` one image-motion tile per
@@ -131,7 +138,7 @@ def _tracked_tiles(clip, wanted, seed: int, label, make=None, stop: int | None =
     from jcmm_viz.pipeline import track
 
     metrics = MetricsCollector(clip.skeleton.joints)
-    config = preset("robust", particles=200, seed=seed)
+    config = preset("robust", particles=200, seed=seed, **(changes or {}))
     tiles, motions = {}, {}
     for event, images in track(clip, config, stop=stop, make=make or make_filter):
         metrics(event)
@@ -166,6 +173,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--motion", metavar="FRAMES", help="Also the picture of the shoulder's image motion."
     )
+    parser.add_argument(
+        "--moving-px",
+        type=float,
+        metavar="PX",
+        help="Also the shoulder's and the wrist's error with root_flow_moving_px PX against "
+        "the defaults (real_footage_moving_tracks.png).",
+    )
     args = parser.parse_args(argv)
     if not (DATA / "demo.json").is_file():
         print(f"skipped: {DATA} is not here")
@@ -199,6 +213,22 @@ def main(argv: list[str] | None = None) -> int:
     if motion:
         path = OUT / "real_footage_motion.png"
         cv2.imwrite(str(path), np.vstack([np.hstack(motions[f]) for f in motion]))
+        print(f"wrote {path}")
+    if args.moving_px:
+        moved, _, _ = _tracked_tiles(
+            clip, [], args.seed, label, changes={"root_flow_moving_px": args.moving_px}
+        )
+        ours, theirs = metrics.per_frame_3d(), moved.per_frame_3d()
+        both = np.stack([ours[:, 0], theirs[:, 0], ours[:, 2], theirs[:, 2]], axis=1)
+        names = [
+            "shoulder, defaults",
+            f"shoulder, moving tracks {args.moving_px:g} px",
+            "wrist, defaults",
+            f"wrist, moving tracks {args.moving_px:g} px",
+        ]
+        colours = [(255, 190, 120), (255, 90, 0), (150, 150, 255), (0, 0, 200)]
+        path = OUT / "real_footage_moving_tracks.png"
+        cv2.imwrite(str(path), _plot(both, names, colours=colours))
         print(f"wrote {path}")
     if late:  # the estimate only past the reference: nothing says where the arm is
         path = OUT / "real_footage_late.png"
