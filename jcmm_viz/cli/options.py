@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import math
 import os
 import signal
 import sys
@@ -158,6 +159,10 @@ def _checked(declared: Knob):
         try:
             declared.check(value)
         except ConfigError:
+            if isinstance(value, float) and not math.isfinite(value):  # inf is >= 0 too
+                raise click.BadParameter(
+                    f"must be finite and {declared.phrase()}, not {value}"
+                ) from None
             raise click.BadParameter(f"must be {declared.phrase()}") from None
         return value
 
