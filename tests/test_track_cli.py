@@ -81,9 +81,9 @@ def test_track_options_reach_the_config(sample, tmp_path):
         (["--frames", "50:60"], "starts at frame 50, but the video has 12 frames"),
         (["--frames", "2:13"], "stops at 13, but the video has 12 frames"),
         (["--sigma", "-1"], "must be >= 0"),
-        (["--sigma", "inf"], "must be finite and >= 0, not inf"),  # it said "must be >= 0"
-        (["--sigma", "nan"], "must be finite and >= 0, not nan"),
-        (["--resample-threshold", "-inf"], "must be finite and between 0 and 1, not -inf"),
+        (["--sigma", "inf"], "must be a finite number >= 0, got inf"),  # it said "must be >= 0"
+        (["--sigma", "nan"], "must be a finite number >= 0, got nan"),
+        (["--resample-threshold", "-inf"], "must be a finite number between 0 and 1, got -inf"),
         (["--preset", "fast"], "Invalid value for '--preset'"),
         (["--resample-threshold", "2"], "between 0 and 1"),
         # Python reads 1_000 as 1000; no option does (as --frames never did)

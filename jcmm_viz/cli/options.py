@@ -161,7 +161,7 @@ def _checked(declared: Knob):
         except ConfigError:
             if isinstance(value, float) and not math.isfinite(value):  # inf is >= 0 too
                 raise click.BadParameter(
-                    f"must be finite and {declared.phrase()}, not {value}"
+                    f"must be a finite number {declared.phrase()}, got {value}"
                 ) from None
             raise click.BadParameter(f"must be {declared.phrase()}") from None
         return value
