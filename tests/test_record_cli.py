@@ -481,3 +481,23 @@ def test_inspect_says_cannot_read_for_a_series_it_cannot_read(clip, monkeypatch)
     assert result.output.strip().splitlines()[-1] == (
         f"Error: {rrd}: cannot read /metrics/error/right_wrist"
     )
+
+
+@pytest.mark.parametrize("command", ["track", "record"])
+def test_spf_is_counted_with_a_moving_root_tracked(make_clip, tmp_path, command):
+    """A clip whose root moves tracks it (K = 3, not 2): SPF's N^K was checked with the root
+    held, passed, and `record --compare` stopped at SPF's start after JCMMPF's whole run.
+    Now it is refused before anything is read or written."""
+    clip = make_clip(8)  # its root drifts 10 mm a frame: past the bound at frame 6
+    out = tmp_path / "out.rrd"
+    args = ["-n", "10", "--max-combinations", "500"]  # 10^2 = 100 fits, 10^3 = 1000 does not
+    if command == "track":
+        args = ["track", str(clip.video), "--algorithm", "spf", *args]
+    else:
+        args = ["record", str(clip.video), "--compare", "-o", str(out), *args]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 2, result.output
+    assert "SPF needs 10^3 = 1000 combinations, over the limit of 500" in result.output
+    assert not out.exists()
+    held = CliRunner().invoke(cli, [*args, "--track-moving-root", "off"])
+    assert held.exit_code == 0, held.output  # with the root held, 10^2 fits

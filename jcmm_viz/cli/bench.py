@@ -194,6 +194,7 @@ def bench(
     from jcmm_viz import bench as lib
     from jcmm_viz.outputs import write_text
     from jcmm_viz.parts import tracked_joints
+    from jcmm_viz.pipeline import clip_config
 
     if plots == "matplotlib" and not lib.have_matplotlib():
         raise click.BadParameter("matplotlib is not installed", param_hint="--plots")
@@ -222,13 +223,15 @@ def bench(
         if clip.ground_truth_at(start) is None:
             raise CommandError(f"{path}: frame {start} has no ground truth to start from")
         parents = clip.skeleton.parents
-        k = len(tracked_joints(clip.skeleton, PRESETS[presets[0]].track_root))
+        # as the presets apply to this clip: a root that moves is tracked too
+        applied = clip_config(PRESETS[presets[0]], clip)
+        k = len(tracked_joints(clip.skeleton, applied.track_root))
         if "spf" in algorithms:
             for preset_name, n in itertools.product(presets, particles):
-                check_spf(preset(preset_name, particles=n, algorithm="spf"), clip.skeleton, path)
+                check_spf(preset(preset_name, particles=n, algorithm="spf"), clip, path)
         for algorithm, preset_name, n in itertools.product(algorithms, presets, particles):
             cfg = preset(preset_name, particles=n, algorithm=algorithm)
-            check_memory(cfg, clip.skeleton, path)
+            check_memory(cfg, clip, path)
         spf_stop = min(stop, start + spf_frames) if spf_frames else stop
         for views in chosen:
             key = lib.clip_id(str(path), views)

@@ -321,16 +321,19 @@ def config_from_options(options: dict) -> TrackerConfig:
         raise click.BadParameter(str(exc)) from None
 
 
-def check_spf(config: TrackerConfig, skeleton, where: Path | str | None = None) -> None:
+def check_spf(config: TrackerConfig, clip, where: Path | str | None = None) -> None:
     """SPF's combination limit (:func:`jcmm_viz.parts.check_combinations`) as a usage error
-    on ``--particles`` (exit 2), the same in every command, before anything is written."""
+    on ``--particles`` (exit 2), the same in every command, before anything is written.
+    Counted as ``config`` applies to ``clip``: a root that moves is tracked, one joint more
+    in N^K (the check passed, and SPF stopped after JCMMPF's whole run of ``--compare``)."""
     if config.algorithm != "spf":
         return
     from jcmm_viz.errors import TrackingError
     from jcmm_viz.parts import check_combinations
+    from jcmm_viz.pipeline import clip_config
 
     try:
-        check_combinations(skeleton, config)
+        check_combinations(clip.skeleton, clip_config(config, clip))
     except TrackingError as exc:
         message = f"{where}: {exc}" if where is not None else str(exc)
         raise click.BadParameter(message, param_hint="--particles") from None
@@ -387,13 +390,16 @@ def machine_memory() -> int | None:
 
 
 def check_memory(
-    config: TrackerConfig, skeleton, where: Path | str | None = None, command: str = "track"
+    config: TrackerConfig, clip, where: Path | str | None = None, command: str = "track"
 ) -> None:
     """Refuse ``--particles`` that cannot fit in the machine's memory (exit 2), with the
     estimate, before anything is read or written: a run that would be killed by the kernel
-    part-way (or swap for hours) is a usage error another N fixes."""
+    part-way (or swap for hours) is a usage error another N fixes. Estimated as ``config``
+    applies to ``clip`` (a root that moves is tracked too)."""
+    from jcmm_viz.pipeline import clip_config
+
     have = machine_memory()
-    need = memory_needed(config, skeleton, command)
+    need = memory_needed(clip_config(config, clip), clip.skeleton, command)
     if have is None or need <= have:
         return
     k = "N^K combinations" if config.algorithm == "spf" else "K joints x N particles"

@@ -192,8 +192,8 @@ def _record(
         else:
             configs = [("", config)]
         for _, cfg in configs:
-            check_spf(cfg, bundle.skeleton)
-            check_memory(cfg, bundle.skeleton, source.path, command="record")
+            check_spf(cfg, bundle)
+            check_memory(cfg, bundle, source.path, command="record")
         note_unseen_depth(config, bundle)
         detectors = [LostDetector(cfg) for _, cfg in configs]
         # Learnt once, for the tracker and for the recording that shows them (compare's two

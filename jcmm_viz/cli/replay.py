@@ -470,7 +470,7 @@ def _replay(stop, recording: Path, clip: Path | None, sidecar: Path | None) -> N
         check_views(recorded, bundle)
         for run, config in configs:
             try:
-                check_spf(config, bundle.skeleton)
+                check_spf(config, bundle)
             except click.BadParameter as exc:
                 raise CannotRead(f"{run.label}: {exc.message}") from None
         for warning in _version_warnings(recorded):

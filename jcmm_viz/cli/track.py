@@ -129,8 +129,8 @@ def track(
     with DeferredStop() as stop:
         with stop.preparing("interrupted after 0 frames"):
             bundle, start, stop_frame = source.load(frame_range)
-            check_spf(config, bundle.skeleton)
-            check_memory(config, bundle.skeleton, source.path)
+            check_spf(config, bundle)
+            check_memory(config, bundle, source.path)
             note_unseen_depth(config, bundle)
             check_outputs(inputs=bundle.input_files)
             # nothing here shows the video: each view is decoded once, by this pass
