@@ -518,6 +518,7 @@ def test_deferred_stop_handles_the_three_signals_alike():
 
 def test_a_second_signal_waits_while_the_files_are_written(capsys):
     with DeferredStop() as stop:
+        stop(None, None)  # a frame was tracked: there is something to keep
         with stop.writing("out.rrd and m.json"):
             os.kill(os.getpid(), signal.SIGTERM)  # the first: noted, and told why it waits
             assert stop.signum == signal.SIGTERM
@@ -529,6 +530,7 @@ def test_a_second_signal_waits_while_the_files_are_written(capsys):
                 os.kill(os.getpid(), signal.SIGINT)
             assert info.value.exit_code == 143  # the first signal's status
     with DeferredStop() as stop:
+        stop(None, None)
         os.kill(os.getpid(), signal.SIGINT)  # during the frames: noted, nothing said
         assert capsys.readouterr().err == ""
         with stop.writing("out.rrd"):
@@ -539,7 +541,15 @@ def test_a_second_signal_waits_while_the_files_are_written(capsys):
             with pytest.raises(Interrupted):  # and the third, after the wait was told
                 os.kill(os.getpid(), signal.SIGINT)
     with DeferredStop() as stop, stop.writing(""):  # nothing to write: nothing waits
+        stop(None, None)
         os.kill(os.getpid(), signal.SIGINT)
+        with pytest.raises(Interrupted):
+            os.kill(os.getpid(), signal.SIGINT)
+    # before the first frame nothing is tracked, so nothing waits: the recording is not
+    # being written, whatever the block says (record's setup before its first frame)
+    with DeferredStop() as stop, stop.writing("out.rrd"):
+        os.kill(os.getpid(), signal.SIGINT)
+        assert capsys.readouterr().err == ""
         with pytest.raises(Interrupted):
             os.kill(os.getpid(), signal.SIGINT)
 
@@ -642,7 +652,9 @@ def test_a_third_signal_stops_at_once_and_keeps_the_older_file(make_clip, tmp_pa
     result = invoke(clip.video, "-n", "8", "--no-video", "-o", out)
     assert result.exit_code == 130, result.output
     assert "Ctrl-C again stops at once and loses it" in result.output
-    assert result.output.strip().splitlines()[-1] == "interrupted"
+    assert result.output.strip().splitlines()[-1] == (
+        "interrupted before the recording was complete: nothing written"
+    )
     assert out.read_bytes() == b"an older recording"
 
 

@@ -571,16 +571,19 @@ class DeferredStop:
         self._writing: str | None = None
         self._told = False
         self._preparing = False
+        #: Whether a frame boundary was seen: before the first, nothing tracked is worth a wait.
+        self._tracked = False
         self._previous: dict[int, object] = {}
 
     def _handle(self, signum, frame) -> None:
         if self.at_once or self._preparing:
             raise Interrupted(signum if self.signum is None else self.signum)
-        if self.signum is not None and (self._writing is None or self._told):
+        waits = self._writing is not None and self._tracked
+        if self.signum is not None and (not waits or self._told):
             raise Interrupted(self.signum)
         if self.signum is None:
             self.signum = signum
-        if self._writing is not None:
+        if waits:
             self._told = True
             again = Interrupted(signum).name
             try:
@@ -612,9 +615,10 @@ class DeferredStop:
     @contextlib.contextmanager
     def writing(self, what: str) -> Iterator[None]:
         """While the block writes ``what`` (the recording, ``--metrics``, ...), a second
-        signal waits for it (a third does not); inside it, :meth:`tracking` marks the frame
-        loops, where a second signal stops at once as before. With ``what`` empty (nothing
-        to write) it changes nothing."""
+        signal waits for it (a third does not), once a frame has been tracked (before, there
+        is nothing to keep); inside it, :meth:`tracking` marks the frame loops, where a
+        second signal stops at once as before. With ``what`` empty (nothing to write) it
+        changes nothing."""
         if not what:
             yield
             return
@@ -636,9 +640,15 @@ class DeferredStop:
         finally:
             self._writing = outer
 
+    @property
+    def tracked(self) -> bool:
+        """Whether a frame boundary has been seen (a frame was tracked)."""
+        return self._tracked
+
     def __call__(self, event, image) -> None:
         if self.signum is not None:
             raise Interrupted(self.signum)
+        self._tracked = True
 
     def __enter__(self) -> DeferredStop:
         if threading.current_thread() is threading.main_thread():

@@ -164,10 +164,18 @@ def record(
     if compare and trajectory is not None:
         raise click.UsageError("--trajectory writes one tracker's rows; leave out --compare")
     with DeferredStop() as stop:
-        _record(
-            stop, source, frame_range, output, no_video, video_size, spawn, connect, compare,
-            redact, metrics_path, trajectory, fail_on_lost, config, frame_memory,
-        )  # fmt: skip
+        try:
+            _record(
+                stop, source, frame_range, output, no_video, video_size, spawn, connect,
+                compare, redact, metrics_path, trajectory, fail_on_lost, config, frame_memory,
+            )  # fmt: skip
+        except KeyboardInterrupt as exc:  # a signal that stopped at once (see DeferredStop)
+            if stop.tracked:
+                said = "interrupted before the recording was complete: nothing written"
+            else:
+                said = "interrupted after 0 frames; nothing written"
+            click.echo(said, err=True)
+            sys.exit(exit_code_of(exc))
 
 
 def _record(
