@@ -639,7 +639,7 @@ def viewer_executable() -> str | None:
     found = shutil.which("rerun")
     if found:
         return found
-    beside = Path(sys.executable).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+    beside = Path(sys.executable).parent / "rerun"
     return str(beside) if beside.is_file() and os.access(beside, os.X_OK) else None
 
 

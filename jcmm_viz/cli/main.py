@@ -11,6 +11,7 @@ import click
 
 from jcmm_viz import __version__
 from jcmm_viz.cli import exits
+from jcmm_viz.cli.outputs import CommandError
 from jcmm_viz.errors import JcmmError
 from jcmm_viz.threads import configure_threads, thread_setting_problem
 
@@ -28,7 +29,7 @@ class DefaultToRecord(click.Group):
         return super().parse_args(ctx, args)
 
 
-class ThreadSettingError(click.ClickException):
+class ThreadSettingError(CommandError):
     """An environment variable numba reads that it cannot use: one line, exit status 2
     (another setting fixes it)."""
 

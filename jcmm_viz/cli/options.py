@@ -612,29 +612,23 @@ class DeferredStop:
         finally:
             self._preparing = False
 
-    @contextlib.contextmanager
-    def writing(self, what: str) -> Iterator[None]:
+    def writing(self, what: str) -> contextlib.AbstractContextManager:
         """While the block writes ``what`` (the recording, ``--metrics``, ...), a second
         signal waits for it (a third does not), once a frame has been tracked (before, there
         is nothing to keep); inside it, :meth:`tracking` marks the frame loops, where a
         second signal stops at once as before. With ``what`` empty (nothing to write) it
         changes nothing."""
-        if not what:
-            yield
-            return
-        outer = self._writing
-        self._writing = what
-        try:
-            yield
-        finally:
-            self._writing = outer
+        return self._writing_as(what) if what else contextlib.nullcontext()
 
-    @contextlib.contextmanager
-    def tracking(self) -> Iterator[None]:
+    def tracking(self) -> contextlib.AbstractContextManager:
         """A frame loop inside :meth:`writing`: a second signal stops it at once (``run``
         keeps the frames before it), as it would a frame that takes minutes."""
+        return self._writing_as(None)
+
+    @contextlib.contextmanager
+    def _writing_as(self, what: str | None) -> Iterator[None]:
         outer = self._writing
-        self._writing = None
+        self._writing = what
         try:
             yield
         finally:

@@ -39,6 +39,9 @@ from jcmm_viz.cli.track import format_table, write_metrics
 
 __all__ = ["record", "INTERRUPTED_EXIT"]
 
+#: What record says when a signal stopped it before its first frame.
+NOTHING_TRACKED = "interrupted after 0 frames; nothing written"
+
 #: Exit status after Ctrl-C (128 + SIGINT); SIGTERM gives 143, SIGHUP 129 (cli/exits.py).
 INTERRUPTED_EXIT = exits.interrupted()
 
@@ -173,7 +176,7 @@ def record(
             if stop.tracked:
                 said = "interrupted before the recording was complete: nothing written"
             else:
-                said = "interrupted after 0 frames; nothing written"
+                said = NOTHING_TRACKED
             click.echo(said, err=True)
             sys.exit(exit_code_of(exc))
 
@@ -186,7 +189,7 @@ def _record(
     from jcmm_viz.pipeline import run, timed_background_pass
     from jcmm_viz.recording import Recorder, Recording, RecordingError, make_blueprint
 
-    with stop.preparing("interrupted after 0 frames; nothing written"):
+    with stop.preparing(NOTHING_TRACKED):
         bundle, start, stop_frame = source.load(frame_range)
         target = output if output is not None else source.path.with_suffix(".rrd")
         check_outputs(
