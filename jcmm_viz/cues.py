@@ -254,7 +254,7 @@ def learn_background(
     within ``threshold`` of it in every channel (elsewhere the person stayed too long for
     the median to be trusted). A lower share knows more of the scene, and takes for
     background what rested that long: on the real footage 0.3 knows 98-99.5% of each view
-    against 91-95% at 0.75, and tracks better (docs/real-footage.md)."""
+    against 91-95% at 0.75, and tracks better (docs/real-footage-experiments.md)."""
     if not 0.0 < stable_share <= 1.0:
         raise ValueError(f"stable_share must be in (0, 1], got {stable_share}")
     frames = _frames(frames)

@@ -120,7 +120,7 @@ class RootFlow:
     fast raise it pulled it into the chest. The body's pixels around it say where the torso
     went: followed on its own from frame 0, with no likelihood at all, this step stays 57.5
     mm from the reference's shoulder on average over the 60 frames (127 mm at most), where
-    the tracked shoulder was 115 mm off without it (docs/real-footage.md).
+    the tracked shoulder was 115 mm off without it (docs/real-footage-experiments.md).
 
     With fewer than ``min_views`` views seeing the region move, there is no step (the speed
     model predicts as before). One view sees no depth: its step is the least-norm one, across
@@ -370,7 +370,7 @@ class RootStepBound:
     evidence put it and ``bounded`` stays False. A torso does not jump: on the real footage a
     shoulder's reference moves about 10 mm a frame, and a 30 mm stride keeps the estimate
     from following a cloud that slides into the chest at the fast raise (no frame lost over
-    nine seeds, against 5 and 7 of 177 without; docs/real-footage.md)."""
+    nine seeds, against 5 and 7 of 177 without; docs/real-footage-experiments.md)."""
 
     max_step: float
     camera: Camera

@@ -255,7 +255,7 @@ class MultiViewLikelihood:
     background misleads it about one particle then costs that particle nothing, instead of
     dragging the sum: on the real footage one view in four (cam02) does (without it the
     wrist was 37 mm, with it 43), and trimming one view per particle gave 36 mm without
-    knowing which (docs/real-footage.md). With two or three views nothing is trimmed: on the
+    knowing which (docs/real-footage-experiments.md). With two or three views nothing is trimmed: on the
     rendered 3-view clips leaving two views cost 12.2 -> 14.6 mm at the wrist.
 
     The components of the scores are each view's, prefixed by its name (``names``, in view
