@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from collections.abc import Callable
@@ -206,6 +207,30 @@ def _synth_over_read_only(clip, tmp: Path) -> list[str]:
     (tmp / "s" / "clip.json").write_text("{}")
     (tmp / "s" / "clip.json").chmod(0o444)
     return ["synth", str(tmp / "s"), "--frames", "3"]
+
+
+def _read_only_folder_with_clip(clip, tmp: Path) -> list[str]:
+    """The clip in a folder kept read-only (``chmod a-w``, a data folder): ``jcmm-viz CLIP``
+    would write ``CLIP.rrd`` beside it."""
+    data = _read_only_folder(tmp, "data", clip.video, clip.sidecar)
+    return ["record", str(data / clip.video.name)]
+
+
+def _into_read_only_folder(*args: str):
+    def setup(clip, tmp: Path) -> list[str]:
+        _read_only_folder(tmp, "ro")
+        return [a.format(tmp=tmp, video=clip.video) for a in args]
+
+    return setup
+
+
+def _read_only_folder(tmp: Path, name: str, *files: Path) -> Path:
+    folder = tmp / name
+    folder.mkdir()
+    for file in files:
+        (folder / file.name).write_bytes(file.read_bytes())
+    folder.chmod(0o555)
+    return folder
 
 
 def _synth(*args: str):
@@ -410,6 +435,30 @@ CASES = [
         ["t.csv", "read-only"],
     ),  # fmt: skip
     ("synth-over-read-only", _synth_over_read_only, USAGE, ["clip.json", "read-only"]),
+    (
+        "output-beside-clip-in-read-only-folder",
+        _read_only_folder_with_clip,
+        USAGE,
+        ["clip.rrd", "read-only by its mode", "--output PATH"],
+    ),  # fmt: skip
+    (
+        "metrics-in-read-only-folder",
+        _into_read_only_folder("track", "{video}", "--metrics", "{tmp}/ro/m.json"),
+        USAGE,
+        ["--metrics", "m.json", "read-only by its mode"],
+    ),  # fmt: skip
+    (
+        "synth-into-read-only-folder",
+        _into_read_only_folder("synth", "{tmp}/ro", "--frames", "3"),
+        USAGE,
+        ["OUT_DIR", "is read-only by its mode"],
+    ),  # fmt: skip
+    (
+        "synth-under-read-only-folder",
+        _into_read_only_folder("synth", "{tmp}/ro/new", "--frames", "3"),
+        USAGE,
+        ["cannot create it in", "read-only by its mode"],
+    ),  # fmt: skip
     ("output-dash", _args("-o", "-", command="record"), USAGE, ["file called '-'", "/dev/stdout"]),
     ("metrics-dash", _args("--metrics", "-"), USAGE, ["--metrics -", "/dev/stdout"]),
     ("synth-dash", _synth("-", "--frames", "3"), USAGE, ["folder called '-'"]),
@@ -451,9 +500,29 @@ def test_hostile_input(make_clip, tmp_path: Path, setup, status: int, words: lis
     assert _tree(tmp_path) == before, "something was written"
 
 
+def test_a_clip_in_a_read_only_folder_is_tracked_with_its_output_elsewhere(make_clip, tmp_path):
+    # The folder's mode protects the data, not the clip from being read: only writing is refused.
+    clip = make_clip(5)
+    data = _read_only_folder(tmp_path, "data", clip.video, clip.sidecar)
+    result = CliRunner().invoke(
+        cli, ["record", str(data / "clip.avi"), "-o", str(tmp_path / "r.rrd")]
+    )
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "r.rrd").stat().st_size > 0
+    assert sorted(p.name for p in data.iterdir()) == ["clip.avi", "clip.json"]
+
+
 def test_the_corpus_is_large() -> None:
     assert len(CASES) >= 60
     assert len({c[0] for c in CASES}) == len(CASES)
+
+
+def test_docs_reliability_lists_every_case() -> None:
+    doc = (ROOT / "docs" / "reliability.md").read_text(encoding="utf-8")
+    rows = set(re.findall(r"^\| (\S+) \|", doc, re.M)) - {"case"}
+    ids = {c[0] for c in CASES}
+    assert ids - rows == set(), "cases docs/reliability.md does not list"
+    assert rows - ids == set(), "rows of docs/reliability.md no case runs"
 
 
 # --------------------------------------------------------------------------------------------

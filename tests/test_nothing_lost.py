@@ -199,23 +199,33 @@ def test_unwritable_outputs_are_the_same_usage_error_in_every_command(make_clip,
 
 @pytest.mark.skipif(not Path("/proc/version").is_file(), reason="needs Linux's /proc")
 @pytest.mark.parametrize("command", ["track", "record", "bench"])
-def test_a_folder_that_takes_no_new_file_is_refused_before_work(make_clip, command):
-    """/proc's permissions say root may write there, but nothing can be created in it: the
-    check tries (a probe made and removed) instead of trusting the permissions."""
+@pytest.mark.parametrize("mode_checked", [True, False], ids=["by-mode", "by-probe"])
+def test_a_folder_that_takes_no_new_file_is_refused_before_work(
+    make_clip, monkeypatch, command, mode_checked
+):
+    """/proc's permissions say root may write there, but nothing can be created in it. Its
+    mode (555) says so first; where a folder's mode allows writing but it takes no file (a
+    read-only mount), the check tries (a probe made and removed) instead of trusting the
+    permissions: shown here by ignoring /proc's mode."""
+    from jcmm_viz.cli import outputs
+
+    if not mode_checked:
+        monkeypatch.setattr(outputs, "_read_only_folder", lambda path: False)
+    why = "it is read-only by its mode" if mode_checked else "No such file or directory"
     clip = make_clip()
     if command == "bench":
         args, message = (
             ["bench", clip.video, "--out", "/proc/x", "-n", "4"],
-            ("Error: --out /proc/x: cannot create it in /proc (No such file or directory)"),
+            f"Error: --out /proc/x: cannot create it in /proc ({why})",
         )
     else:
         flag = "--metrics" if command == "track" else "--output"
         head = ["track", clip.video, "--metrics"] if command == "track" else [clip.video, "-o"]
         args, message = (
             [*head, "/proc/x", *QUICK],
-            f"Error: {flag} /proc/x: cannot write in the folder /proc (No such file or directory)",
+            f"Error: {flag} /proc/x: cannot write in the folder /proc ({why})",
         )
-    if os.access("/proc", os.W_OK):  # root: the probe is what refuses it
+    if os.access("/proc", os.W_OK):  # root: the mode, or the probe, is what refuses it
         assert one_error(invoke(*args), exits.USAGE) == message
     else:
         assert invoke(*args).exit_code == exits.USAGE

@@ -14,7 +14,9 @@ path fixes it):
 * ``-`` is refused (most tools read it as standard output; here it would be a file called
   ``-``): ``/dev/stdout`` is written through;
 * an existing file that is read-only (to this user, or to everyone by its mode) is never
-  replaced, though renaming into place would need only the folder's permission.
+  replaced, though renaming into place would need only the folder's permission;
+* nothing is written into a folder that is read-only by its mode (``chmod a-w``: a data
+  folder someone protects), also as root, whom permissions do not stop.
 
 Use it on a new option like this::
 
@@ -88,14 +90,16 @@ class OutputError(CommandError):
 class Output:
     """An output of a run: its path, the option that named it (for messages), whether it is
     a folder, whether a character device or FIFO there is written through (``through``) or
-    refused, and whether the writer creates the file's folder (``parents``: a file inside an
-    output folder)."""
+    refused, whether the writer creates the file's folder (``parents``: a file inside an
+    output folder), and what ends a refusal (``remedy``: for an output the command derived,
+    the option that moves it)."""
 
     path: Path
     hint: str = ""
     folder: bool = False
     through: bool = True
     parents: bool = False
+    remedy: str = ""
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -125,6 +129,8 @@ def _problem(path: Path, *, folder: bool, through: bool, parents: bool) -> str |
         return f"cannot be written ({exc.strerror or exc})"
     if folder:
         if kind == "folder":
+            if _read_only_folder(path):
+                return "is read-only by its mode; make it writable or choose another folder"
             return None if os.access(path, os.W_OK | os.X_OK) else "cannot write in this folder"
         if kind != files.MISSING:
             return f"is a {kind}, not a folder"
@@ -135,6 +141,8 @@ def _problem(path: Path, *, folder: bool, through: bool, parents: bool) -> str |
             return f"cannot create it: {ancestor} is not a folder"
         if not os.access(ancestor, os.W_OK | os.X_OK):
             return f"cannot create it in {ancestor}"
+        if _read_only_folder(ancestor):
+            return f"cannot create it in {ancestor} ({READ_ONLY_FOLDER})"
         why = _cannot_create_in(ancestor, folder=True)
         return f"cannot create it in {ancestor} ({why})" if why else None
     if kind == "folder":
@@ -161,6 +169,8 @@ def _problem(path: Path, *, folder: bool, through: bool, parents: bool) -> str |
     real_parent = files.real_target(path).parent
     if not os.access(real_parent, os.W_OK | os.X_OK):
         return f"cannot write in the folder {real_parent} (permission denied)"
+    if _read_only_folder(real_parent):
+        return f"cannot write in the folder {real_parent} ({READ_ONLY_FOLDER})"
     why = _cannot_create_in(real_parent, folder=False)
     return f"cannot write in the folder {real_parent} ({why})" if why else None
 
@@ -175,6 +185,20 @@ def _read_only(path: Path) -> bool:
     except OSError:
         return False
     return not mode & 0o222 or not os.access(path, os.W_OK)
+
+
+#: Why a folder whose mode lets no one write (``chmod a-w``) is not written into.
+READ_ONLY_FOLDER = "it is read-only by its mode"
+
+
+def _read_only_folder(path: Path) -> bool:
+    """Whether the folder ``path`` is read-only to everyone by its mode: a data folder kept
+    so on purpose, which root (whom permissions do not stop) would otherwise fill with
+    outputs derived from the clips in it."""
+    try:
+        return not os.stat(path).st_mode & 0o222
+    except OSError:
+        return False
 
 
 def _cannot_create_in(where: Path, *, folder: bool) -> str | None:
@@ -204,6 +228,7 @@ def check_output(
     folder: bool = False,
     through: bool = True,
     parents: bool = False,
+    remedy: str = "",
 ) -> Path:
     """Refuse writing ``path`` (:class:`OutputError`, exit 2, one line starting with
     ``hint`` and the path) when it is one of ``inputs`` or cannot be written; return it.
@@ -211,6 +236,7 @@ def check_output(
     ``folder``: an output folder (created when missing) rather than a file. ``through``: a
     character device or a FIFO at ``path`` is written through (else refused). ``parents``:
     the writer creates the file's folder when missing (a file inside an output folder).
+    ``remedy`` ends a refusal (for an output the command derived: which option moves it).
     """
     path = Path(os.fspath(path))
     label = f"{hint} {path}" if hint else str(path)
@@ -221,7 +247,7 @@ def check_output(
             raise OutputError(f"{label}: is an input of this run{what}; choose another path")
     problem = _problem(path, folder=folder, through=through, parents=parents)
     if problem is not None:
-        raise OutputError(f"{label}: {problem}")
+        raise OutputError(f"{label}: {problem}{remedy}")
     return path
 
 
@@ -290,6 +316,7 @@ def check_outputs(
             folder=output.folder,
             through=output.through,
             parents=output.parents,
+            remedy=output.remedy,
         )
         for other in checked:
             if not output.folder and not other.folder and _same_file(output.path, other.path):

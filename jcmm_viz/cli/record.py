@@ -192,9 +192,8 @@ def _record(
     with stop.preparing(NOTHING_TRACKED):
         bundle, start, stop_frame = source.load(frame_range)
         target = output if output is not None else source.path.with_suffix(".rrd")
-        check_outputs(
-            inputs=bundle.input_files, extra=[] if output is not None else [Output(target)]
-        )
+        beside_clip = Output(target, remedy="; --output PATH writes the recording elsewhere")
+        check_outputs(inputs=bundle.input_files, extra=[] if output is not None else [beside_clip])
         if compare:
             configs = [
                 ("jcmm", config.replace(algorithm="jcmm")),
