@@ -394,6 +394,7 @@ class _Validator:
         if not value:
             raise self.fail(f"views is empty; a {SCHEMA_2} clip needs at least one view")
         seen: dict[str, int] = {}
+        videos: dict[str, int] = {}
         out = []
         for i, entry in enumerate(value):
             location = f"views[{i}]"
@@ -423,6 +424,15 @@ class _Validator:
             video = self.video(entry, f"{location}.video")
             if video is None:
                 raise self.fail(f"{location}.video must be a file name, got null")
+            # One camera's images read through another's calibration is a copied entry,
+            # never a second view: it would count the same evidence twice.
+            key = os.path.normpath(video)
+            if key in videos:
+                raise self.fail(
+                    f"{location}.video {video!r} is also the video of views[{videos[key]}]; "
+                    f"each view needs its own camera's video"
+                )
+            videos[key] = i
             camera = self.camera(entry["camera"], f"{location}.camera")
             offset = self.frame_offset(entry.get("frame_offset"), f"{location}.frame_offset")
             background = self.background(entry, f"{location}.background")

@@ -124,16 +124,19 @@ def two_view_sidecar(
     **top: Any,
 ) -> Path:  # fmt: skip
     """A jcmm-clip/2 sidecar ``two.json`` of two views ``A`` and ``B`` of ``files``' video
-    (a :func:`make_clip` clip), each view's entry updated with ``first`` / ``second`` and the
-    top level with ``top``."""
+    (a :func:`make_clip` clip; ``B`` reads a copy, ``<stem>_B<suffix>``, as two views may not
+    share one video), each view's entry updated with ``first`` / ``second`` and the top level
+    with ``top``."""
     camera = files.data["camera"]
+    copy = files.video.with_name(f"{files.video.stem}_B{files.video.suffix}")
+    copy.write_bytes(files.video.read_bytes())
     data = {
         "schema": "jcmm-clip/2",
         "fps": 25.0,
         "units": "mm",
         "views": [
             {"name": "A", "video": files.video.name, "camera": camera, **(first or {})},
-            {"name": "B", "video": files.video.name, "camera": camera, **(second or {})},
+            {"name": "B", "video": copy.name, "camera": camera, **(second or {})},
         ],
         "joints": files.data["joints"],
         "parents": files.data["parents"],

@@ -358,6 +358,19 @@ def test_duplicate_view_names(make_views):
     )
 
 
+def test_two_views_of_one_video(make_views):
+    # A copied entry: the same images through two calibrations would count twice.
+    def same_video(data):
+        data["views"][2]["video"] = "./" + data["views"][0]["video"]
+
+    files = make_views(V("C1"), V("C2"), V("C3"), mutate=same_video)
+    video = files.videos["C1"].name
+    assert str(refused(files)) == (
+        f"{files.sidecar}: views[2].video './{video}' is also the video of views[0]; each view "
+        f"needs its own camera's video"
+    )
+
+
 def test_missing_view_video(make_views):
     files = make_views(V("C1"), V("C2"))
     files.videos["C2"].unlink()
