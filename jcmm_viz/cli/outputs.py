@@ -139,11 +139,7 @@ def _problem(path: Path, *, folder: bool, through: bool, parents: bool) -> str |
             ancestor = ancestor.parent
         if not ancestor.is_dir():
             return f"cannot create it: {ancestor} is not a folder"
-        if not os.access(ancestor, os.W_OK | os.X_OK):
-            return f"cannot create it in {ancestor}"
-        if _read_only_folder(ancestor):
-            return f"cannot create it in {ancestor} ({READ_ONLY_FOLDER})"
-        why = _cannot_create_in(ancestor, folder=True)
+        why = _cannot_write_in(ancestor, folder=True)
         return f"cannot create it in {ancestor} ({why})" if why else None
     if kind == "folder":
         return "is a folder; name a file"
@@ -167,11 +163,7 @@ def _problem(path: Path, *, folder: bool, through: bool, parents: bool) -> str |
     if not parent.is_dir():
         return f"cannot be written: {parent} is not a folder"
     real_parent = files.real_target(path).parent
-    if not os.access(real_parent, os.W_OK | os.X_OK):
-        return f"cannot write in the folder {real_parent} (permission denied)"
-    if _read_only_folder(real_parent):
-        return f"cannot write in the folder {real_parent} ({READ_ONLY_FOLDER})"
-    why = _cannot_create_in(real_parent, folder=False)
+    why = _cannot_write_in(real_parent, folder=False)
     return f"cannot write in the folder {real_parent} ({why})" if why else None
 
 
@@ -199,6 +191,16 @@ def _read_only_folder(path: Path) -> bool:
         return not os.stat(path).st_mode & 0o222
     except OSError:
         return False
+
+
+def _cannot_write_in(where: Path, *, folder: bool) -> str | None:
+    """Why nothing (a folder when ``folder``, else a file) can be made in the existing
+    folder ``where``: its permissions, its mode, or a probe's error. None when it can."""
+    if not os.access(where, os.W_OK | os.X_OK):
+        return "permission denied"
+    if _read_only_folder(where):
+        return READ_ONLY_FOLDER
+    return _cannot_create_in(where, folder=folder)
 
 
 def _cannot_create_in(where: Path, *, folder: bool) -> str | None:
