@@ -52,6 +52,7 @@ STREAM_NOISE = 6
 STREAM_VIEW_CAMERA = 7  # [seed, 7, view]: the jitter of view ``view`` >= 1 (C2, C3, ...)
 STREAM_VIEW_NOISE = 8  # [seed, 8, view, frame]: pixel noise of view ``view`` >= 1
 STREAM_BACKDROP = 9  # the backdrop beyond C1's field of view (what C2, C3, ... see)
+STREAM_BODY_MOTION = 10  # the rendered subject's own motion (synth's ``body="lunge"``)
 
 #: Nominal eye and target of :func:`synth_camera` (world mm), before the seeded jitter; every
 #: view of :func:`multi_view_cameras` looks at (about) the same target, the right arm's region.

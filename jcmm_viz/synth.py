@@ -91,6 +91,7 @@ from jcmm_viz.scene import (
     STREAM_BACKDROP,
     STREAM_BACKGROUND,
     STREAM_BODY,
+    STREAM_BODY_MOTION,
     STREAM_DRIFT,
     STREAM_MOTION,
     STREAM_NOISE,
@@ -110,6 +111,8 @@ __all__ = [
     "COLOURS",
     "SCHEMA",
     "arm_trajectory",
+    "BODY_MOTIONS",
+    "body_offsets",
     "MULTI_VIEW_SCHEMA",
     "MAX_VIEWS",
     "synth_camera",
@@ -155,6 +158,19 @@ COLOURS: dict[str, tuple[int, int, int]] = {
 _DOWN = np.array([0.0, 0.0, -1.0])
 _FORWARD = np.array([0.0, -1.0, 0.0])
 _LATERAL = np.array([-1.0, 0.0, 0.0])  # away from the body on the right side
+
+#: How the rendered subject's body moves (``write_clip(body=...)``). ``still``: it stands, the
+#: shoulder fixed (the paper's clips, and every clip before this option). ``lunge``: the whole
+#: body steps sideways and back, towards and away from the camera, and dips as it goes out
+#: (:func:`body_offsets`), the arm moving on it as before, so the chain's root moves as a real
+#: subject's does. ``mocap``: a motion-capture trajectory's own shoulder motion (``synth --bvh
+#: FILE --body mocap``), the body following it.
+BODY_MOTIONS = ("still", "lunge", "mocap")
+#: The lunge's sideways and depth amplitudes and its dip (mm): the body goes up to twice the
+#: amplitude from its frame-0 place (sinusoids that start at 0), so up to 500 mm sideways.
+LUNGE_SIDE_MM = 250.0
+LUNGE_DEPTH_MM = 100.0
+LUNGE_DIP_MM = 100.0
 
 #: Anatomical limits (degrees) of (flexion, abduction, rotation, elbow flexion).
 ANGLE_LIMITS = ((-10.0, 80.0), (5.0, 80.0), (-90.0, 70.0), (10.0, 130.0))
@@ -447,6 +463,61 @@ def arm_trajectory(
     1.5 m/s.
     """
     return _trajectory_info(frames, seed, motion, fps)[0]
+
+
+def body_offsets(
+    frames: int, *, seed: int = 0, fps: float = 25.0, scale: float = 1.0
+) -> np.ndarray:
+    """The lunge of ``body="lunge"``: ``(frames, 3)`` world mm by which the whole body (the
+    arm's joints with it) is moved from its frame-0 place at each frame; row 0 is zero.
+
+    Sideways (world x, across C1's image and along the rays of the side views) by
+    ``LUNGE_SIDE_MM * scale * (sin(2 pi f t + p) - sin p)``, at 0.30-0.45 Hz; towards and away
+    from C1 (y) the same at 0.20-0.35 Hz with ``LUNGE_DEPTH_MM``; and down by ``LUNGE_DIP_MM *
+    scale`` times the square of the sideways excursion's share of its most, as a lunge bends
+    the knees when it goes out. Frequencies and phases from the seed's own sub-stream. The
+    peak speed is about 0.7 m/s at ``scale`` 1 (the real footage's shoulder: about 0.75 m/s).
+    """
+    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
+        raise ValueError(f"frames must be a positive integer, got {frames!r}")
+    if not (math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be positive, got {fps!r}")
+    rng = substream(check_seed(seed), STREAM_BODY_MOTION)
+    f_side, f_depth = rng.uniform(0.30, 0.45), rng.uniform(0.20, 0.35)
+    p_side, p_depth = rng.uniform(0.0, 2.0 * np.pi, size=2)
+    t = np.arange(frames) / fps
+    side = np.sin(2.0 * np.pi * f_side * t + p_side) - np.sin(p_side)
+    depth = np.sin(2.0 * np.pi * f_depth * t + p_depth) - np.sin(p_depth)
+    out = np.zeros((frames, 3))
+    out[:, 0] = -LUNGE_SIDE_MM * scale * side  # positive side: out to the subject's right
+    out[:, 1] = LUNGE_DEPTH_MM * scale * depth
+    out[:, 2] = -LUNGE_DIP_MM * scale * (side / 2.0) ** 2
+    return out
+
+
+def _lunging(
+    traj: np.ndarray, cameras: list[Camera], seed: int, fps: float
+) -> tuple[np.ndarray, dict]:
+    """``traj`` with :func:`body_offsets` added, damped (x 0.85 a try) until every joint and
+    the hand stay in every camera's image (:func:`check_views`); the synth block's ``body``."""
+    scale = 1.0
+    for _ in range(30):
+        moved = traj + body_offsets(traj.shape[0], seed=seed, fps=fps, scale=scale)[:, None]
+        try:
+            check_views(moved, cameras)
+        except ValueError:
+            scale *= 0.85
+            continue
+        shoulder = moved[:, 0]
+        reach = np.linalg.norm(shoulder - shoulder[0], axis=1)
+        speed = np.linalg.norm(np.diff(shoulder, axis=0), axis=1) * fps / 1000.0
+        return moved, {
+            "motion": "lunge",
+            "scale": round(scale, 6),
+            "shoulder_reach_mm": round(float(reach.max()), 1),
+            "peak_shoulder_speed_m_s": round(float(speed.max()) if speed.size else 0.0, 4),
+        }
+    raise ValueError("the lunge leaves the view at every amplitude tried; use another seed")
 
 
 # --------------------------------------------------------------------------------------------
@@ -795,8 +866,9 @@ def render_frames(
     """Render one BGR uint8 frame ``(height, width, 3)`` per ``(3, 3)`` pose, lazily.
 
     ``trajectory`` is ``(F, 3, 3)`` shoulder, elbow, wrist in world mm (synthetic or from
-    motion capture); the static body is placed around the frame-0 shoulder, the subject facing
-    -y. Deterministic for a seed (background, drift and noise all derive from it).
+    motion capture); the body is placed around the frame-0 shoulder, the subject facing -y, and
+    moves with the shoulder where it moves (each frame's body around that frame's shoulder,
+    translated, not turned). Deterministic for a seed (background, drift and noise all derive from it).
     """
     traj = _check_trajectory(trajectory)
     seed = check_seed(seed)
@@ -854,7 +926,10 @@ def _render(
     eye = camera.centre_world
     base = _background(seed, (width, height)) if background is None else background.copy()
     static_depth = np.full((height, width), np.inf, np.float32)
-    _paint(_polys(_body_parts(traj[0, 0]), eye, *_STATIC_DETAIL), camera, base, static_depth)
+    # A body that moves with its shoulder is painted every frame; a still one once.
+    moving = bool(np.any(traj[:, 0] != traj[0, 0]))
+    if not moving:
+        _paint(_polys(_body_parts(traj[0, 0]), eye, *_STATIC_DETAIL), camera, base, static_depth)
     drift = _drift(seed, traj.shape[0])
     noise_table = _normal_table() * np.float32(noise)
     arm_img = np.empty_like(base)
@@ -863,6 +938,10 @@ def _render(
         arm_depth.fill(np.inf)
         _paint(_polys(_arm_parts(joints), eye, *_ARM_DETAIL), camera, arm_img, arm_depth)
         frame = base.copy()
+        if moving:
+            static_depth.fill(np.inf)
+            body = _polys(_body_parts(joints[0]), eye, *_STATIC_DETAIL)
+            _paint(body, camera, frame, static_depth)
         mask = arm_depth < static_depth
         frame[mask] = arm_img[mask]
         frame = cv2.GaussianBlur(frame, (3, 3), 0.6)
@@ -1021,6 +1100,7 @@ def write_clip(
     fps: float = 25.0,
     views: int = 1,
     source: dict | None = None,
+    body: str = "still",
 ) -> tuple[Path, Path]:
     """Render and write ``out_dir/<name>.avi`` and ``out_dir/<name>.json``; create ``out_dir``.
 
@@ -1035,6 +1115,12 @@ def write_clip(
     ``jcmm-clip/2`` sidecar ``<name>.json``; view C1 is the one-view clip's camera and video,
     frame for frame. A motion that leaves a view is refused (:func:`check_views`).
 
+    ``body`` (:data:`BODY_MOTIONS`): ``still`` renders the shoulder where the motion puts it
+    (fixed, for a synthetic motion); ``lunge`` moves the whole body by :func:`body_offsets`,
+    damped until the arm stays in every view, and says so in the synth block's ``body``;
+    ``mocap`` says that ``trajectory``'s own shoulder motion is the body's (it needs one).
+    Wherever the shoulder moves, the body is rendered around it, frame by frame.
+
     Returns ``(video, sidecar)`` (the first view's video). Raises ``OSError`` when the files
     cannot be written and ``ValueError`` for bad arguments. Every file is written under a
     temporary name and moved into place, so a failure leaves no half-written bundle.
@@ -1045,6 +1131,10 @@ def write_clip(
     noise = float(noise)
     if not (math.isfinite(noise) and noise >= 0):
         raise ValueError(f"noise must be a non-negative number, got {noise!r}")
+    if body not in BODY_MOTIONS:
+        raise ValueError(f"unknown body motion {body!r}; choose from {', '.join(BODY_MOTIONS)}")
+    if body == "mocap" and trajectory is None:
+        raise ValueError("body 'mocap' needs a trajectory (a motion capture's own)")
     cameras = multi_view_cameras(seed, views)
     camera = cameras[0]
     synth: dict = {"seed": seed, "noise": noise}
@@ -1057,6 +1147,11 @@ def write_clip(
         if source is not None:
             synth["bvh"] = dict(source)
         info = {"peak_wrist_speed_m_s": _peak_speed(traj, fps)}
+    if body == "lunge":
+        traj, info["body"] = _lunging(traj, cameras, seed, fps)
+        info["peak_wrist_speed_m_s"] = _peak_speed(traj, fps)
+    elif body == "mocap":
+        info["body"] = {"motion": "mocap"}
     if views > 1:
         check_views(traj, cameras)
     synth.update(

@@ -436,6 +436,26 @@ def test_cli_renders_a_clip_from_the_punch(tmp_path: Path) -> None:
 
 
 @needs_mocap
+def test_cli_renders_the_punch_with_its_own_body_motion(tmp_path: Path) -> None:
+    from jcmm_viz.cli.main import cli
+
+    args = [str(tmp_path), "--bvh", str(_path("02_05")), "--frames", "40", "--body", "mocap"]
+    result = CliRunner().invoke(synth_command, args)
+    assert result.exit_code == 0, result.output
+    video, sidecar = (Path(p) for p in result.output.split())
+    data = json.loads(sidecar.read_text())
+    assert data["synth"]["body"] == {"motion": "mocap"}
+    unpinned = bvh.camera_arm(_path("02_05"), seed=0, frames=40, pin_shoulder=False)
+    np.testing.assert_allclose(data["ground_truth"], unpinned, atol=1e-9)
+    shoulder = unpinned[:, 0]
+    assert np.linalg.norm(shoulder - shoulder[0], axis=1).max() > 100.0  # the body moves
+    out = tmp_path / "run.rrd"
+    assert CliRunner().invoke(cli, [str(video), "-n", "5", "-o", str(out)]).exit_code == 0
+    shown = CliRunner().invoke(cli, ["inspect", str(out)]).output
+    assert f"--bvh {_path('02_05').name} --body mocap" in shown
+
+
+@needs_mocap
 @pytest.mark.parametrize(
     ("extra", "message"),
     [

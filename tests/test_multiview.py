@@ -252,3 +252,38 @@ def test_several_views_score_rectangles_of_the_multi_view_arm_height(clip) -> No
     assert one.appearance.arm_height == 10.0
     assert two.appearance.arm_height == 20.0 and two.other_views[0][1].arm_height == 20.0
     assert config.arm_height_for(1) == 10.0 and config.arm_height_for(3) == 20.0
+
+
+# --------------------------------------------------------------------------------------------
+# A body that moves (synth's body="lunge"): the moving-root machinery on exact ground truth
+
+
+@pytest.fixture(scope="module")
+def lunge(tmp_path_factory):
+    _, sidecar = synth.write_clip(
+        tmp_path_factory.mktemp("lunge"), frames=30, seed=0, motion="frontal", views=2,
+        body="lunge",
+    )  # fmt: skip
+    return load_clip(sidecar)
+
+
+def _errors(clip, views: int) -> dict[str, float]:
+    from jcmm_viz.pipeline import run
+
+    chosen = clip.with_views([v.name for v in clip.views[:views]])
+    summary = run(chosen, preset("robust", particles=100, seed=0)).metrics.summary()
+    return {joint: summary[joint].mean_3d for joint in summary}
+
+
+def test_a_lunging_body_is_followed_by_two_views_and_not_in_depth_by_one(lunge) -> None:
+    from jcmm_viz.pipeline import applied_changes
+
+    reach = np.linalg.norm(lunge.ground_truth[:, 0] - lunge.ground_truth[0, 0], axis=1).max()
+    assert reach > 200.0
+    changes = applied_changes(preset("robust"), lunge)
+    assert changes["track_root"] is True and "moves more than" in changes["reason"]
+    two, one = _errors(lunge, 2), _errors(lunge, 1)
+    # Measured (seed 0): shoulder 21.4 / elbow 19.1 / wrist 28.1 mm with two views; one view
+    # 115.5 / 109.6 / 98.3, its shoulder carried along its ray.
+    assert two["right_shoulder"] < 35.0 and two["right_wrist"] < 45.0, two
+    assert one["right_shoulder"] > 2.0 * two["right_shoulder"], (one, two)

@@ -597,3 +597,107 @@ def test_cli_and_scene_agree_on_the_most_views() -> None:
     from jcmm_viz.cli import synth as cli_synth
 
     assert cli_synth.MAX_VIEWS == synth.MAX_VIEWS
+
+
+# --------------------------------------------------------------------------------------------
+# A body that moves (--body lunge / mocap): the chain's root moves as a real subject's does
+
+
+def test_body_offsets_start_still_and_stay_a_lunge() -> None:
+    offsets = synth.body_offsets(150, seed=3)
+    assert offsets.shape == (150, 3)
+    np.testing.assert_array_equal(offsets[0], 0.0)
+    assert np.abs(offsets[:, 0]).max() <= 2 * synth.LUNGE_SIDE_MM
+    assert np.abs(offsets[:, 0]).max() > 0.5 * synth.LUNGE_SIDE_MM  # it does go out
+    assert np.abs(offsets[:, 1]).max() <= 2 * synth.LUNGE_DEPTH_MM
+    assert -synth.LUNGE_DIP_MM <= offsets[:, 2].min() and offsets[:, 2].max() == 0.0
+    speed = np.linalg.norm(np.diff(offsets, axis=0), axis=1) * FPS / 1000.0
+    assert 0.3 < speed.max() < 0.8  # m/s: a person's lunge, not a jump
+    np.testing.assert_array_equal(offsets, synth.body_offsets(150, seed=3))
+    assert not np.array_equal(offsets, synth.body_offsets(150, seed=4))
+    np.testing.assert_allclose(
+        synth.body_offsets(150, seed=3, scale=0.5), offsets * [0.5, 0.5, 0.5]
+    )
+    with pytest.raises(ValueError, match="frames"):
+        synth.body_offsets(0)
+
+
+def test_a_lunging_clip_moves_the_whole_arm_with_its_shoulder(tmp_path: Path) -> None:
+    _, still = synth.write_clip(tmp_path / "still", frames=40, seed=2, motion="frontal")
+    _, lunge = synth.write_clip(
+        tmp_path / "lunge", frames=40, seed=2, motion="frontal", body="lunge"
+    )
+    a, b = (json.loads(p.read_text()) for p in (still, lunge))
+    gt_still, gt_lunge = np.array(a["ground_truth"]), np.array(b["ground_truth"])
+    assert "body" not in a["synth"]
+    block = b["synth"]["body"]
+    assert block["motion"] == "lunge" and 0 < block["scale"] <= 1.0
+    moved = gt_lunge - gt_still  # the same offset for all three joints of a frame
+    np.testing.assert_allclose(moved, moved[:, :1].repeat(3, axis=1), atol=1e-9)
+    np.testing.assert_allclose(
+        moved[:, 0], synth.body_offsets(40, seed=2, scale=block["scale"]), atol=1e-9
+    )
+    reach = np.linalg.norm(gt_lunge[:, 0] - gt_lunge[0, 0], axis=1).max()
+    assert reach == pytest.approx(block["shoulder_reach_mm"], abs=0.1) and reach > 100.0
+
+
+def test_the_rendered_body_follows_its_shoulder() -> None:
+    # The vest's centroid in the image moves as the projected shoulder does.
+    traj = synth.arm_trajectory(30, seed=1, motion="frontal")
+    traj = traj + synth.body_offsets(30, seed=1)[:, None]
+    camera = synth.synth_camera(1)
+    frames = list(synth.render_frames(traj, camera, seed=1, noise=0.0))
+    vest = np.array(synth.COLOURS["vest"], dtype=np.float64)
+
+    def vest_centre(image: np.ndarray) -> np.ndarray:
+        close = np.linalg.norm(image.astype(np.float64) - vest * 0.9, axis=2) < 60.0
+        ys, xs = np.nonzero(close)
+        return np.array([xs.mean(), ys.mean()])
+
+    # The vest's centre is the chest's, 180 mm medial of the right shoulder and below it.
+    chest = traj[:, 0] + [180.0, 0.0, -250.0]
+    for k in (10, 20, 29):
+        seen = vest_centre(frames[k]) - vest_centre(frames[0])
+        uv, _ = camera.project(chest[[0, k]])
+        expected = uv[1] - uv[0]
+        assert np.linalg.norm(expected) > 5.0
+        assert np.linalg.norm(seen - expected) < 4.0, (k, seen, expected)
+
+
+def test_cli_renders_a_lunge_and_refuses_mocap_without_a_bvh(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    result = CliRunner().invoke(synth_command, [str(out), "--frames", "12", "--body", "lunge"])
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "clip.json").read_text())["synth"]["body"]["motion"] == "lunge"
+    result = CliRunner().invoke(synth_command, [str(tmp_path / "m"), "--body", "mocap"])
+    assert result.exit_code == 2
+    line = _one_error_line(result.output)
+    assert "--body" in line and "needs --bvh" in line
+    assert not (tmp_path / "m").exists()
+    with pytest.raises(ValueError, match="needs a trajectory"):
+        synth.write_clip(tmp_path / "x", frames=3, body="mocap")
+    with pytest.raises(ValueError, match="unknown body motion"):
+        synth.write_clip(tmp_path / "x", frames=3, body="jump")
+
+
+def test_cli_and_synth_agree_on_the_body_motions() -> None:
+    from jcmm_viz.cli.synth import BODY_CHOICES
+
+    assert BODY_CHOICES == synth.BODY_MOTIONS
+
+
+def test_inspect_regenerates_a_lunging_clip(tmp_path: Path) -> None:
+    from jcmm_viz.cli.inspect import _regenerate
+
+    video, sidecar = synth.write_clip(tmp_path / "a", frames=6, seed=5, body="lunge", views=2)
+    block = json.loads(sidecar.read_text())["synth"]
+    command = _regenerate(block, str(video), str(sidecar))
+    assert command == (
+        "jcmm-viz synth OUT_DIR --frames 6 --seed 5 --noise 2 --motion mixed --body lunge "
+        "--views 2 --name clip"
+    )
+    args = command.split()[2:]
+    args[0] = str(tmp_path / "b")
+    assert CliRunner().invoke(synth_command, args).exit_code == 0
+    for name in ("clip.json", "clip_C1.avi", "clip_C2.avi"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()

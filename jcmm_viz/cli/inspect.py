@@ -104,6 +104,9 @@ def _regenerate(synth: dict | None, video: str | None, sidecar: str | None = Non
             args += ["--bvh-start", f"{bvh['start_s']:g}"]
     elif motion:
         args += ["--motion", str(motion)]
+    body = synth.get("body")
+    if isinstance(body, dict) and body.get("motion") in ("lunge", "mocap"):
+        args += ["--body", body["motion"]]
     if count > 1:
         args += ["--views", str(count)]
     args += ["--name", name]

@@ -13,6 +13,8 @@ from jcmm_viz.cli.outputs import CommandError, Output, check_outputs, output_fol
 from jcmm_viz.errors import JcmmError
 
 MOTION_CHOICES = ("mixed", "frontal", "depth", "across", "fast")
+#: jcmm_viz.synth.BODY_MOTIONS (not imported, as MOTION_CHOICES is not, to keep --help light).
+BODY_CHOICES = ("still", "lunge", "mocap")
 #: The most views --views takes (jcmm_viz.scene.MAX_VIEWS; not imported, to keep --help light).
 MAX_VIEWS = 8
 
@@ -66,6 +68,14 @@ def _bvh(ctx: click.Context, param: click.Parameter, value: Path | None):
         raise click.BadParameter(str(exc)) from None
 
 
+def _body(ctx: click.Context, param: click.Parameter, value: str) -> str:
+    if value == "mocap" and ctx.params.get("bvh") is None:
+        raise click.BadParameter(
+            "'mocap' is the motion capture's own body motion: needs --bvh PATH"
+        )
+    return value
+
+
 def _views(ctx: click.Context, param: click.Parameter, value: int) -> int:
     if not 1 <= value <= MAX_VIEWS:
         raise click.BadParameter(f"must be from 1 to {MAX_VIEWS} views, got {value}")
@@ -90,6 +100,8 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
   jcmm-viz synth out/ --frames 100 --seed 0 --motion mixed --name sample
   jcmm-viz synth out/ --bvh ../shared/data/mocap/cmu_02_05_punch_strike.bvh --frames 60
   jcmm-viz synth out/ --views 3 --motion frontal   # out/clip_C1.avi .. clip_C3.avi, clip.json
+  jcmm-viz synth out/ --body lunge --views 3       # the body lunges: the shoulder moves
+  jcmm-viz synth out/ --bvh ../shared/data/mocap/cmu_02_05_punch_strike.bvh --body mocap
 """,
 )
 @click.argument("out_dir", type=click.Path(path_type=Path), callback=output_folder)
@@ -154,8 +166,8 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
     is_eager=True,
     callback=_bvh,
     help="Render this motion-capture file's right arm (CC_Base rig, e.g. the CMU fixtures) "
-    "instead of a synthetic motion: resampled to 25 fps, the shoulder pinned, the subject "
-    "turned to face the camera; --motion is ignored.",
+    "instead of a synthetic motion: resampled to 25 fps, the shoulder pinned (unless --body "
+    "mocap), the subject turned to face the camera; --motion is ignored.",
 )
 @click.option(
     "--bvh-start",
@@ -164,6 +176,17 @@ def _name(ctx: click.Context, param: click.Parameter, value: str) -> str:
     callback=_start,
     metavar="SECONDS",
     help="With --bvh: start this many seconds into the motion.  [default: 0]",
+)
+@click.option(
+    "--body",
+    type=click.Choice(BODY_CHOICES),
+    default="still",
+    show_default=True,
+    callback=_body,
+    help="still: the subject stands, the shoulder fixed (the paper's clips); lunge: the whole "
+    "body steps up to 500 mm sideways and 200 mm towards or away from C1 and dips, at up to "
+    "about 0.7 m/s, the arm moving on it (the chain's root moves, as a real subject's does); "
+    "mocap: with --bvh, the motion capture's own shoulder motion, the body following it.",
 )
 def synth(
     out_dir: Path,
@@ -175,6 +198,7 @@ def synth(
     views: int,
     bvh,
     bvh_start: float | None,
+    body: str,
 ) -> None:
     """Render a synthetic right-arm clip bundle into OUT_DIR (created if missing).
 
@@ -199,13 +223,13 @@ def synth(
     )
     try:
         with DeferredStop(at_once=True):  # write_clip removes its temporary files on the way out
-            _write(out_dir, frames, seed, noise, motion, name, views, bvh, bvh_start)
+            _write(out_dir, frames, seed, noise, motion, name, views, bvh, bvh_start, body)
     except KeyboardInterrupt as exc:
         click.echo("interrupted: nothing written", err=True)
         sys.exit(exit_code_of(exc))
 
 
-def _write(out_dir, frames, seed, noise, motion, name, views, bvh, bvh_start) -> None:
+def _write(out_dir, frames, seed, noise, motion, name, views, bvh, bvh_start, body) -> None:
     from jcmm_viz.synth import view_video_name, write_clip
 
     try:
@@ -218,12 +242,16 @@ def _write(out_dir, frames, seed, noise, motion, name, views, bvh, bvh_start) ->
                 motion=motion,
                 name=name,
                 views=views,
+                body=body,
             )
         else:
             from jcmm_viz.bvh import camera_arm
             from jcmm_viz.clip import file_sha256
 
-            trajectory = camera_arm(bvh, seed=seed, start_s=bvh_start or 0.0, frames=frames)
+            trajectory = camera_arm(
+                bvh, seed=seed, start_s=bvh_start or 0.0, frames=frames,
+                pin_shoulder=body != "mocap",
+            )  # fmt: skip
             source = {
                 "file": Path(bvh.path).name,
                 "sha256": file_sha256(Path(bvh.path)),
@@ -232,7 +260,7 @@ def _write(out_dir, frames, seed, noise, motion, name, views, bvh, bvh_start) ->
             }
             video, sidecar = write_clip(
                 out_dir, trajectory=trajectory, seed=seed, noise=noise, name=name, views=views,
-                source=source,
+                source=source, body=body,
             )  # fmt: skip
     except OSError as exc:
         reason = exc.strerror or str(exc)
