@@ -64,7 +64,7 @@ CUES = {
     "full resolution": {"max_image_side": 0},
     "look-ahead off": {"multi_view_lookahead": 0.0},
     "no view outvoted (trim 0)": {"multi_view_trim": 0},
-    "root's stride free (moving_root_max_step 0)": {"moving_root_max_step": 0.0},
+    "root's stride free (moving_root_max_speed 0)": {"moving_root_max_speed": 0.0},
 }
 #: Parts the robust preset leaves off, or settings it departs from, each tried in an
 #: ablation row too.

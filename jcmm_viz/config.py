@@ -240,8 +240,13 @@ class TrackerConfig:
         valid="[0, inf)", before=0.0,
     )  # fmt: skip
     moving_root_max_step: float = knob(
-        30.0, "The same for a root tracked because it moves (a lunge).", unit="mm",
-        valid="[0, inf)", before=0.0,
+        0.0, "The same for a root tracked because it moves (a lunge); see also "
+        "moving_root_max_speed.", unit="mm", valid="[0, inf)", before=0.0,
+    )  # fmt: skip
+    moving_root_max_speed: float = knob(
+        1800.0, "A root tracked because it moves steps at most this fast: its stride per frame "
+        "is this over the clip's frame rate (1800 is 30 mm a frame at 60 fps, 72 at 25; 0: "
+        "any).", unit="mm/s", valid="[0, inf)", before=0.0,
     )  # fmt: skip
     root_step_bound: float = knob(
         150.0, "Most a tracked root's estimate moves per frame.", unit="mm", valid="(0, inf)"
@@ -356,12 +361,20 @@ class TrackerConfig:
         for declared in KNOBS.values():
             declared.check(getattr(self, declared.name))
 
-    def for_clip(self, root_moves: bool) -> TrackerConfig:
+    def for_clip(self, root_moves: bool, *, fps: float | None = None) -> TrackerConfig:
         """This configuration as it applies to a clip whose ground-truth root
         ``root_moves``: with ``track_moving_root``, a moving root is tracked
-        (``track_root`` on) with ``moving_root_sigma`` as its sigma,
-        ``moving_root_max_step`` as its longest step and ``moving_root_follow_flow`` as its
-        ``root_follow_flow``. Applying it twice changes nothing more.
+        (``track_root`` on) with ``moving_root_sigma`` as its sigma, the smaller of
+        ``moving_root_max_step`` and ``moving_root_max_speed / fps`` (each where set) as its
+        longest step per frame (``root_max_step``), and ``moving_root_follow_flow`` as its
+        ``root_follow_flow``. ``fps``: the clip's frame rate (None: unknown, so no speed
+        bound). Applying it twice changes nothing more.
+
+        The stride is a speed because a torso's is: 30 mm a frame, measured on the real
+        footage at 60 fps, is 0.75 m/s at 25 fps, where the CMU punch's shoulder moves 1.27
+        m/s; held to 30 mm there the rendered punch (its own body motion, three views) lost
+        the wrist on 60 of 149 frames, at 72 mm (1.8 m/s) on 11 (docs/benchmarks.md, "A
+        body that moves").
 
         Several views alone do not track a root that stays put: measured on the rendered
         3-view clips, tracking their still shoulder took the mean wrist error from 14.5 to
@@ -376,14 +389,23 @@ class TrackerConfig:
         return self.replace(
             track_root=True,
             root_sigma=self.moving_root_sigma,
-            root_max_step=self.moving_root_max_step,
+            root_max_step=self.moving_stride(fps),
             root_follow_flow=self.moving_root_follow_flow,
         )
 
-    def changes_for_clip(self, root_moves: bool) -> dict[str, Any]:
+    def moving_stride(self, fps: float | None) -> float:
+        """The longest step per frame of a root tracked because it moves, at ``fps`` frames a
+        second: the smaller of ``moving_root_max_step`` and ``moving_root_max_speed / fps``,
+        each where set (0: no stride)."""
+        strides = [s for s in (self.moving_root_max_step,) if s > 0]
+        if self.moving_root_max_speed > 0 and fps is not None and fps > 0:
+            strides.append(self.moving_root_max_speed / fps)
+        return min(strides, default=0.0)
+
+    def changes_for_clip(self, root_moves: bool, *, fps: float | None = None) -> dict[str, Any]:
         """The fields :meth:`for_clip` changes, each with the value it gives it (empty when
         it changes none): what a run on such a clip tracks with beyond what was asked."""
-        asked, applied = self.as_dict(), self.for_clip(root_moves).as_dict()
+        asked, applied = self.as_dict(), self.for_clip(root_moves, fps=fps).as_dict()
         return {name: value for name, value in applied.items() if asked[name] != value}
 
     def arm_height_for(self, views: int) -> float:

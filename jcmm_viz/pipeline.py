@@ -71,7 +71,7 @@ def root_moves(clip) -> bool:
 
 def clip_config(config: TrackerConfig, clip) -> TrackerConfig:
     """``config`` as it applies to ``clip`` (:meth:`TrackerConfig.for_clip`)."""
-    return config.for_clip(root_moves(clip))
+    return config.for_clip(root_moves(clip), fps=clip.fps)
 
 
 #: Why :func:`applied_changes` changed a configuration (the one reason there is).
@@ -81,7 +81,7 @@ ROOT_MOVES_REASON = f"the clip's ground-truth root moves more than {ROOT_MOVES_M
 def applied_changes(config: TrackerConfig, clip) -> dict:
     """What :func:`clip_config` changes in ``config`` for ``clip``, field -> applied value,
     with ``reason``; empty when it changes nothing."""
-    changes = config.changes_for_clip(root_moves(clip))
+    changes = config.changes_for_clip(root_moves(clip), fps=clip.fps)
     return {"reason": ROOT_MOVES_REASON, **changes} if changes else {}
 
 

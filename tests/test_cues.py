@@ -556,7 +556,7 @@ def _gt_clip(root_path_mm: list[float], views: int = 1):
     gt[:, 0, 0] = root_path_mm
     gt[:, 1, 2] = 300.0
     gt[:, 2, 2] = 600.0
-    return SimpleNamespace(ground_truth=gt, skeleton=skeleton, views=(None,) * views)
+    return SimpleNamespace(ground_truth=gt, skeleton=skeleton, views=(None,) * views, fps=25.0)
 
 
 def test_root_moves_past_the_bound_only() -> None:

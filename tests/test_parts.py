@@ -488,13 +488,20 @@ def test_root_stride_shortens_a_long_step_along_its_direction() -> None:
 
 def test_a_moving_root_gets_its_stride() -> None:
     config = preset("robust")
-    assert config.root_max_step == 0.0 and config.moving_root_max_step == 30.0
-    moving = config.for_clip(root_moves=True)
-    assert moving.track_root and moving.root_max_step == 30.0
-    assert moving.for_clip(root_moves=True) == moving
-    assert config.for_clip(root_moves=False).root_max_step == 0.0
+    assert config.root_max_step == 0.0 and config.moving_root_max_step == 0.0
+    assert config.moving_root_max_speed == 1800.0  # mm/s: a torso's speed, not a frame's
+    moving = config.for_clip(root_moves=True, fps=60.0)
+    assert moving.track_root and moving.root_max_step == 30.0  # the real footage's, exactly
+    assert moving.for_clip(root_moves=True, fps=60.0) == moving
+    assert config.for_clip(root_moves=True, fps=25.0).root_max_step == 72.0
+    assert config.for_clip(root_moves=True).root_max_step == 0.0  # no rate: no speed bound
+    assert config.for_clip(root_moves=False, fps=25.0).root_max_step == 0.0
     parts = compose(moving, clip_camera(), None)
     assert parts.bound_root.stride == 30.0
+    # A per-frame stride still bounds it, the smaller of the two winning.
+    both = config.replace(moving_root_max_step=50.0)
+    assert both.moving_stride(25.0) == 50.0 and both.moving_stride(60.0) == 30.0
+    assert config.replace(moving_root_max_speed=0.0).moving_stride(25.0) == 0.0
 
 
 def test_root_step_bound_short_step_outside_keeps_previous() -> None:

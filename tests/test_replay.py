@@ -619,6 +619,7 @@ ADDED_SINCE = {
     "moving_root_sigma": 400.0,
     "root_max_step": 0.0,
     "moving_root_max_step": 0.0,
+    "moving_root_max_speed": 0.0,
     "root_context": 0.0,
     "multi_view_arm_height": 10.0,  # arm_height's
     "max_image_side": 0,
@@ -687,4 +688,4 @@ def test_a_recording_made_before_the_knobs_replays_with_a_note(bundle, monkeypat
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines() == ["identical"]
     (note,) = [line for line in result.stderr.splitlines() if line.startswith("note:")]
-    assert "recorded before 23 knob(s) existed" in note and "max_image_side=0" in note
+    assert "recorded before 24 knob(s) existed" in note and "max_image_side=0" in note

@@ -291,7 +291,7 @@ def test_a_recording_says_what_the_clip_changed_in_its_configuration(sample, tmp
     assert run.applied == {
         "reason": ROOT_MOVES_REASON,
         "root_follow_flow": True,
-        "root_max_step": 30.0,
+        "root_max_step": 72.0,  # moving_root_max_speed's 1800 mm/s at this clip's 25 fps
         "root_sigma": 400.0,
         "track_root": True,
     }
@@ -299,7 +299,7 @@ def test_a_recording_says_what_the_clip_changed_in_its_configuration(sample, tmp
     summary = open_recording(out).summary_text("")
     assert (
         f"Applied to this clip, because {ROOT_MOVES_REASON}: `track_root` `True`, "
-        "`root_sigma` `400.0`, `root_follow_flow` `True`, `root_max_step` `30.0`." in summary
+        "`root_sigma` `400.0`, `root_follow_flow` `True`, `root_max_step` `72.0`." in summary
     )
     shown = _invoke("inspect", out).output
     assert f"run: applied to this clip, because {ROOT_MOVES_REASON}\n" in shown
