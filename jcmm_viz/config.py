@@ -240,8 +240,9 @@ class TrackerConfig:
         valid="[0, inf)", before=0.0,
     )  # fmt: skip
     moving_root_max_step: float = knob(
-        0.0, "The same for a root tracked because it moves (a lunge); see also "
-        "moving_root_max_speed.", unit="mm", valid="[0, inf)", before=0.0,
+        0.0, "The same for a root tracked because it moves (a lunge), per frame whatever "
+        "the frame rate; with the speed bound too, the shorter stride wins (0: none).",
+        unit="mm", valid="[0, inf)", before=0.0,
     )  # fmt: skip
     moving_root_max_speed: float = knob(
         1800.0, "A root tracked because it moves steps at most this fast: its stride per frame "
