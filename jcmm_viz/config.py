@@ -197,6 +197,12 @@ class TrackerConfig:
     track_moving_root: bool = knob(
         True, "Track the root when its ground truth moves (a lunge).", before=False
     )
+    root_motion: Literal["auto", "moving", "still"] = knob(
+        "auto", "Whether the body carrying the root moves: auto, as the clip's ground truth "
+        "says (more than 50 mm from frame 0); moving, whatever it says (a clip whose ground "
+        "truth is frame 0's alone: its root tracked as a moving one, its background learnt); "
+        "still, held.", before="auto",
+    )  # fmt: skip
     sigma: float = knob(
         1600.0, "Diagonal of Sigma in Eqn 9, read as a variance.", unit="mm^2", valid="[0, inf)"
     )

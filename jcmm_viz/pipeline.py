@@ -69,20 +69,41 @@ def root_moves(clip) -> bool:
     return bool(np.where(np.isfinite(moved), moved, 0.0).max(initial=0.0) > ROOT_MOVES_MM)
 
 
+def body_moves(config: TrackerConfig, clip) -> bool:
+    """Whether ``clip``'s body is taken to move: ``config.root_motion`` when it says
+    (``moving`` / ``still``), else (``auto``) :func:`root_moves`."""
+    if config.root_motion == "auto":
+        return root_moves(clip)
+    return config.root_motion == "moving"
+
+
+def motion_unknown(clip) -> bool:
+    """Whether the ground truth cannot say the root moves: no root is known at any frame but
+    the first (a clip whose ground truth only starts the tracker)."""
+    gt = clip.ground_truth
+    roots = [j for j, p in enumerate(clip.skeleton.parents) if p < 0]
+    return not np.isfinite(gt[1:, roots]).all(axis=-1).any()
+
+
 def clip_config(config: TrackerConfig, clip) -> TrackerConfig:
     """``config`` as it applies to ``clip`` (:meth:`TrackerConfig.for_clip`)."""
-    return config.for_clip(root_moves(clip), fps=clip.fps)
+    return config.for_clip(body_moves(config, clip), fps=clip.fps)
 
 
-#: Why :func:`applied_changes` changed a configuration (the one reason there is).
+#: Why :func:`applied_changes` changed a configuration: the ground truth said, or
+#: ``root_motion`` did.
 ROOT_MOVES_REASON = f"the clip's ground-truth root moves more than {ROOT_MOVES_MM:g} mm"
+ROOT_MOTION_REASON = "root_motion is 'moving'"
 
 
 def applied_changes(config: TrackerConfig, clip) -> dict:
     """What :func:`clip_config` changes in ``config`` for ``clip``, field -> applied value,
     with ``reason``; empty when it changes nothing."""
-    changes = config.changes_for_clip(root_moves(clip), fps=clip.fps)
-    return {"reason": ROOT_MOVES_REASON, **changes} if changes else {}
+    changes = config.changes_for_clip(body_moves(config, clip), fps=clip.fps)
+    if not changes:
+        return {}
+    reason = ROOT_MOVES_REASON if config.root_motion == "auto" else ROOT_MOTION_REASON
+    return {"reason": reason, **changes}
 
 
 def learn_backgrounds(clip, config: TrackerConfig) -> tuple[Background | None, ...]:
@@ -141,7 +162,7 @@ def background_pass(
     only when every view's background is learnt from the clip (only then are every view's
     frames decoded here). The backgrounds are the same with or without ``keep``."""
     indices = sample_indices(clip.frame_count, config.background_frames)
-    moving = root_moves(clip)
+    moving = body_moves(config, clip)
     views = clip.views
     scales = view_levels(clip, config)
     keep_bytes = KEEP_BYTES if keep_bytes is None else operator.index(keep_bytes)

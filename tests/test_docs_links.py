@@ -67,8 +67,9 @@ def test_every_relative_link_resolves(page):
     assert not broken, broken
 
 
-def test_the_cli_points_at_a_heading_that_exists():
-    from jcmm_viz.cli.options import ONE_VIEW_DEPTH_DOCS
+@pytest.mark.parametrize("name", ["ONE_VIEW_DEPTH_DOCS", "ROOT_MOTION_DOCS"])
+def test_the_cli_points_at_a_heading_that_exists(name):
+    from jcmm_viz.cli import options
 
-    path, _, anchor = ONE_VIEW_DEPTH_DOCS.partition("#")
+    path, _, anchor = getattr(options, name).partition("#")
     assert anchor in anchors(ROOT / path)

@@ -287,3 +287,30 @@ def test_a_lunging_body_is_followed_by_two_views_and_not_in_depth_by_one(lunge) 
     # 115.5 / 109.6 / 98.3, its shoulder carried along its ray.
     assert two["right_shoulder"] < 35.0 and two["right_wrist"] < 45.0, two
     assert one["right_shoulder"] > 2.0 * two["right_shoulder"], (one, two)
+
+
+def _estimates(clip, config) -> np.ndarray:
+    return np.array([[step.estimate for step in event.joints] for event, _ in track(clip, config)])
+
+
+def test_ground_truth_past_frame_0_only_says_whether_the_body_moves(lunge) -> None:
+    # A user's clip has frame 0's ground truth alone: --root-motion moving then tracks it
+    # exactly as the clip with all its ground truth, which says the body moves.
+    import json
+
+    from jcmm_viz.pipeline import applied_changes, body_moves, clip_config, motion_unknown
+
+    data = json.loads(lunge.sidecar_path.read_text())
+    data["ground_truth"] = data["ground_truth"][:1]
+    first_only = lunge.sidecar_path.with_name("first_only.json")
+    first_only.write_text(json.dumps(data))
+    started = load_clip(first_only)
+    robust = preset("robust", particles=40, seed=1)
+    assert motion_unknown(started) and not motion_unknown(lunge)
+    assert body_moves(robust, lunge) and not body_moves(robust, started)
+    assert not clip_config(robust, started).track_root  # auto: nothing says it moves
+    moving = robust.replace(root_motion="moving")
+    assert applied_changes(moving, started)["reason"] == "root_motion is 'moving'"
+    np.testing.assert_array_equal(_estimates(started, moving), _estimates(lunge, robust))
+    still = robust.replace(root_motion="still")
+    assert not body_moves(still, lunge) and not clip_config(still, lunge).track_root

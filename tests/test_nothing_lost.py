@@ -406,7 +406,9 @@ def stopped_runs(tmp_path_factory):
     procs = {}
     for signum, name in names.items():
         (folder / f"{name}.rrd").write_bytes(b"an older recording")
-        args = [folder / "long.avi", "-n", "8", "--no-video", "-o", folder / f"{name}.rrd"]
+        # A still picture: saying so keeps stderr to the one line checked below.
+        args = [folder / "long.avi", "-n", "8", "--no-video", "--root-motion", "still"]
+        args += ["-o", folder / f"{name}.rrd"]
         procs[signum] = cli_process(*args)
     pending = dict(procs)
     deadline = time.monotonic() + 60

@@ -329,11 +329,11 @@ def test_a_multi_view_run_is_named_by_its_sidecar_and_views(recorded, clip, tmp_
 
 
 def test_several_views_see_the_depth_of_a_tracked_root(clip, capsys):
-    from jcmm_viz.cli.options import note_unseen_depth
+    from jcmm_viz.cli.options import clip_notes
 
-    note_unseen_depth(preset("robust", track_root=True), clip)
+    clip_notes(preset("robust", track_root=True), clip)
     assert capsys.readouterr().err == ""
-    note_unseen_depth(preset("robust", track_root=True), clip.with_views(["C2"]))
+    clip_notes(preset("robust", track_root=True), clip.with_views(["C2"]))
     assert capsys.readouterr().err.startswith("note: one view sees no depth")
 
 

@@ -616,6 +616,7 @@ def test_a_trial_with_its_camera_given_replays_identical(tree, tmp_path):
 #: did before each (checked by hand: recordings made at 8bb09b3 and b92b871 replay identical).
 ADDED_SINCE = {
     "track_moving_root": False,
+    "root_motion": "auto",
     "moving_root_sigma": 400.0,
     "root_max_step": 0.0,
     "moving_root_max_step": 0.0,
@@ -688,4 +689,4 @@ def test_a_recording_made_before_the_knobs_replays_with_a_note(bundle, monkeypat
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines() == ["identical"]
     (note,) = [line for line in result.stderr.splitlines() if line.startswith("note:")]
-    assert "recorded before 24 knob(s) existed" in note and "max_image_side=0" in note
+    assert "recorded before 25 knob(s) existed" in note and "max_image_side=0" in note

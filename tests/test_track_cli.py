@@ -445,3 +445,24 @@ def test_a_closed_descriptor_is_never_a_file_the_command_opens(monkeypatch):
     finally:
         os.dup2(saved, 1)
         os.close(saved)
+
+
+def test_a_clip_whose_ground_truth_is_frame_0s_alone_says_the_body_may_move(make_clip, tmp_path):
+    from jcmm_viz.rrd import open_recording
+
+    clip = make_clip(12, mutate=lambda d: d.update(ground_truth=d["ground_truth"][:1]))
+    held = _invoke("track", clip.video, "-n", "8")
+    assert held.exit_code == 0, held.output
+    (note,) = [line for line in held.stderr.splitlines() if "nothing says" in line]
+    assert note.startswith("note: the ground truth gives frame 0 only")
+    assert "--root-motion moving (docs/tracker.md#a-body-that-moves)" in note
+    assert "right_shoulder   held (not estimated)" in held.stdout
+    out = tmp_path / "moving.rrd"
+    moving = _invoke(clip.video, "-n", "8", "--root-motion", "moving", "-o", out, "--no-video")
+    assert moving.exit_code == 0, moving.output
+    assert "nothing says" not in moving.stderr
+    (run_,) = open_recording(out).runs
+    assert run_.applied["reason"] == "root_motion is 'moving'" and run_.applied["track_root"]
+    assert run_.tracker["root_motion"] == "moving"
+    wrong = _invoke("track", clip.video, "--root-motion", "sometimes")
+    assert wrong.exit_code == 2 and "--root-motion" in wrong.output

@@ -154,7 +154,9 @@ def test_track_without_later_ground_truth(no_later_truth, tmp_path):
     out = tmp_path / "run.csv"
     result = invoke("track", no_later_truth, "-n", N, "--seed", 3, "--trajectory", out)
     assert result.exit_code == 0, result.output
-    lines = result.output.splitlines()
+    notes = [line for line in result.output.splitlines() if line.startswith("note: ")]
+    assert [n[:40] for n in notes] == ["note: the ground truth gives frame 0 onl"]
+    lines = [line for line in result.output.splitlines() if line not in notes]
     assert lines[1] == "no ground truth after the start frame: no accuracy figures"
     assert "Mean" not in result.output  # no empty table
     assert lines[2].startswith("lost frames")

@@ -38,7 +38,7 @@ __all__ = [
     "load_clip_or_fail",
     "TRACKER_KEYS",
     "check_spf",
-    "note_unseen_depth",
+    "clip_notes",
     "check_memory",
     "check_start",
     "memory_needed",
@@ -341,15 +341,31 @@ def check_spf(config: TrackerConfig, clip, where: Path | str | None = None) -> N
 
 #: Where the docs say why one view cannot follow a root that moves in depth.
 ONE_VIEW_DEPTH_DOCS = "docs/real-footage.md#what-still-fails-and-why"
+#: Where a user reads what --root-motion does (the note when the ground truth cannot say).
+ROOT_MOTION_DOCS = "docs/tracker.md#a-body-that-moves"
 
 
-def note_unseen_depth(config: TrackerConfig, clip) -> None:
-    """One line on stderr when a clip of one view tracks its root: one view sees no depth,
-    so the root follows the body across the camera's ray only (measured on the real
-    footage, each view alone: the wrist 328-541 mm off, docs/real-footage.md)."""
-    from jcmm_viz.pipeline import clip_config
+def clip_notes(config: TrackerConfig, clip) -> None:
+    """A line on stderr for each thing the clip cannot tell the tracker:
 
-    if len(clip.views) == 1 and clip_config(config, clip).track_root:
+    * whether the body moves, when its ground truth is frame 0's alone and ``root_motion``
+      is ``auto``: the root is then held, and a body that moves is lost (measured on the real
+      footage with frame 0's ground truth only: the wrist 225.6 mm off, 39 of 59 frames over
+      100 mm, against 28.8 mm and none with ``--root-motion moving``);
+    * depth, when a clip of one view tracks its root: the root follows the body across the
+      camera's ray only (the real footage, each view alone: the wrist 328-541 mm off,
+      docs/real-footage.md)."""
+    from jcmm_viz.pipeline import clip_config, motion_unknown
+
+    applied = clip_config(config, clip)
+    if config.root_motion == "auto" and config.track_moving_root and motion_unknown(clip):
+        click.echo(
+            "note: the ground truth gives frame 0 only, so nothing says whether the body "
+            "moves: the root is held (the paper's Eqn 13); if it moves (a lunge, a step), give "
+            f"--root-motion moving ({ROOT_MOTION_DOCS})",
+            err=True,
+        )
+    if len(clip.views) == 1 and applied.track_root:
         click.echo(
             "note: one view sees no depth: the tracked root follows the body across the "
             "camera's ray only, and a root that moves towards or away from the camera takes "

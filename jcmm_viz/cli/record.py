@@ -22,12 +22,12 @@ from jcmm_viz.cli.options import (
     DeferredStop,
     check_memory,
     check_spf,
+    clip_notes,
     config_from_options,
     exit_code_of,
     frame_memory_option,
     listed,
     metrics_option,
-    note_unseen_depth,
     open_trajectory,
     per_frame_options,
     report_errors,
@@ -204,7 +204,7 @@ def _record(
         for _, cfg in configs:
             check_spf(cfg, bundle)
             check_memory(cfg, bundle, source.path, command="record")
-        note_unseen_depth(config, bundle)
+        clip_notes(config, bundle)
         detectors = [LostDetector(cfg) for _, cfg in configs]
         # Learnt once, for the tracker and for the recording that shows them (compare's two
         # algorithms share the configuration they come from). Without full-size video to show,

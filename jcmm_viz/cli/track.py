@@ -15,12 +15,12 @@ from jcmm_viz.cli.options import (
     DeferredStop,
     check_memory,
     check_spf,
+    clip_notes,
     config_from_options,
     exit_code_of,
     frame_memory_option,
     listed,
     metrics_option,
-    note_unseen_depth,
     open_trajectory,
     per_frame_options,
     report_errors,
@@ -131,7 +131,7 @@ def track(
             bundle, start, stop_frame = source.load(frame_range)
             check_spf(config, bundle)
             check_memory(config, bundle, source.path)
-            note_unseen_depth(config, bundle)
+            clip_notes(config, bundle)
             check_outputs(inputs=bundle.input_files)
             # nothing here shows the video: each view is decoded once, by this pass
             backgrounds, kept, background_s = timed_background_pass(
