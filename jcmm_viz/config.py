@@ -199,9 +199,9 @@ class TrackerConfig:
     )
     root_motion: Literal["auto", "moving", "still"] = knob(
         "auto", "Whether the body carrying the root moves: auto, as the clip's ground truth "
-        "says (more than 50 mm from frame 0); moving, whatever it says (a clip whose ground "
-        "truth is frame 0's alone: its root tracked as a moving one, its background learnt); "
-        "still, held.", before="auto",
+        "says (more than 50 mm from frame 0), or where it has frame 0 alone, as the images "
+        "show (frame 0's shoulder region against the clip's background); moving or still, "
+        "whatever they say.", before="auto",
     )  # fmt: skip
     sigma: float = knob(
         1600.0, "Diagonal of Sigma in Eqn 9, read as a variance.", unit="mm^2", valid="[0, inf)"

@@ -14,6 +14,7 @@ import itertools
 import operator
 import threading
 import time
+import weakref
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -30,6 +31,7 @@ from jcmm_viz.cues import (
     level_size,
     pyramid_scale,
     sample_indices,
+    to_level,
 )
 from jcmm_viz.errors import TrackingError
 from jcmm_viz.events import FrameEvent
@@ -69,12 +71,78 @@ def root_moves(clip) -> bool:
     return bool(np.where(np.isfinite(moved), moved, 0.0).max(initial=0.0) > ROOT_MOVES_MM)
 
 
-def body_moves(config: TrackerConfig, clip) -> bool:
+#: A body is seen moving when more than this share of frame 0's shoulder region is not the
+#: clip's learnt background (the median over the views): measured over 16 clips, 30-74% per
+#: view where the body moves (the median over a clip's views at least 43%), 3.5-19% where
+#: it stays put and the median holds it (docs/tracker.md, "A body that moves").
+SEEN_MOVING_SHARE = 0.3
+
+#: What the images said of a clip whose ground truth could not (``root_motion`` ``auto``):
+#: clip -> {the background pass's parameters: (moving, share)}. Set by
+#: :func:`background_pass`, which decides while it learns the backgrounds it needs anyway.
+_SEEN: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _seen_key(config: TrackerConfig) -> tuple:
+    return (
+        config.background_frames,
+        config.background_share,
+        config.foreground_threshold,
+        config.max_image_side,
+        config.root_flow_radius,
+    )
+
+
+def body_moves(config: TrackerConfig, clip, *, decide: bool = True) -> bool | None:
     """Whether ``clip``'s body is taken to move: ``config.root_motion`` when it says
-    (``moving`` / ``still``), else (``auto``) :func:`root_moves`."""
-    if config.root_motion == "auto":
+    (``moving`` / ``still``); else (``auto``) :func:`root_moves`, or, when the ground truth
+    cannot say (:func:`motion_unknown`), what the images show (:func:`seen_moving`; learnt
+    once per clip and background settings). ``decide=False``: None rather than look."""
+    if config.root_motion != "auto":
+        return config.root_motion == "moving"
+    if not motion_unknown(clip):
         return root_moves(clip)
-    return config.root_motion == "moving"
+    seen = seen_moving(clip, config, decide=decide)
+    return None if seen is None else seen[0]
+
+
+def seen_moving(clip, config: TrackerConfig, *, decide: bool = True) -> tuple[bool, float] | None:
+    """``(moving, share)`` for a clip whose ground truth cannot say: ``share`` of frame 0's
+    region around the root (``root_flow_radius``) is not the background learnt from the clip
+    (the median over its views), and the body moves when it is over
+    :data:`SEEN_MOVING_SHARE`. A body that stays put is in the median, so its region is the
+    background; one that moves away leaves the backdrop there. None when not yet decided and
+    not ``decide`` (else the background pass runs to decide)."""
+    known = _SEEN.get(clip, {}).get(_seen_key(config))
+    if known is None and decide:
+        background_pass(clip, config)
+        known = _SEEN[clip][_seen_key(config)]
+    return known
+
+
+def _region_share(
+    clip, v: int, scale: float, frame0: np.ndarray, background: Background, config
+) -> float:
+    """The share of view ``v``'s frame-0 region around the first root that is foreground
+    against ``background`` (both at the pyramid level ``scale``; unknown counts as foreground,
+    as in the foreground cue)."""
+    camera = clip.views[v].camera
+    root = [j for j, p in enumerate(clip.skeleton.parents) if p < 0][0]
+    point = clip.ground_truth[0, root]
+    uv, in_front = camera.project(point)
+    if not bool(in_front):
+        return 0.0
+    depth = float(camera.world_to_camera(point)[2])
+    radius = scale * float(camera.K[0, 0]) * config.root_flow_radius / depth
+    centre = to_level(np.asarray(uv, np.float64), scale)
+    height, width = background.known.shape
+    ys, xs = np.ogrid[0:height, 0:width]
+    disc = (xs - centre[0]) ** 2 + (ys - centre[1]) ** 2 <= radius * radius
+    if not disc.any():
+        return 0.0
+    diff = np.abs(frame0.astype(np.int16) - background.image.astype(np.int16)).max(axis=2)
+    foreground = ~background.known | (diff > config.foreground_threshold)
+    return float(foreground[disc].mean())
 
 
 def motion_unknown(clip) -> bool:
@@ -85,24 +153,44 @@ def motion_unknown(clip) -> bool:
     return not np.isfinite(gt[1:, roots]).all(axis=-1).any()
 
 
-def clip_config(config: TrackerConfig, clip) -> TrackerConfig:
-    """``config`` as it applies to ``clip`` (:meth:`TrackerConfig.for_clip`)."""
-    return config.for_clip(body_moves(config, clip), fps=clip.fps)
+def clip_config(config: TrackerConfig, clip, *, decide: bool = True) -> TrackerConfig:
+    """``config`` as it applies to ``clip`` (:meth:`TrackerConfig.for_clip`). ``decide=False``
+    never runs the background pass to see whether the body moves: a body not yet seen is
+    taken to move (the most a run can track: for checks made before the pass)."""
+    if not config.track_moving_root:  # for_clip changes nothing: no need to look
+        return config
+    moves = body_moves(config, clip, decide=decide)
+    return config.for_clip(True if moves is None else moves, fps=clip.fps)
 
 
-#: Why :func:`applied_changes` changed a configuration: the ground truth said, or
-#: ``root_motion`` did.
+#: Why :func:`applied_changes` changed a configuration: the ground truth said, the images
+#: did, or ``root_motion`` did.
 ROOT_MOVES_REASON = f"the clip's ground-truth root moves more than {ROOT_MOVES_MM:g} mm"
 ROOT_MOTION_REASON = "root_motion is 'moving'"
+
+
+def seen_reason(share: float) -> str:
+    """The reason the images give (:func:`seen_moving`'s ``share``)."""
+    return (
+        f"the images show the body moving ({100 * share:.0f}% of frame 0's shoulder region is "
+        "not the clip's background)"
+    )
 
 
 def applied_changes(config: TrackerConfig, clip) -> dict:
     """What :func:`clip_config` changes in ``config`` for ``clip``, field -> applied value,
     with ``reason``; empty when it changes nothing."""
+    if not config.track_moving_root:  # for_clip changes nothing
+        return {}
     changes = config.changes_for_clip(body_moves(config, clip), fps=clip.fps)
     if not changes:
         return {}
-    reason = ROOT_MOVES_REASON if config.root_motion == "auto" else ROOT_MOTION_REASON
+    if config.root_motion != "auto":
+        reason = ROOT_MOTION_REASON
+    elif motion_unknown(clip):
+        reason = seen_reason(seen_moving(clip, config)[1])
+    else:
+        reason = ROOT_MOVES_REASON
     return {"reason": reason, **changes}
 
 
@@ -162,7 +250,10 @@ def background_pass(
     only when every view's background is learnt from the clip (only then are every view's
     frames decoded here). The backgrounds are the same with or without ``keep``."""
     indices = sample_indices(clip.frame_count, config.background_frames)
-    moving = body_moves(config, clip)
+    moving = body_moves(config, clip, decide=False)
+    deciding = moving is None  # the images decide: learnt as for a moving body, then judged
+    if deciding:
+        moving = True
     views = clip.views
     scales = view_levels(clip, config)
     keep_bytes = KEEP_BYTES if keep_bytes is None else operator.index(keep_bytes)
@@ -180,7 +271,13 @@ def background_pass(
         given = view.background_path
         if given is not None:
             image = read_background(given, view.camera.image_size, config.background_frames)
-            return Background.of_image(image).scaled(scale), []
+            background = Background.of_image(image).scaled(scale)
+            if deciding:
+                ((_, frame0),) = clip.sampled_frames(v, [0])
+                shares[v] = _region_share(
+                    clip, v, scale, downscale(frame0, scale), background, config
+                )
+            return background, []
         if not moving:
             return None, []
         sampled = set(indices)
@@ -196,11 +293,15 @@ def background_pass(
             if index in kept_range:
                 kept.append(level)
         threshold, share = config.foreground_threshold, config.background_share
-        return learn_background(samples, threshold, share), kept
+        background = learn_background(samples, threshold, share)
+        if deciding:  # frame 0 is always sampled, and first
+            shares[v] = _region_share(clip, v, scale, samples[0], background, config)
+        return background, kept
 
     # A Ctrl-C reaches the main thread while it waits here; the pool's exit would then wait
     # for every view's whole pass (seconds of 1080p decoding), so the workers are told first.
     abandoned = threading.Event()
+    shares = [0.0] * len(views)
     pool = ThreadPoolExecutor(len(views), thread_name_prefix="jcmm-viz-bg")
     try:
         results = list(pool.map(one, range(len(views))))
@@ -210,6 +311,15 @@ def background_pass(
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
     backgrounds = tuple(background for background, _ in results)
+    if deciding:
+        share = float(np.median(shares))
+        seen = share > SEEN_MOVING_SHARE
+        _SEEN.setdefault(clip, {})[_seen_key(config)] = (seen, share)
+        if not seen:  # a body that stays put is in the median: no background to learn
+            given = tuple(
+                b if v.background_path else None for b, v in zip(backgrounds, views, strict=True)
+            )
+            return given, None
     if not kept_range:
         return backgrounds, None
     images = tuple(zip(*(kept for _, kept in results), strict=True))
@@ -233,12 +343,13 @@ def timed_background_pass(
 ) -> tuple[tuple | None, KeptFrames | None, float]:
     """``(backgrounds, kept, seconds)``: :func:`timed_backgrounds` with the frames
     :func:`background_pass` kept of ``keep`` within ``keep_bytes`` (None with the cue off)."""
-    config = clip_config(config, clip)
+    config = clip_config(config, clip, decide=False)  # the pass itself decides what is unseen
     if not config.foreground:
         return None, None, 0.0
     t0 = time.perf_counter()
     backgrounds, kept = background_pass(clip, config, keep=keep, keep_bytes=keep_bytes)
-    learnt = any(b is not None for b in backgrounds)
+    judged = config.root_motion == "auto" and motion_unknown(clip)  # read to see the body
+    learnt = judged or any(b is not None for b in backgrounds)
     return backgrounds, kept, time.perf_counter() - t0 if learnt else 0.0
 
 

@@ -293,24 +293,42 @@ def _estimates(clip, config) -> np.ndarray:
     return np.array([[step.estimate for step in event.joints] for event, _ in track(clip, config)])
 
 
-def test_ground_truth_past_frame_0_only_says_whether_the_body_moves(lunge) -> None:
-    # A user's clip has frame 0's ground truth alone: --root-motion moving then tracks it
-    # exactly as the clip with all its ground truth, which says the body moves.
+def _frame_0_only(clip, name: str):
+    """``clip`` again, its ground truth cut to frame 0 (what a user's own footage has)."""
     import json
 
-    from jcmm_viz.pipeline import applied_changes, body_moves, clip_config, motion_unknown
-
-    data = json.loads(lunge.sidecar_path.read_text())
+    data = json.loads(clip.sidecar_path.read_text())
     data["ground_truth"] = data["ground_truth"][:1]
-    first_only = lunge.sidecar_path.with_name("first_only.json")
-    first_only.write_text(json.dumps(data))
-    started = load_clip(first_only)
+    path = clip.sidecar_path.with_name(name)
+    path.write_text(json.dumps(data))
+    return load_clip(path)
+
+
+def test_with_frame_0s_ground_truth_alone_the_images_say_the_body_moves(lunge, tmp_path) -> None:
+    # The ground truth past frame 0 is read for one thing, whether the body moves; without
+    # it the images say so, and the run is the same bits as with it.
+    from jcmm_viz import pipeline
+    from jcmm_viz.pipeline import applied_changes, body_moves, clip_config, seen_moving
+
+    started = _frame_0_only(lunge, "first_only.json")
     robust = preset("robust", particles=40, seed=1)
-    assert motion_unknown(started) and not motion_unknown(lunge)
-    assert body_moves(robust, lunge) and not body_moves(robust, started)
-    assert not clip_config(robust, started).track_root  # auto: nothing says it moves
-    moving = robust.replace(root_motion="moving")
-    assert applied_changes(moving, started)["reason"] == "root_motion is 'moving'"
-    np.testing.assert_array_equal(_estimates(started, moving), _estimates(lunge, robust))
-    still = robust.replace(root_motion="still")
-    assert not body_moves(still, lunge) and not clip_config(still, lunge).track_root
+    assert pipeline.motion_unknown(started) and not pipeline.motion_unknown(lunge)
+    assert body_moves(robust, started, decide=False) is None  # not looked at yet
+    moving, share = seen_moving(started, robust)
+    assert moving and share > pipeline.SEEN_MOVING_SHARE, share
+    assert clip_config(robust, started).track_root
+    reason = applied_changes(robust, started)["reason"]
+    assert reason.startswith("the images show the body moving (") and "shoulder region" in reason
+    np.testing.assert_array_equal(_estimates(started, robust), _estimates(lunge, robust))
+    # A body that stays put is in the clip's median: its region is background, the root held.
+    _, sidecar = synth.write_clip(tmp_path / "still", frames=30, seed=0, motion="frontal", views=2)
+    still = _frame_0_only(load_clip(sidecar), "still_first_only.json")
+    moving, share = seen_moving(still, robust)
+    assert not moving and share < 0.2, share
+    assert not clip_config(robust, still).track_root
+    # --root-motion says otherwise whatever the images show.
+    forced = robust.replace(root_motion="moving")
+    assert body_moves(forced, still) and clip_config(forced, still).track_root
+    assert applied_changes(forced, still)["reason"] == "root_motion is 'moving'"
+    held = robust.replace(root_motion="still")
+    assert not body_moves(held, lunge) and not clip_config(held, lunge).track_root

@@ -447,22 +447,28 @@ def test_a_closed_descriptor_is_never_a_file_the_command_opens(monkeypatch):
         os.close(saved)
 
 
-def test_a_clip_whose_ground_truth_is_frame_0s_alone_says_the_body_may_move(make_clip, tmp_path):
+def test_a_clip_whose_ground_truth_is_frame_0s_alone_says_what_the_images_show(tmp_path):
     from jcmm_viz.rrd import open_recording
 
-    clip = make_clip(12, mutate=lambda d: d.update(ground_truth=d["ground_truth"][:1]))
-    held = _invoke("track", clip.video, "-n", "8")
+    _, sidecar = synth.write_clip(tmp_path / "still", frames=12, seed=3, motion="frontal")
+    data = json.loads(sidecar.read_text())
+    data["ground_truth"] = data["ground_truth"][:1]
+    sidecar.write_text(json.dumps(data))
+    held = _invoke("track", sidecar, "-n", "8")
     assert held.exit_code == 0, held.output
-    (note,) = [line for line in held.stderr.splitlines() if "nothing says" in line]
-    assert note.startswith("note: the ground truth gives frame 0 only")
-    assert "--root-motion moving (docs/tracker.md#a-body-that-moves)" in note
+    (note,) = [line for line in held.stderr.splitlines() if "frame 0 only" in line]
+    assert note.startswith("note: the ground truth gives frame 0 only; the images show the body ")
+    assert (
+        "staying put (" in note and "so its root is held (--root-motion moving tracks it)" in note
+    )
+    assert note.endswith("(docs/tracker.md#a-body-that-moves)")
     assert "right_shoulder   held (not estimated)" in held.stdout
     out = tmp_path / "moving.rrd"
-    moving = _invoke(clip.video, "-n", "8", "--root-motion", "moving", "-o", out, "--no-video")
+    moving = _invoke(sidecar, "-n", "8", "--root-motion", "moving", "-o", out, "--no-video")
     assert moving.exit_code == 0, moving.output
-    assert "nothing says" not in moving.stderr
+    assert "frame 0 only" not in moving.stderr
     (run_,) = open_recording(out).runs
     assert run_.applied["reason"] == "root_motion is 'moving'" and run_.applied["track_root"]
     assert run_.tracker["root_motion"] == "moving"
-    wrong = _invoke("track", clip.video, "--root-motion", "sometimes")
+    wrong = _invoke("track", sidecar, "--root-motion", "sometimes")
     assert wrong.exit_code == 2 and "--root-motion" in wrong.output

@@ -333,7 +333,7 @@ def check_spf(config: TrackerConfig, clip, where: Path | str | None = None) -> N
     from jcmm_viz.pipeline import clip_config
 
     try:
-        check_combinations(clip.skeleton, clip_config(config, clip))
+        check_combinations(clip.skeleton, clip_config(config, clip, decide=False))
     except TrackingError as exc:
         message = f"{where}: {exc}" if where is not None else str(exc)
         raise click.BadParameter(message, param_hint="--particles") from None
@@ -346,23 +346,32 @@ ROOT_MOTION_DOCS = "docs/tracker.md#a-body-that-moves"
 
 
 def clip_notes(config: TrackerConfig, clip) -> None:
-    """A line on stderr for each thing the clip cannot tell the tracker:
+    """A line on stderr for each thing the clip's data cannot tell the tracker (call it after
+    the background pass, which looks at the images where the ground truth cannot say):
 
     * whether the body moves, when its ground truth is frame 0's alone and ``root_motion``
-      is ``auto``: the root is then held, and a body that moves is lost (measured on the real
-      footage with frame 0's ground truth only: the wrist 225.6 mm off, 39 of 59 frames over
-      100 mm, against 28.8 mm and none with ``--root-motion moving``);
+      is ``auto``: what the images show, and how to say otherwise (measured on the real
+      footage with frame 0's ground truth only: the images show the body moving, and the run
+      is the same bits as with the whole reference; held, the wrist was 225.6 mm off);
     * depth, when a clip of one view tracks its root: the root follows the body across the
       camera's ray only (the real footage, each view alone: the wrist 328-541 mm off,
       docs/real-footage.md)."""
-    from jcmm_viz.pipeline import clip_config, motion_unknown
+    from jcmm_viz.pipeline import clip_config, motion_unknown, seen_moving
 
     applied = clip_config(config, clip)
     if config.root_motion == "auto" and config.track_moving_root and motion_unknown(clip):
+        moving, share = seen_moving(clip, config)
+        seen = (
+            f"the images show the body {'moving' if moving else 'staying put'} "
+            f"({100 * share:.0f}% of frame 0's shoulder region is not the clip's background)"
+        )
+        then = (
+            "so its root is tracked (--root-motion still holds it)"
+            if moving
+            else "so its root is held (--root-motion moving tracks it)"
+        )
         click.echo(
-            "note: the ground truth gives frame 0 only, so nothing says whether the body "
-            "moves: the root is held (the paper's Eqn 13); if it moves (a lunge, a step), give "
-            f"--root-motion moving ({ROOT_MOTION_DOCS})",
+            f"note: the ground truth gives frame 0 only; {seen}, {then} ({ROOT_MOTION_DOCS})",
             err=True,
         )
     if len(clip.views) == 1 and applied.track_root:
@@ -415,7 +424,7 @@ def check_memory(
     from jcmm_viz.pipeline import clip_config
 
     have = machine_memory()
-    need = memory_needed(clip_config(config, clip), clip.skeleton, command)
+    need = memory_needed(clip_config(config, clip, decide=False), clip.skeleton, command)
     if have is None or need <= have:
         return
     k = "N^K combinations" if config.algorithm == "spf" else "K joints x N particles"

@@ -204,7 +204,6 @@ def _record(
         for _, cfg in configs:
             check_spf(cfg, bundle)
             check_memory(cfg, bundle, source.path, command="record")
-        clip_notes(config, bundle)
         detectors = [LostDetector(cfg) for _, cfg in configs]
         # Learnt once, for the tracker and for the recording that shows them (compare's two
         # algorithms share the configuration they come from). Without full-size video to show,
@@ -214,6 +213,7 @@ def _record(
         backgrounds, kept, background_s = timed_background_pass(
             bundle, config, keep=keep, keep_bytes=frame_memory
         )
+        clip_notes(config, bundle)  # after the pass, which looks where the ground truth cannot
     writer = open_trajectory(trajectory, detectors[0])
 
     # From here on, a second signal waits for the files that keep what was tracked

@@ -131,12 +131,12 @@ def track(
             bundle, start, stop_frame = source.load(frame_range)
             check_spf(config, bundle)
             check_memory(config, bundle, source.path)
-            clip_notes(config, bundle)
             check_outputs(inputs=bundle.input_files)
             # nothing here shows the video: each view is decoded once, by this pass
             backgrounds, kept, background_s = timed_background_pass(
                 bundle, config, keep=(start, stop_frame), keep_bytes=frame_memory
             )
+            clip_notes(config, bundle)  # after the pass, which looks where the truth cannot
         writer = open_trajectory(trajectory, lost)
         progress = progress_observer(stop_frame - start)
         observers = [stop] + ([writer] if writer else []) + ([progress] if progress else [])
