@@ -1206,14 +1206,17 @@ class Recorder:
         every = _index(kept)
         k = len(self.joints)
         if self.shared:
-            with_gt = [r for r in kept if r.event.ground_truth is not None]
-            if with_gt:
-                gt = np.concatenate([r.event.ground_truth for r in with_gt])
-                send(
-                    "world/ground_truth",
-                    _index(with_gt),
-                    rr.Points3D.columns(positions=gt).partition([k] * len(with_gt)),
-                )
+            # A frame without ground truth gets an empty row, so that the last frame's
+            # points are not shown as if they were its own (latest-at).
+            truths = [r.event.ground_truth for r in kept]
+            gt = np.concatenate([g for g in truths if g is not None] or [np.zeros((0, 3))])
+            send(
+                "world/ground_truth",
+                every,
+                rr.Points3D.columns(positions=gt).partition(
+                    [0 if g is None else k for g in truths]
+                ),
+            )
         est = np.concatenate([r.event.estimate for r in kept])
         send(
             self._paths["estimate"],
@@ -1411,17 +1414,15 @@ class Recorder:
                         media_type=[rr.MediaType.JPEG] * len(rows),
                     ),
                 )
-            with_gt = [
-                (r, p) for r, p in zip(kept, pixels, strict=True) if p.ground_truth is not None
-            ]
-            if with_gt:
-                send(
-                    f"{view.image}/ground_truth",
-                    _index([r for r, _ in with_gt]),
-                    rr.Points2D.columns(
-                        positions=np.concatenate([p.ground_truth for _, p in with_gt])
-                    ).partition([k] * len(with_gt)),
-                )
+            truths = [p.ground_truth for p in pixels]  # as in 3D: empty where there is none
+            gt = np.concatenate([g for g in truths if g is not None] or [np.zeros((0, 2))])
+            send(
+                f"{view.image}/ground_truth",
+                every,
+                rr.Points2D.columns(positions=gt).partition(
+                    [0 if g is None else k for g in truths]
+                ),
+            )
         send(
             overlays.estimate,
             every,

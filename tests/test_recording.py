@@ -325,3 +325,31 @@ def test_the_viewer_to_spawn_is_found_beside_this_python(tmp_path, monkeypatch):
     assert recording.viewer_executable() == str(viewer)
     monkeypatch.setattr(shutil, "which", lambda name: "/usr/local/bin/rerun")
     assert recording.viewer_executable() == "/usr/local/bin/rerun"  # PATH first
+
+
+def test_frames_without_ground_truth_show_none(tmp_path):
+    # Rerun shows an entity's latest row: a frame without ground truth must clear it, or the
+    # last frame's ground truth is drawn as if it were this one's.
+    import json
+
+    video, sidecar = write_clip(tmp_path, frames=8, seed=4, motion="frontal", name="part")
+    data = json.loads(sidecar.read_text())
+    data["ground_truth"] = data["ground_truth"][:3]  # frames 0-2 only
+    sidecar.write_text(json.dumps(data))
+    clip = load_clip(video)
+    config = preset("robust", particles=N, seed=1)
+    path = tmp_path / "part.rrd"
+    with Recorder(path, clip, config, command=["jcmm-viz", "part.avi"]) as recorder:
+        recorder.finish(run(clip, config, observers=[recorder]))
+    store = load(path)
+    for entity in ("/world/ground_truth", "/world/camera/image/ground_truth"):
+        kind = "Points3D" if entity.startswith("/world/ground") else "Points2D"
+        assert frames_of(store, entity) == list(range(8)), entity
+        at2 = row(store, entity, 2)[f"{entity}:{kind}:positions"]
+        at5 = row(store, entity, 5)[f"{entity}:{kind}:positions"]
+        assert len(at2) == 3 and at5 == [], (entity, at5)
+    np.testing.assert_allclose(
+        row(store, "/world/ground_truth", 2)["/world/ground_truth:Points3D:positions"],
+        clip.ground_truth_at(2),
+        rtol=1e-6,
+    )
