@@ -233,6 +233,22 @@ def _read_only_folder(tmp: Path, name: str, *files: Path) -> Path:
     return folder
 
 
+def _views_of_one_video(clip, tmp: Path) -> list[str]:
+    """A two-view sidecar whose second view reads the first one's video (a copied entry)."""
+    view = {"video": clip.video.name, "camera": clip.data["camera"]}
+    data = {
+        "schema": "jcmm-clip/2",
+        "fps": 25.0,
+        "units": "mm",
+        "views": [{"name": "A", **view}, {"name": "B", **view}],
+        "joints": clip.data["joints"],
+        "parents": clip.data["parents"],
+        "ground_truth": clip.data["ground_truth"],
+    }
+    (tmp / "two.json").write_text(json.dumps(data))
+    return ["track", str(tmp / "two.json")]
+
+
 def _synth(*args: str):
     def setup(clip, tmp: Path) -> list[str]:
         return ["synth", *(a.format(tmp=tmp) for a in args)]
@@ -398,6 +414,8 @@ CASES = [
     ("synth-views-0", _synth("{tmp}/s", "--views", "0"), USAGE, ["--views"]),
     ("synth-views-99", _synth("{tmp}/s", "--views", "99"), USAGE, ["--views"]),
     ("synth-name-slash", _synth("{tmp}/s", "--name", "a/b"), USAGE, ["--name"]),
+    ("synth-mocap-without-bvh", _synth("{tmp}/s", "--body", "mocap"), USAGE, ["needs --bvh"]),
+    ("views-share-a-video", _views_of_one_video, BAD_DATA, ["two.json", "views[1].video"]),
     # -- outputs ------------------------------------------------------------------------------
     (
         "output-is-sidecar",
