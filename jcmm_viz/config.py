@@ -195,7 +195,9 @@ class TrackerConfig:
     )
     track_root: bool = knob(False, "Track the root too (Eqn 3) instead of holding it (Eqn 13).")
     track_moving_root: bool = knob(
-        True, "Track the root when its ground truth moves (a lunge).", before=False
+        True,
+        "Track the root when the body moves (a lunge; root_motion says how that is known).",
+        before=False,
     )
     root_motion: Literal["auto", "moving", "still"] = knob(
         "auto", "Whether the body carrying the root moves: auto, as the clip's ground truth "
