@@ -472,3 +472,21 @@ def test_a_clip_whose_ground_truth_is_frame_0s_alone_says_what_the_images_show(t
     assert run_.tracker["root_motion"] == "moving"
     wrong = _invoke("track", sidecar, "--root-motion", "sometimes")
     assert wrong.exit_code == 2 and "--root-motion" in wrong.output
+
+
+def test_spf_is_counted_as_the_images_judge_a_body_the_ground_truth_cannot(tmp_path):
+    # Before the pass an unjudged body counts as still (the least N^K); after it, as seen.
+    def first_only(folder, **kwargs):
+        _, sidecar = synth.write_clip(tmp_path / folder, frames=12, seed=3, **kwargs)
+        data = json.loads(sidecar.read_text())
+        data["ground_truth"] = data["ground_truth"][:1]
+        sidecar.write_text(json.dumps(data))
+        return sidecar
+
+    args = ["--algorithm", "spf", "-n", "200", "--frames", "0:2"]
+    still = _invoke("track", first_only("still", motion="frontal"), *args)
+    assert still.exit_code == 0, still.output
+    assert "staying put" in still.stderr
+    moving = _invoke("track", first_only("lunge", motion="frontal", body="lunge"), *args)
+    assert moving.exit_code == 2, moving.output
+    assert "200^3 = 8000000 combinations" in moving.output

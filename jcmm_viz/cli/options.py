@@ -321,6 +321,18 @@ def config_from_options(options: dict) -> TrackerConfig:
         raise click.BadParameter(str(exc)) from None
 
 
+def applied_so_far(config: TrackerConfig, clip) -> TrackerConfig:
+    """``config`` as it applies to ``clip`` as far as is known before the background pass: a
+    body the images have not yet judged (ground truth for frame 0 alone) is taken to stay
+    put, the smallest run, so that the checks refuse at once what no run could do; the
+    commands check again after the pass, which judges it."""
+    from jcmm_viz.pipeline import body_moves
+
+    if not config.track_moving_root:
+        return config
+    return config.for_clip(bool(body_moves(config, clip, decide=False)), fps=clip.fps)
+
+
 def check_spf(config: TrackerConfig, clip, where: Path | str | None = None) -> None:
     """SPF's combination limit (:func:`jcmm_viz.parts.check_combinations`) as a usage error
     on ``--particles`` (exit 2), the same in every command, before anything is written.
@@ -330,10 +342,9 @@ def check_spf(config: TrackerConfig, clip, where: Path | str | None = None) -> N
         return
     from jcmm_viz.errors import TrackingError
     from jcmm_viz.parts import check_combinations
-    from jcmm_viz.pipeline import clip_config
 
     try:
-        check_combinations(clip.skeleton, clip_config(config, clip, decide=False))
+        check_combinations(clip.skeleton, applied_so_far(config, clip))
     except TrackingError as exc:
         message = f"{where}: {exc}" if where is not None else str(exc)
         raise click.BadParameter(message, param_hint="--particles") from None
@@ -421,10 +432,8 @@ def check_memory(
     estimate, before anything is read or written: a run that would be killed by the kernel
     part-way (or swap for hours) is a usage error another N fixes. Estimated as ``config``
     applies to ``clip`` (a root that moves is tracked too)."""
-    from jcmm_viz.pipeline import clip_config
-
     have = machine_memory()
-    need = memory_needed(clip_config(config, clip, decide=False), clip.skeleton, command)
+    need = memory_needed(applied_so_far(config, clip), clip.skeleton, command)
     if have is None or need <= have:
         return
     k = "N^K combinations" if config.algorithm == "spf" else "K joints x N particles"

@@ -213,6 +213,9 @@ def _record(
         backgrounds, kept, background_s = timed_background_pass(
             bundle, config, keep=keep, keep_bytes=frame_memory
         )
+        for _, cfg in configs:  # again, now the pass has judged a body the truth could not
+            check_spf(cfg, bundle)
+            check_memory(cfg, bundle, source.path, command="record")
         clip_notes(config, bundle)  # after the pass, which looks where the ground truth cannot
     writer = open_trajectory(trajectory, detectors[0])
 

@@ -136,6 +136,8 @@ def track(
             backgrounds, kept, background_s = timed_background_pass(
                 bundle, config, keep=(start, stop_frame), keep_bytes=frame_memory
             )
+            check_spf(config, bundle)  # again, now the pass has judged a body the truth could not
+            check_memory(config, bundle, source.path)
             clip_notes(config, bundle)  # after the pass, which looks where the truth cannot
         writer = open_trajectory(trajectory, lost)
         progress = progress_observer(stop_frame - start)
