@@ -66,7 +66,7 @@ def root_moves(clip) -> bool:
     """Whether the ground truth shows a root of ``clip`` moving more than
     :data:`ROOT_MOVES_MM` from where it is at frame 0."""
     gt = clip.ground_truth
-    roots = [j for j, p in enumerate(clip.skeleton.parents) if p < 0]
+    roots = list(clip.skeleton.roots)
     moved = np.linalg.norm(gt[:, roots] - gt[:1, roots], axis=-1)
     return bool(np.where(np.isfinite(moved), moved, 0.0).max(initial=0.0) > ROOT_MOVES_MM)
 
@@ -127,8 +127,7 @@ def _region_share(
     against ``background`` (both at the pyramid level ``scale``; unknown counts as foreground,
     as in the foreground cue)."""
     camera = clip.views[v].camera
-    root = [j for j, p in enumerate(clip.skeleton.parents) if p < 0][0]
-    point = clip.ground_truth[0, root]
+    point = clip.ground_truth[0, clip.skeleton.roots[0]]
     uv, in_front = camera.project(point)
     if not bool(in_front):
         return 0.0
@@ -148,19 +147,18 @@ def _region_share(
 def motion_unknown(clip) -> bool:
     """Whether the ground truth cannot say the root moves: no root is known at any frame but
     the first (a clip whose ground truth only starts the tracker)."""
-    gt = clip.ground_truth
-    roots = [j for j, p in enumerate(clip.skeleton.parents) if p < 0]
-    return not np.isfinite(gt[1:, roots]).all(axis=-1).any()
+    roots = list(clip.skeleton.roots)
+    return not np.isfinite(clip.ground_truth[1:, roots]).all(axis=-1).any()
 
 
-def clip_config(config: TrackerConfig, clip, *, decide: bool = True) -> TrackerConfig:
-    """``config`` as it applies to ``clip`` (:meth:`TrackerConfig.for_clip`). ``decide=False``
-    never runs the background pass to see whether the body moves: a body not yet seen is
-    taken to move (the most a run can track: for checks made before the pass)."""
+def clip_config(config: TrackerConfig, clip, *, unseen: bool | None = None) -> TrackerConfig:
+    """``config`` as it applies to ``clip`` (:meth:`TrackerConfig.for_clip`). ``unseen``: what
+    to take a body the images have not yet judged for (moving or not) instead of running the
+    background pass to look (for checks made before it); None looks."""
     if not config.track_moving_root:  # for_clip changes nothing: no need to look
         return config
-    moves = body_moves(config, clip, decide=decide)
-    return config.for_clip(True if moves is None else moves, fps=clip.fps)
+    moves = body_moves(config, clip, decide=unseen is None)
+    return config.for_clip(unseen if moves is None else moves, fps=clip.fps)
 
 
 #: Why :func:`applied_changes` changed a configuration: the ground truth said, the images
@@ -343,8 +341,7 @@ def timed_background_pass(
 ) -> tuple[tuple | None, KeptFrames | None, float]:
     """``(backgrounds, kept, seconds)``: :func:`timed_backgrounds` with the frames
     :func:`background_pass` kept of ``keep`` within ``keep_bytes`` (None with the cue off)."""
-    config = clip_config(config, clip, decide=False)  # the pass itself decides what is unseen
-    if not config.foreground:
+    if not config.foreground:  # which no clip changes (for_clip)
         return None, None, 0.0
     t0 = time.perf_counter()
     backgrounds, kept = background_pass(clip, config, keep=keep, keep_bytes=keep_bytes)

@@ -40,6 +40,7 @@ __all__ = [
     "check_spf",
     "clip_notes",
     "check_memory",
+    "check_sizes",
     "check_start",
     "memory_needed",
     "knob_option",
@@ -321,16 +322,21 @@ def config_from_options(options: dict) -> TrackerConfig:
         raise click.BadParameter(str(exc)) from None
 
 
-def applied_so_far(config: TrackerConfig, clip) -> TrackerConfig:
-    """``config`` as it applies to ``clip`` as far as is known before the background pass: a
-    body the images have not yet judged (ground truth for frame 0 alone) is taken to stay
-    put, the smallest run, so that the checks refuse at once what no run could do; the
-    commands check again after the pass, which judges it."""
-    from jcmm_viz.pipeline import body_moves
+def _as_known(config: TrackerConfig, clip) -> TrackerConfig:
+    """``config`` as it applies to ``clip`` as far as is known: before the background pass a
+    body the images have not yet judged (ground truth for frame 0 alone) counts as still, the
+    smallest run, so that the checks refuse at once what no run could do; the commands check
+    again after the pass (:func:`check_sizes`), which judges it."""
+    from jcmm_viz.pipeline import clip_config
 
-    if not config.track_moving_root:
-        return config
-    return config.for_clip(bool(body_moves(config, clip, decide=False)), fps=clip.fps)
+    return clip_config(config, clip, unseen=False)
+
+
+def check_sizes(configs, clip, where: Path | str | None = None, command: str = "track") -> None:
+    """:func:`check_spf` and :func:`check_memory` for each configuration of a run."""
+    for config in configs:
+        check_spf(config, clip)
+        check_memory(config, clip, where, command=command)
 
 
 def check_spf(config: TrackerConfig, clip, where: Path | str | None = None) -> None:
@@ -344,7 +350,7 @@ def check_spf(config: TrackerConfig, clip, where: Path | str | None = None) -> N
     from jcmm_viz.parts import check_combinations
 
     try:
-        check_combinations(clip.skeleton, applied_so_far(config, clip))
+        check_combinations(clip.skeleton, _as_known(config, clip))
     except TrackingError as exc:
         message = f"{where}: {exc}" if where is not None else str(exc)
         raise click.BadParameter(message, param_hint="--particles") from None
@@ -433,7 +439,7 @@ def check_memory(
     part-way (or swap for hours) is a usage error another N fixes. Estimated as ``config``
     applies to ``clip`` (a root that moves is tracked too)."""
     have = machine_memory()
-    need = memory_needed(applied_so_far(config, clip), clip.skeleton, command)
+    need = memory_needed(_as_known(config, clip), clip.skeleton, command)
     if have is None or need <= have:
         return
     k = "N^K combinations" if config.algorithm == "spf" else "K joints x N particles"

@@ -20,8 +20,7 @@ from jcmm_viz.cli.options import (
     RUN_STOPS,
     ClipSource,
     DeferredStop,
-    check_memory,
-    check_spf,
+    check_sizes,
     clip_notes,
     config_from_options,
     exit_code_of,
@@ -201,9 +200,7 @@ def _record(
             ]
         else:
             configs = [("", config)]
-        for _, cfg in configs:
-            check_spf(cfg, bundle)
-            check_memory(cfg, bundle, source.path, command="record")
+        check_sizes([cfg for _, cfg in configs], bundle, source.path, command="record")
         detectors = [LostDetector(cfg) for _, cfg in configs]
         # Learnt once, for the tracker and for the recording that shows them (compare's two
         # algorithms share the configuration they come from). Without full-size video to show,
@@ -213,9 +210,8 @@ def _record(
         backgrounds, kept, background_s = timed_background_pass(
             bundle, config, keep=keep, keep_bytes=frame_memory
         )
-        for _, cfg in configs:  # again, now the pass has judged a body the truth could not
-            check_spf(cfg, bundle)
-            check_memory(cfg, bundle, source.path, command="record")
+        # again, now the pass has judged a body the ground truth could not
+        check_sizes([cfg for _, cfg in configs], bundle, source.path, command="record")
         clip_notes(config, bundle)  # after the pass, which looks where the ground truth cannot
     writer = open_trajectory(trajectory, detectors[0])
 

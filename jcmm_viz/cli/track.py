@@ -13,8 +13,7 @@ from jcmm_viz.cli.options import (
     RUN_STOPS,
     ClipSource,
     DeferredStop,
-    check_memory,
-    check_spf,
+    check_sizes,
     clip_notes,
     config_from_options,
     exit_code_of,
@@ -129,15 +128,13 @@ def track(
     with DeferredStop() as stop:
         with stop.preparing("interrupted after 0 frames"):
             bundle, start, stop_frame = source.load(frame_range)
-            check_spf(config, bundle)
-            check_memory(config, bundle, source.path)
+            check_sizes([config], bundle, source.path)
             check_outputs(inputs=bundle.input_files)
             # nothing here shows the video: each view is decoded once, by this pass
             backgrounds, kept, background_s = timed_background_pass(
                 bundle, config, keep=(start, stop_frame), keep_bytes=frame_memory
             )
-            check_spf(config, bundle)  # again, now the pass has judged a body the truth could not
-            check_memory(config, bundle, source.path)
+            check_sizes([config], bundle, source.path)  # again: the pass judged the body
             clip_notes(config, bundle)  # after the pass, which looks where the truth cannot
         writer = open_trajectory(trajectory, lost)
         progress = progress_observer(stop_frame - start)
