@@ -65,6 +65,7 @@ CUES = {
     "look-ahead off": {"multi_view_lookahead": 0.0},
     "no view outvoted (trim 0)": {"multi_view_trim": 0},
     "root's stride free (moving_root_max_speed 0)": {"moving_root_max_speed": 0.0},
+    "root's tracks on the foreground alone (moving px 0)": {"root_flow_moving_px": 0.0},
 }
 #: Parts the robust preset leaves off, or settings it departs from, each tried in an
 #: ablation row too.
@@ -72,7 +73,6 @@ VARIANTS = {
     "background known at 3 in 4 (share 0.75)": {"background_share": 0.75},
     "root context on (weight 1)": {"root_context": 1.0},
     "edges on (weight 0.03)": {"edge_weight": 0.03},
-    "moving tracks where no body is found (2 px)": {"root_flow_moving_px": 2.0},
 }
 
 
@@ -141,6 +141,7 @@ def track(
     align: bool = False,
     late: bool = False,
     full_frames: bool = False,
+    late_truth=None,
 ) -> dict:
     from jcmm_viz.clip import load_clip
     from jcmm_viz.config import preset
@@ -150,9 +151,16 @@ def track(
     clip = load_clip(sidecar)
     config = preset("robust", **{"particles": 200, **changes, "seed": seed})
     make = given_joints(clip, given) if given else make_filter
+    past: dict[int, np.ndarray] = {}  # the estimates past the reference, for late_truth
+
+    def keep_late(event, _image) -> None:
+        if event.frame >= FRAMES:
+            past[event.frame] = np.array(event.estimate)
+
     result = run(
-        clip, config, stop=None if late else frames, make=make, level_frames=not full_frames
-    )
+        clip, config, stop=None if late else frames, make=make, level_frames=not full_frames,
+        observers=[keep_late] if late_truth is not None else [],
+    )  # fmt: skip
     errors = result.metrics.per_frame_3d()
     joints = list(result.metrics.joints)
     summary = result.metrics.summary()
@@ -166,6 +174,7 @@ def track(
     wrist = errors[:, joints.index("right_wrist")]
     flagged = result.lost.lost_frames.get("right_wrist", [])
     return {
+        **(late_errors(past, late_truth) if late_truth is not None else {}),
         "late": sum(f >= FRAMES for f in flagged) if late else None,
         "late_frames": max(0, result.frames - FRAMES) if late else None,
         **means,
@@ -176,6 +185,25 @@ def track(
         "total_ms": result.ms_per_frame["total"],  # the background pass included
         "errors": errors,
         "joints": joints,
+    }
+
+
+def late_errors(estimates: dict[int, np.ndarray], truth) -> dict:
+    """Each joint's mean 3D error over the frames past the reference where ``truth`` (the
+    clip of benchmarks/pose2sim_reference.py) knows it, and the wrist frames off by more
+    than 100 mm: ``late_<joint>``, ``late_lost``, ``late_known``."""
+    errors = []
+    for frame, estimate in sorted(estimates.items()):
+        reference = truth.ground_truth_at(frame)
+        if reference is not None:
+            errors.append(np.linalg.norm(estimate - np.asarray(reference, dtype=float), axis=1))
+    errors = np.array(errors)
+    wrist = errors[:, JOINTS.index("right_wrist")]
+    known = np.isfinite(wrist)
+    return {
+        **{f"late_{j}": float(np.nanmean(errors[:, i])) for i, j in enumerate(JOINTS)},
+        "late_lost": int(np.sum(wrist[known] > LOST_MM)),
+        "late_known": int(known.sum()),
     }
 
 
@@ -191,6 +219,13 @@ def report(label: str, runs: list[dict]) -> None:
     if runs[0]["late"] is not None:
         flags = " / ".join(str(r["late"]) for r in runs)
         late = f"  late wrist flags {flags} of {runs[0]['late_frames']}"
+    if "late_lost" in runs[0]:
+        late += (
+            f"  frames {FRAMES}-99: shoulder {mean('late_right_shoulder'):6.1f}  elbow"
+            f" {mean('late_right_elbow'):6.1f}  wrist {mean('late_right_wrist'):6.1f},"
+            f" wrist > 100 mm {sum(r['late_lost'] for r in runs)}/"
+            f"{sum(r['late_known'] for r in runs)}"
+        )
     print(
         f"{label:<44} shoulder {mean('right_shoulder'):6.1f}  elbow {mean('right_elbow'):6.1f}"
         f"  wrist {mean('right_wrist'):6.1f} ({each}), {mean('wrist_px'):5.1f} px  wrist > 100 mm "
@@ -235,7 +270,16 @@ def main(argv: list[str] | None = None) -> int:
         help="Also run with these joints (shoulder, elbow, wrist) handed the reference every"
         " frame, each view alone too with --single (repeatable).",
     )
+    parser.add_argument(
+        "--late-reference",
+        type=Path,
+        metavar="SIDECAR",
+        help="With --late, also score frames 60-99 of the four views against this clip's"
+        " ground truth: benchmarks/pose2sim_reference.py's re-creation of the reference.",
+    )
     args = parser.parse_args(argv)
+    if args.late_reference is not None and not args.late:
+        parser.error("--late-reference needs --late (frames 60-99 are tracked only then)")
     if not (DATA / "demo.json").is_file():
         print(f"skipped: {DATA} is not here (the real footage lives beside the project)")
         return 0
@@ -260,12 +304,21 @@ def main(argv: list[str] | None = None) -> int:
         rows.append((f"4 views, given {_short(joints)}", base, joints))
     track(DATA / "demo.json", base, seeds[0], 5)  # numba's kernels loaded: no figure counts it
 
+    late_truth = None
+    if args.late_reference is not None:
+        from jcmm_viz.clip import load_clip
+        from jcmm_viz.errors import ClipError
+
+        try:
+            late_truth = load_clip(args.late_reference)
+        except ClipError as exc:
+            parser.error(f"--late-reference: {exc}")
+
     def over_seeds(name: str, changes: dict, given=(), align: bool = False) -> list[dict]:
         sidecar = DATA / f"{name}.json"
-        return [
-            track(sidecar, changes, seed, args.frames, given, align, args.late, args.full_frames)
-            for seed in seeds
-        ]
+        truth = late_truth if name == "demo" else None
+        run_args = (args.frames, given, align, args.late, args.full_frames, truth)
+        return [track(sidecar, changes, seed, *run_args) for seed in seeds]
 
     first = None
     for label, changes, given in rows:

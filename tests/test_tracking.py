@@ -328,3 +328,62 @@ def test_a_clip_of_its_root_alone_runs_with_either_filter(make_clip, algorithm):
     for event in events:  # held at frame 0's ground truth, while it drifts 10 mm a frame
         np.testing.assert_array_equal(event.estimate, [ARM_POSITIONS[0]])
         assert [step.n_particles for step in event.joints] == [0]
+
+
+def _benchmark(name: str):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"{name}_benchmark", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_late_reference_scores_the_frames_past_the_datas(tmp_path, monkeypatch):
+    # benchmarks/real_footage.py --late-reference: frames from FRAMES on scored against
+    # another clip's ground truth (the re-created reference), frames before as always.
+    bench = _real_footage_benchmark()
+    monkeypatch.setattr(bench, "FRAMES", 6)
+    _, sidecar = synth.write_clip(tmp_path, frames=12, seed=2, motion="fast", name="late")
+    truth = load_clip(sidecar)
+    changes = {"particles": 8}
+    scored = bench.track(sidecar, changes, 0, 6, late=True, late_truth=truth)
+    errors = run(truth, preset("robust", **changes, seed=0)).metrics.per_frame_3d()
+    past = errors[5:]  # frames 6-11 (per_frame_3d starts at frame 1)
+    for i, joint in enumerate(bench.JOINTS):
+        assert scored[f"late_{joint}"] == pytest.approx(past[:, i].mean(), abs=1e-9)
+    assert scored["late_known"] == 6
+    assert scored["late_lost"] == int((past[:, 2] > bench.LOST_MM).sum())
+    assert "late_lost" not in bench.track(sidecar, changes, 0, 6, late=True)
+
+
+def test_the_re_created_reference_triangulates_and_relabels_each_view():
+    # benchmarks/pose2sim_reference.py: exact landmarks in four views, one view's left and
+    # right swapped, one joint off by 200 px in another: the right arm comes back exactly.
+    from jcmm_viz.camera import Camera
+
+    reference = _benchmark("pose2sim_reference")
+    K = np.array([[1500.0, 0, 540], [0, 1500.0, 960], [0, 0, 1]])
+    centre = np.array([0.0, 0.0, 1300.0])
+    cameras = [
+        Camera.look_at(centre + 3500 * np.array([np.cos(a), np.sin(a), 0.1]), centre,
+                       [0, 0, 1], K, (1080, 1920))
+        for a in np.radians([0.0, 80.0, 170.0, 260.0])
+    ]  # fmt: skip
+    right = np.array([[-150.0, 0, 1400], [-180, -40, 1140], [-120, -90, 900]])
+    left = right * [-1, 1, 1]
+    views = []
+    for k, camera in enumerate(cameras):
+        marks = np.zeros((33, 3))
+        marks[:, 2] = 0.9
+        for indices, arm in ((reference.RIGHT, right), (reference.LEFT, left)):
+            if k == 2:  # this view swaps the labels
+                indices = reference.LEFT if indices == reference.RIGHT else reference.RIGHT
+            marks[list(indices), :2] = camera.project(arm)[0]
+        views.append(marks)
+    views[1][reference.RIGHT[1], :2] += 200.0  # an elbow detected far off: RANSAC drops it
+    triangulator = reference.Triangulator(cameras)
+    assert triangulator.labelling(views) == (0, 0, 1, 0)
+    np.testing.assert_allclose(triangulator.frame(views), right, atol=1e-6)
