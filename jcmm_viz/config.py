@@ -235,7 +235,7 @@ class TrackerConfig:
         unit="mm", valid="(0, inf)", before=150.0,
     )  # fmt: skip
     root_flow_moving_px: float = knob(
-        0.0, "Where a view's foreground leaves that region no tracks, its motion from the "
+        2.0, "Where a view's foreground leaves that region no tracks, its motion from the "
         "region's tracks that moved at least this far (0: none).", unit="px",
         valid="[0, inf)", before=0.0,
     )  # fmt: skip

@@ -440,9 +440,8 @@ def test_the_paper_preset_and_an_untracked_root_have_no_root_flow(make_clip) -> 
     assert compose(preset("paper", track_root=True), cams, None).root_flow is None
     assert compose(preset("robust"), cams, None).root_flow is None  # the root is held
     assert compose(preset("robust", root_flow=False, track_root=True), cams, None).root_flow is None
-    assert compose(preset("robust").for_clip(root_moves=True), cams, None).root_flow == RootFlow(
-        150.0
-    )
+    moving = compose(preset("robust").for_clip(root_moves=True), cams, None)
+    assert moving.root_flow == RootFlow(150.0, moving_px=2.0)
 
 
 def test_prediction_uses_the_flow_std_for_a_root_predicted_from_the_image() -> None:
