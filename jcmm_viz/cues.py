@@ -362,7 +362,10 @@ def edge_bins(bgr: np.ndarray, threshold: float) -> np.ndarray:
     grey image is at least ``threshold`` long gets the bin of its direction, ``0 ..
     EDGE_ORIENTATIONS - 1`` over 180 degrees (the nearest multiple of ``180 / O``, modulo
     180); every other pixel the last bin."""
-    grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    return _grey_edge_bins(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), threshold)
+
+
+def _grey_edge_bins(grey: np.ndarray, threshold: float) -> np.ndarray:
     gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
     magnitude, angle = cv2.cartToPolar(gx, gy)  # angle in [0, 2 pi), float32
@@ -372,6 +375,59 @@ def edge_bins(bgr: np.ndarray, threshold: float) -> np.ndarray:
     orientation = cv2.bitwise_and(turn, EDGE_ORIENTATIONS - 1)
     orientation[magnitude < threshold] = EDGE_ORIENTATIONS
     return orientation.astype(np.int64)
+
+
+class LazyEdgeBins:
+    """A frame's :func:`edge_bins`, worked out only where they are asked for: tiles of
+    :attr:`TILE` px, each the first time a window touches it (:meth:`covering`). A limb's
+    strips cover a few percent of a 540x960 frame, and the whole frame's bins cost about as
+    much as scoring every strip. Each tile is binned with a pixel of the frame around it,
+    so its bins are the whole frame's, bit for bit (3x3 Sobel; the frame's own border is
+    reflected as there)."""
+
+    TILE = 64
+
+    def __init__(self, bgr: np.ndarray, threshold: float):
+        self.grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+        self.threshold = float(threshold)
+        height, width = self.grey.shape
+        #: ``(H, W)`` int64; only the tiles :meth:`covering` has worked out are the frame's.
+        self.bins = np.full((height, width), EDGE_ORIENTATIONS, np.int64)
+        rows, cols = -(-height // self.TILE), -(-width // self.TILE)
+        self._done = np.zeros((rows, cols), bool)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.grey.shape
+
+    def covering(self, x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
+        """:attr:`bins`, worked out at least over the pixels ``x0 <= x <= x1``, ``y0 <= y <=
+        y1`` (clipped to the frame; an empty or non-finite window works out nothing)."""
+        height, width = self.grey.shape
+        if not all(np.isfinite(v) for v in (x0, y0, x1, y1)):
+            return self.bins
+        c0, c1 = (
+            int(np.clip(np.floor(v / self.TILE), 0, self._done.shape[1] - 1)) for v in (x0, x1)
+        )
+        r0, r1 = (
+            int(np.clip(np.floor(v / self.TILE), 0, self._done.shape[0] - 1)) for v in (y0, y1)
+        )
+        if x1 < 0 or y1 < 0 or x0 >= width or y0 >= height or c1 < c0 or r1 < r0:
+            return self.bins
+        missing = ~self._done[r0 : r1 + 1, c0 : c1 + 1]
+        if not missing.any():
+            return self.bins
+        rows, cols = np.nonzero(missing)
+        r0, r1, c0, c1 = r0 + rows.min(), r0 + rows.max(), c0 + cols.min(), c0 + cols.max()
+        top, left = r0 * self.TILE, c0 * self.TILE
+        bottom, right = min(height, (r1 + 1) * self.TILE), min(width, (c1 + 1) * self.TILE)
+        # one pixel more on each side (where the frame has it) for the Sobel neighbourhood
+        ty, tx = max(0, top - 1), max(0, left - 1)
+        by, bx = min(height, bottom + 1), min(width, right + 1)
+        block = _grey_edge_bins(self.grey[ty:by, tx:bx], self.threshold)
+        self.bins[top:bottom, left:right] = block[top - ty : bottom - ty, left - tx : right - tx]
+        self._done[r0 : r1 + 1, c0 : c1 + 1] = True
+        return self.bins
 
 
 def edge_alignment(normals: np.ndarray) -> np.ndarray:

@@ -29,9 +29,9 @@ from jcmm_viz.camera import Camera
 from jcmm_viz.cues import (
     EDGE_ORIENTATIONS,
     EDGE_STRIP_PX,
+    LazyEdgeBins,
     at_level,
     edge_alignment,
-    edge_bins,
     to_level,
 )
 from jcmm_viz.likelihood import AppearanceModel, rect_axes, rect_corners, rect_histograms
@@ -109,10 +109,11 @@ class ViewFrame(NamedTuple):
 
 class _ViewObservation(NamedTuple):
     """What one view's :meth:`RectangleLikelihood.observe` prepares: the colour bins, the
-    edge bins (None without the edge cue) and the frame at the scoring level."""
+    edge bins (worked out where the strips ask, :class:`~jcmm_viz.cues.LazyEdgeBins`; None
+    without the edge cue) and the frame at the scoring level."""
 
     bins: Any
-    edges: np.ndarray | None
+    edges: LazyEdgeBins | None
     level: np.ndarray
 
 
@@ -147,7 +148,7 @@ class RectangleLikelihood:
         # once, for the colours, edges and frames(); a kept frame is at its level already
         level = at_level(image, self.camera.image_size, self.scale)
         bins = self.appearance.level_bins(level)
-        edges = edge_bins(level, self.edge_threshold) if self.edge_weight > 0 else None
+        edges = LazyEdgeBins(level, self.edge_threshold) if self.edge_weight > 0 else None
         return _ViewObservation(bins, edges, level)
 
     def frames(self, observation: _ViewObservation) -> tuple[ViewFrame, ...]:
@@ -199,11 +200,17 @@ class RectangleLikelihood:
         offset = gaps.get(joint, 0.5 * self.appearance.arm_height)
         weights = edge_alignment(n)
         total = np.zeros(len(b))
+        reach = 0.5 * EDGE_STRIP_PX + 2.0  # a strip's half-height, and the kernel's rounding
         for side in (1.0, -1.0):
             shift = side * offset * n
-            hist = rect_histograms(
-                edges, EDGE_ORIENTATIONS + 1, a + shift, b + shift, EDGE_STRIP_PX
-            )
+            ends = np.concatenate([a + shift, b + shift])
+            ends = ends[np.isfinite(ends).all(axis=1)]
+            if len(ends):
+                (x0, y0), (x1, y1) = ends.min(axis=0) - reach, ends.max(axis=0) + reach
+                bins = edges.covering(x0, y0, x1, y1)
+            else:
+                bins = edges.bins
+            hist = rect_histograms(bins, EDGE_ORIENTATIONS + 1, a + shift, b + shift, EDGE_STRIP_PX)
             total += np.einsum("mk,mk->m", hist, weights)
         return np.where(np.isfinite(total), total / EDGE_STRIP_PX, 0.0)
 

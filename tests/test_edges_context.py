@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from jcmm_viz.camera import Camera
-from jcmm_viz.cues import EDGE_ORIENTATIONS, edge_alignment, edge_bins
+from jcmm_viz.cues import EDGE_ORIENTATIONS, LazyEdgeBins, edge_alignment, edge_bins
 from jcmm_viz.filters import scene_up
 from jcmm_viz.likelihood import AppearanceModel, ColourBinner
 from jcmm_viz.scoring import ROOT_CONTEXT_MM, RectangleLikelihood
@@ -108,6 +108,50 @@ def test_a_limb_along_a_bar_sees_its_borders_and_one_across_it_does_not() -> Non
     # Weight 0: no edges computed, no component, the plain observation.
     plain = RectangleLikelihood(camera, appearance)
     assert "edges" not in plain.score(plain.observe(image), 2, along, pose[1]).components
+
+
+def test_lazy_edge_bins_are_the_whole_frames_where_they_are_asked_for() -> None:
+    rng = np.random.default_rng(3)
+    image = cv2.GaussianBlur((rng.random((150, 203, 3)) * 255).astype(np.uint8), (5, 5), 1.5)
+    whole = edge_bins(image, 20.0)
+    assert 0 < (whole != NO_EDGE).sum() < whole.size  # some edges, not all
+    lazy = LazyEdgeBins(image, 20.0)
+    assert lazy.shape == (150, 203)
+    assert (lazy.bins == NO_EDGE).all()  # nothing worked out before it is asked for
+    windows = [(-5.0, -9.0, 10.0, 3.0), (140.0, 60.0, 260.0, 170.0), (70.0, 70.0, 75.0, 75.0)]
+    for x0, y0, x1, y1 in windows:  # a corner, past the far border, one pixel's tile
+        bins = lazy.covering(x0, y0, x1, y1)
+        xs = slice(max(0, int(x0)), min(203, int(x1) + 1))
+        ys = slice(max(0, int(y0)), min(150, int(y1) + 1))
+        np.testing.assert_array_equal(bins[ys, xs], whole[ys, xs])  # the Sobel border too
+    done = lazy.bins.copy()
+    for window in [(np.nan, 0.0, 5.0, 5.0), (300.0, 10.0, 400.0, 20.0), (10.0, -40.0, 20.0, -2.0)]:
+        lazy.covering(*window)  # not finite, or off the frame: nothing more worked out
+    np.testing.assert_array_equal(lazy.bins, done)
+    lazy.covering(0.0, 0.0, 202.0, 149.0)
+    np.testing.assert_array_equal(lazy.bins, whole)
+
+
+def test_a_limbs_edge_scores_are_the_same_bits_as_from_the_whole_frames_bins(monkeypatch):
+    import jcmm_viz.scoring as scoring
+
+    image, camera, appearance, pose = _bar_scene()
+    rng = np.random.default_rng(5)
+    wrists = pose[2] + rng.normal(0.0, 40.0, size=(64, 3)) * [1, 1, 0]
+    likelihood = RectangleLikelihood(camera, appearance, edge_weight=1.0, edge_threshold=60.0)
+    lazy = likelihood.score(likelihood.observe(image), 2, wrists, pose[1]).components["edges"]
+
+    class WholeFrame:
+        def __init__(self, bgr, threshold):
+            self.bins = edge_bins(bgr, threshold)
+
+        def covering(self, *window):
+            return self.bins
+
+    monkeypatch.setattr(scoring, "LazyEdgeBins", WholeFrame)
+    whole = likelihood.score(likelihood.observe(image), 2, wrists, pose[1]).components["edges"]
+    assert (whole > 0).sum() > 10
+    np.testing.assert_array_equal(lazy, whole)
 
 
 def test_scene_up_is_the_mean_of_the_cameras_up() -> None:
