@@ -225,9 +225,23 @@ def main(argv: list[str] | None = None) -> int:
         print(f"skipped: {DATA} is not here (the real footage lives beside the project)")
         return 0
     if args.step == "detect":
+        try:
+            import mediapipe  # noqa: F401
+        except ImportError:
+            parser.error(
+                "detect needs MediaPipe Pose 0.10.21 in a venv of its own: python3 -m venv "
+                "/tmp/mpvenv && /tmp/mpvenv/bin/pip install mediapipe==0.10.21"
+            )
         detect(args.landmarks)
-    else:
+        return 0
+    try:
         triangulate(args.landmarks, args.sidecar)
+    except OSError as exc:
+        if exc.filename == str(args.landmarks) and isinstance(exc, FileNotFoundError):
+            parser.error(f"{args.landmarks}: no such file (run the detect step first)")
+        parser.error(f"{exc.filename}: {exc.strerror}")
+    except (ValueError, KeyError, IndexError, TypeError) as exc:
+        parser.error(f"{args.landmarks}: not the detect step's landmarks ({exc!r})")
     return 0
 
 
