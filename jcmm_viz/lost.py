@@ -29,6 +29,11 @@ at a frame when one of these rules fires, in this order (every rule that fires i
     BONE_TOLERANCE * radius``. With the robust preset's ``estimate_on_sphere`` the estimate is
     put back on the sphere, so this never fires there; with the paper's plain weighted mean a
     cloud spread over the sphere pulls its mean inside it.
+``fold``
+    the joint below an elbow (a joint whose parent's name ends in ``elbow``, and that parent
+    has a parent) makes the elbow bend further than an elbow bends: the angle at the elbow
+    between the two bones' estimates is under ``180 - MAX_ELBOW_FLEXION`` degrees. Such a
+    forearm lies folded onto its upper arm, where in every view it finds the same skin.
 
 The start frame (the first event) is never lost: its pose is given. A held root (a joint with
 0 particles) is never lost either: it is not estimated. The detector reads the events'
@@ -57,6 +62,7 @@ __all__ = [
     "ESS_COLLAPSE",
     "MAX_STEP_MM",
     "BONE_TOLERANCE",
+    "MAX_ELBOW_FLEXION",
     "REASONS",
     "JointVerdict",
     "FrameVerdict",
@@ -84,9 +90,15 @@ MAX_STEP_MM = 150.0
 #: The ``bone`` rule, a fraction of the bone length (1% is about 3 mm on the rendered arms).
 #: The paper preset's weighted mean sat at most 1.2 mm off the sphere on good frames.
 BONE_TOLERANCE = 0.01
+#: The ``fold`` rule, degrees: an elbow flexes to about 150 at the most (the forearm then 30
+#: degrees from the upper arm). The real captures and the rendered motions bend much less:
+#: the two CMU captures to 53 and 58 degrees between the bones, the real footage's reference
+#: to 52, the rendered motions to 55 (ten seeds of each); the tracker's estimates on the real
+#: footage to 68 over frames 0-59, and to 7-38 once its wrist is lost past frame 75.
+MAX_ELBOW_FLEXION = 150.0
 
 #: Every reason, in the order the rules are checked (and joined in ``JointVerdict.reason``).
-REASONS = ("fallback", "likelihood", "ess", "bounded", "speed", "bone")
+REASONS = ("fallback", "likelihood", "ess", "bounded", "speed", "bone", "fold")
 
 
 @dataclass(frozen=True)
@@ -180,12 +192,14 @@ class LostDetector:
         ess_collapse: float = ESS_COLLAPSE,
         max_step_mm: float = MAX_STEP_MM,
         bone_tolerance: float = BONE_TOLERANCE,
+        max_elbow_flexion: float = MAX_ELBOW_FLEXION,
     ) -> None:
         self.likelihood_lambda = float(config.likelihood_lambda) if config is not None else 0.0
         self.likelihood_drop = float(likelihood_drop)
         self.ess_collapse = float(ess_collapse)
         self.max_step_mm = float(max_step_mm)
         self.bone_tolerance = float(bone_tolerance)
+        self.max_elbow_flexion = float(max_elbow_flexion)
         self.start_frame: int | None = None
         self.frames = 0  # events seen, the start frame included
         self._joints: list[_Joint] | None = None
@@ -222,6 +236,8 @@ class LostDetector:
         verdicts = []
         for step, j in zip(event.joints, self._joints, strict=True):
             reasons = () if j.held else self.reasons(step, j)
+            if not j.held and self.folded(event, step):
+                reasons = (*reasons, "fold")
             if not j.held:
                 j.ess.append(float(step.ess))
             if reasons:
@@ -257,6 +273,24 @@ class LostDetector:
             if not abs(bone - radius) <= self.bone_tolerance * radius:
                 out.append("bone")
         return tuple(out)
+
+    def folded(self, event: FrameEvent, step) -> bool:
+        """Whether ``step``'s joint, below an elbow (see the module docstring), bends that
+        elbow past ``max_elbow_flexion`` at ``event``'s estimates."""
+        elbow = step.parent
+        if elbow < 0 or not event.joints[elbow].name.endswith("elbow"):
+            return False
+        shoulder = event.joints[elbow].parent
+        if shoulder < 0:
+            return False
+        at = np.asarray(event.estimate[elbow], dtype=np.float64)
+        up = np.asarray(event.estimate[shoulder], dtype=np.float64) - at
+        down = np.asarray(step.estimate, dtype=np.float64) - at
+        lengths = float(np.linalg.norm(up) * np.linalg.norm(down))
+        if not (np.isfinite(lengths) and lengths > 0):
+            return False  # an estimate at its parent's or not finite: the speed or bone rules
+        cosine = float(np.clip(up @ down / lengths, -1.0, 1.0))
+        return math.degrees(math.acos(cosine)) < 180.0 - self.max_elbow_flexion
 
     # -- the run -----------------------------------------------------------------------------
     @property

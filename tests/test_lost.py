@@ -233,3 +233,49 @@ def test_a_video_that_goes_dark_is_lost_from_frame_11(dark_clip, name):
                 assert {"likelihood", "ess", "fallback"} & set(v.joints[j].reasons), (f, v)
     assert again.lost_frames == result.lost.lost_frames
     assert lost["right_shoulder"].held and not lost["right_shoulder"].lost_frames
+
+
+def _arm_event(frame: int, bend_degrees: float, *, elbow_name: str = "right_elbow") -> FrameEvent:
+    """A held shoulder, an elbow below it and a wrist whose bones make ``bend_degrees`` at
+    the elbow (180: the arm straight)."""
+    import dataclasses
+
+    angle = math.radians(bend_degrees)
+    wrist = ELBOW + RADIUS * np.array([math.sin(angle), 0.0, math.cos(angle)])
+    shoulder = dataclasses.replace(held(), name="right_shoulder")
+    elbow = dataclasses.replace(step(1, ELBOW), name=elbow_name)
+    hand = dataclasses.replace(step(1, wrist, centre=ELBOW), joint=2, name="right_wrist", parent=1)
+    return FrameEvent(
+        frame=frame,
+        time=frame / 25.0,
+        joints=(shoulder, elbow, hand),
+        estimate=np.stack([SHOULDER, ELBOW, wrist]),
+        estimate_px=np.zeros((3, 2)),
+    )
+
+
+def test_fold_rule_flags_a_forearm_bent_further_than_an_elbow_bends():
+    from jcmm_viz.lost import MAX_ELBOW_FLEXION
+
+    limit = 180.0 - MAX_ELBOW_FLEXION  # 30 degrees between the bones
+    for bend, reasons in ((limit + 0.01, ()), (limit - 0.01, ("fold",)), (5.0, ("fold",))):
+        detector = LostDetector()
+        detector(_arm_event(0, bend + 2.0))  # a step of 10 mm: no other rule fires
+        verdict = detector(_arm_event(1, bend))
+        assert verdict.joints[2].reasons == reasons, bend
+        assert verdict.joints[1].reasons == ()  # the elbow itself is where it should be
+    detector = LostDetector()
+    detector(_arm_event(0, 178.0))
+    assert detector(_arm_event(1, 180.0)).joints[2].reasons == ()  # straight: fine
+    assert detector.summary()["right_wrist"].reasons == {}
+    for frame, bend in enumerate((40.0, 35.0, 31.0, 27.0, 23.0), start=2):
+        detector(_arm_event(frame, bend))  # the speed rule fires on the first, 564 mm away
+    assert detector.summary()["right_wrist"].reasons == {"speed": 1, "fold": 2}
+    assert detector.summary()["right_wrist"].lost_frames == (2, 5, 6)
+    # A middle joint that is not an elbow is not judged so; the rule can be switched off.
+    other = LostDetector()
+    other(_arm_event(0, 7.0, elbow_name="right_knuckle"))
+    assert other(_arm_event(1, 5.0, elbow_name="right_knuckle")).joints[2].reasons == ()
+    off = LostDetector(max_elbow_flexion=180.0)
+    off(_arm_event(0, 7.0))
+    assert off(_arm_event(1, 5.0)).joints[2].reasons == ()
