@@ -164,7 +164,6 @@ class Triangulator:
 
 
 def triangulate(landmarks_path: Path, out: Path) -> None:
-    sys.path.insert(0, str(ROOT))
     from jcmm_viz.clip import load_clip
 
     sidecar = DATA / "demo.json"

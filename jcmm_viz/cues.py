@@ -148,6 +148,21 @@ class Background(NamedTuple):
         image = np.ascontiguousarray(image)
         return cls(image, np.ones(image.shape[:2], bool))
 
+    def foreground_in(
+        self, bgr: np.ndarray, window: tuple[int, int, int, int], threshold: float
+    ) -> np.ndarray:
+        """``(y1 - y0, x1 - x0)`` bool: the pixels ``x0 <= u < x1``, ``y0 <= v < y1`` of
+        ``bgr`` (as large as :attr:`image`; ``window = (x0, y0, x1, y1)``, inside it) that are
+        not this background: a channel differs from it by more than ``threshold``, or it is
+        not known there."""
+        x0, y0, x1, y1 = (int(c) for c in window)
+        known = self.known[y0:y1, x0:x1]
+        if not known.size:
+            return np.zeros(known.shape, bool)
+        diff = cv2.absdiff(bgr[y0:y1, x0:x1], self.image[y0:y1, x0:x1])
+        b, g, r = cv2.split(diff)
+        return ~known | (cv2.max(cv2.max(b, g), r) > threshold)
+
     def scaled(self, scale: float) -> Background:
         """At the pyramid level ``scale``: the image averaged down, known where all of it was."""
         if scale == 1.0:
@@ -290,6 +305,7 @@ class ForegroundBinner:
         self.known = known
         for array in (image, known):
             array.flags.writeable = False
+        self._background = Background(image, known)
         self.threshold = int(threshold)
 
     @property
@@ -324,12 +340,7 @@ class ForegroundBinner:
         height, width = self.known.shape
         if not (0 <= x0 <= x1 <= width and 0 <= y0 <= y1 <= height):
             raise ValueError(f"window {window} is not inside the {width}x{height} image")
-        known = self.known[y0:y1, x0:x1]
-        if not known.size:
-            return np.zeros(known.shape, bool)
-        diff = cv2.absdiff(bgr[y0:y1, x0:x1], self.background[y0:y1, x0:x1])
-        b, g, r = cv2.split(diff)
-        return ~known | (cv2.max(cv2.max(b, g), r) > self.threshold)
+        return self._background.foreground_in(bgr, (x0, y0, x1, y1), self.threshold)
 
     def __call__(self, bgr: np.ndarray) -> np.ndarray:
         """``(H, W, 3)`` uint8 BGR -> ``(H, W)`` int64 bins, background pixels in the last."""

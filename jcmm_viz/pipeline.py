@@ -11,6 +11,7 @@ interrupted by an error or Ctrl-C still returns what it saw, marked so.
 from __future__ import annotations
 
 import itertools
+import math
 import operator
 import threading
 import time
@@ -124,8 +125,8 @@ def _region_share(
     clip, v: int, scale: float, frame0: np.ndarray, background: Background, config
 ) -> float:
     """The share of view ``v``'s frame-0 region around the first root that is foreground
-    against ``background`` (both at the pyramid level ``scale``; unknown counts as foreground,
-    as in the foreground cue)."""
+    against ``background`` (both at the pyramid level ``scale``; the foreground cue's test,
+    :meth:`~jcmm_viz.cues.Background.foreground_in`: unknown counts as foreground)."""
     camera = clip.views[v].camera
     point = clip.ground_truth[0, clip.skeleton.roots[0]]
     uv, in_front = camera.project(point)
@@ -133,14 +134,18 @@ def _region_share(
         return 0.0
     depth = float(camera.world_to_camera(point)[2])
     radius = scale * float(camera.K[0, 0]) * config.root_flow_radius / depth
-    centre = to_level(np.asarray(uv, np.float64), scale)
+    cx, cy = to_level(np.asarray(uv, np.float64), scale)
     height, width = background.known.shape
-    ys, xs = np.ogrid[0:height, 0:width]
-    disc = (xs - centre[0]) ** 2 + (ys - centre[1]) ** 2 <= radius * radius
+    # the disc's bounding box, inside the image: only its pixels are compared
+    x0, x1 = max(0, math.floor(cx - radius)), min(width, math.ceil(cx + radius) + 1)
+    y0, y1 = max(0, math.floor(cy - radius)), min(height, math.ceil(cy + radius) + 1)
+    if x1 <= x0 or y1 <= y0:
+        return 0.0
+    ys, xs = np.ogrid[y0:y1, x0:x1]
+    disc = (xs - cx) ** 2 + (ys - cy) ** 2 <= radius * radius
     if not disc.any():
         return 0.0
-    diff = np.abs(frame0.astype(np.int16) - background.image.astype(np.int16)).max(axis=2)
-    foreground = ~background.known | (diff > config.foreground_threshold)
+    foreground = background.foreground_in(frame0, (x0, y0, x1, y1), config.foreground_threshold)
     return float(foreground[disc].mean())
 
 

@@ -1206,17 +1206,8 @@ class Recorder:
         every = _index(kept)
         k = len(self.joints)
         if self.shared:
-            # A frame without ground truth gets an empty row, so that the last frame's
-            # points are not shown as if they were its own (latest-at).
-            truths = [r.event.ground_truth for r in kept]
-            gt = np.concatenate([g for g in truths if g is not None] or [np.zeros((0, 3))])
-            send(
-                "world/ground_truth",
-                every,
-                rr.Points3D.columns(positions=gt).partition(
-                    [0 if g is None else k for g in truths]
-                ),
-            )
+            gt, lengths = _ground_truth_rows([r.event.ground_truth for r in kept], 3)
+            send("world/ground_truth", every, rr.Points3D.columns(positions=gt).partition(lengths))
         est = np.concatenate([r.event.estimate for r in kept])
         send(
             self._paths["estimate"],
@@ -1414,14 +1405,11 @@ class Recorder:
                         media_type=[rr.MediaType.JPEG] * len(rows),
                     ),
                 )
-            truths = [p.ground_truth for p in pixels]  # as in 3D: empty where there is none
-            gt = np.concatenate([g for g in truths if g is not None] or [np.zeros((0, 2))])
+            gt, lengths = _ground_truth_rows([p.ground_truth for p in pixels], 2)
             send(
                 f"{view.image}/ground_truth",
                 every,
-                rr.Points2D.columns(positions=gt).partition(
-                    [0 if g is None else k for g in truths]
-                ),
+                rr.Points2D.columns(positions=gt).partition(lengths),
             )
         send(
             overlays.estimate,
@@ -1631,6 +1619,16 @@ def _view_blob(jpeg: Future | None, view: int) -> bytes | None:
         return None
     blobs = jpeg.result()
     return blobs[view] if view < len(blobs) else None
+
+
+def _ground_truth_rows(truths: list, width: int) -> tuple[np.ndarray, list[int]]:
+    """The kept frames' ground-truth points (each ``(K, width)``, or None where a frame has
+    none) as one ``(M, width)`` column and each frame's row length. A frame without ground
+    truth gets an empty row, so that the viewer (latest-at) does not show the last frame's
+    points as if they were its own."""
+    known = [g for g in truths if g is not None]
+    positions = np.concatenate(known) if known else np.zeros((0, width))
+    return positions, [0 if g is None else len(g) for g in truths]
 
 
 def _index(rows: list[_Frame]) -> list[rr.TimeColumn]:

@@ -1147,13 +1147,14 @@ def write_clip(
         if source is not None:
             synth["bvh"] = dict(source)
         info = {"peak_wrist_speed_m_s": _peak_speed(traj, fps)}
-    if body == "lunge":
+    if body == "lunge":  # damped until it stays in every view: checked there
         traj, info["body"] = _lunging(traj, cameras, seed, fps)
         info["peak_wrist_speed_m_s"] = _peak_speed(traj, fps)
-    elif body == "mocap":
-        info["body"] = {"motion": "mocap"}
-    if views > 1:
-        check_views(traj, cameras)
+    else:
+        if body == "mocap":
+            info["body"] = {"motion": "mocap"}
+        if views > 1:
+            check_views(traj, cameras)
     synth.update(
         {
             "version": SYNTH_VERSION,

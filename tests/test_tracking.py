@@ -224,15 +224,20 @@ def test_frame_range_starts_from_that_frames_ground_truth(short_clip):
     np.testing.assert_array_equal(events[0].estimate, short_clip.ground_truth_at(5))
 
 
-def _real_footage_benchmark():
+def _benchmark(name: str):
+    """``benchmarks/<name>.py`` as a module (the benchmarks are scripts, not a package)."""
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "real_footage.py"
-    spec = importlib.util.spec_from_file_location("real_footage_benchmark", path)
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"{name}_benchmark", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _real_footage_benchmark():
+    return _benchmark("real_footage")
 
 
 def test_run_builds_its_filter_with_the_factory_it_is_given(short_clip):
@@ -328,17 +333,6 @@ def test_a_clip_of_its_root_alone_runs_with_either_filter(make_clip, algorithm):
     for event in events:  # held at frame 0's ground truth, while it drifts 10 mm a frame
         np.testing.assert_array_equal(event.estimate, [ARM_POSITIONS[0]])
         assert [step.n_particles for step in event.joints] == [0]
-
-
-def _benchmark(name: str):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"{name}_benchmark", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_the_late_reference_scores_the_frames_past_the_datas(tmp_path, monkeypatch):
