@@ -188,16 +188,25 @@ def track(
     }
 
 
+def frame_errors(estimates: dict[int, np.ndarray], *truths) -> dict[int, np.ndarray]:
+    """Frame -> each joint's 3D error (mm, ``(K,)``, NaN where unknown) of ``estimates``
+    (frame -> ``(K, 3)``) against the first of the clips ``truths`` with ground truth at that
+    frame; the frames none of them knows are left out."""
+    errors = {}
+    for frame, estimate in sorted(estimates.items()):
+        reference = next(
+            (r for r in (truth.ground_truth_at(frame) for truth in truths) if r is not None), None
+        )
+        if reference is not None:
+            errors[frame] = np.linalg.norm(estimate - np.asarray(reference, dtype=float), axis=1)
+    return errors
+
+
 def late_errors(estimates: dict[int, np.ndarray], truth) -> dict:
     """Each joint's mean 3D error over the frames past the reference where ``truth`` (the
     clip of benchmarks/pose2sim_reference.py) knows it, and the wrist frames off by more
     than 100 mm: ``late_<joint>``, ``late_lost``, ``late_known``."""
-    errors = []
-    for frame, estimate in sorted(estimates.items()):
-        reference = truth.ground_truth_at(frame)
-        if reference is not None:
-            errors.append(np.linalg.norm(estimate - np.asarray(reference, dtype=float), axis=1))
-    errors = np.array(errors)
+    errors = np.array(list(frame_errors(estimates, truth).values()))
     wrist = errors[:, JOINTS.index("right_wrist")]
     known = np.isfinite(wrist)
     return {

@@ -289,12 +289,13 @@ def main(argv: list[str] | None = None) -> int:
 def _whole_errors(estimates: dict[int, np.ndarray], clip, late_truth) -> np.ndarray:
     """``(frames - 1, 3)`` mm: each joint's 3D error at frames 1.., against the clip's ground
     truth where it has one and ``late_truth``'s past it (NaN where neither knows it)."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from real_footage import frame_errors
+
     whole = np.full((clip.frame_count - 1, len(clip.skeleton.joints)), np.nan)
-    for frame, estimate in estimates.items():
-        reference = clip.ground_truth_at(frame)
-        reference = late_truth.ground_truth_at(frame) if reference is None else reference
-        if frame > 0 and reference is not None:
-            whole[frame - 1] = np.linalg.norm(estimate - reference, axis=1)
+    for frame, errors in frame_errors(estimates, clip, late_truth).items():
+        if frame > 0:
+            whole[frame - 1] = errors
     return whole
 
 

@@ -353,6 +353,28 @@ def test_the_late_reference_scores_the_frames_past_the_datas(tmp_path, monkeypat
     assert "late_lost" not in bench.track(sidecar, changes, 0, 6, late=True)
 
 
+def test_frame_errors_take_each_frame_from_the_first_truth_that_knows_it():
+    # benchmarks/real_footage.frame_errors, which the late scores and the whole-clip figure
+    # share: the data's reference first, the re-created one where it has none.
+    bench = _real_footage_benchmark()
+
+    class Truth:
+        def __init__(self, poses):
+            self.poses = poses
+
+        def ground_truth_at(self, frame):
+            return self.poses.get(frame)
+
+    pose = np.zeros((3, 3))
+    first = Truth({0: pose, 1: pose})
+    second = Truth({1: pose + 100.0, 2: pose + [[3.0, 4.0, 0.0]] * 3})
+    estimates = {f: np.zeros((3, 3)) for f in (0, 1, 2, 3)}
+    errors = bench.frame_errors(estimates, first, second)
+    assert sorted(errors) == [0, 1, 2]  # frame 3: neither knows it
+    np.testing.assert_array_equal(errors[1], [0.0, 0.0, 0.0])  # the first truth's, not 173 mm
+    np.testing.assert_array_equal(errors[2], [5.0, 5.0, 5.0])
+
+
 def test_the_re_created_reference_triangulates_and_relabels_each_view():
     # benchmarks/pose2sim_reference.py: exact landmarks in four views, one view's left and
     # right swapped, one joint off by 200 px in another: the right arm comes back exactly.
