@@ -156,6 +156,12 @@ def motion_unknown(clip) -> bool:
     return not np.isfinite(clip.ground_truth[1:, roots]).all(axis=-1).any()
 
 
+def judged_by_images(config: TrackerConfig, clip) -> bool:
+    """Whether the background pass decides if ``clip``'s body moves: ``root_motion`` is
+    ``auto`` and the ground truth cannot say (:func:`motion_unknown`)."""
+    return config.root_motion == "auto" and motion_unknown(clip)
+
+
 def clip_config(config: TrackerConfig, clip, *, unseen: bool | None = None) -> TrackerConfig:
     """``config`` as it applies to ``clip`` (:meth:`TrackerConfig.for_clip`). ``unseen``: what
     to take a body the images have not yet judged for (moving or not) instead of running the
@@ -350,8 +356,7 @@ def timed_background_pass(
         return None, None, 0.0
     t0 = time.perf_counter()
     backgrounds, kept = background_pass(clip, config, keep=keep, keep_bytes=keep_bytes)
-    judged = config.root_motion == "auto" and motion_unknown(clip)  # read to see the body
-    learnt = judged or any(b is not None for b in backgrounds)
+    learnt = judged_by_images(config, clip) or any(b is not None for b in backgrounds)
     return backgrounds, kept, time.perf_counter() - t0 if learnt else 0.0
 
 

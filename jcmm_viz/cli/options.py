@@ -41,6 +41,7 @@ __all__ = [
     "clip_notes",
     "check_memory",
     "check_sizes",
+    "recheck_sizes",
     "check_start",
     "memory_needed",
     "knob_option",
@@ -337,6 +338,15 @@ def check_sizes(configs, clip, where: Path | str | None = None, command: str = "
     for config in configs:
         check_spf(config, clip)
         check_memory(config, clip, where, command=command)
+
+
+def recheck_sizes(configs, clip, where: Path | str | None = None, command: str = "track") -> None:
+    """:func:`check_sizes` again after the background pass, for the configurations whose
+    clip the pass judged (the ground truth could not say whether the body moves): only
+    their run can have grown since."""
+    from jcmm_viz.pipeline import judged_by_images
+
+    check_sizes([c for c in configs if judged_by_images(c, clip)], clip, where, command)
 
 
 def check_spf(config: TrackerConfig, clip, where: Path | str | None = None) -> None:

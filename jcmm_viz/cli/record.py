@@ -29,6 +29,7 @@ from jcmm_viz.cli.options import (
     metrics_option,
     open_trajectory,
     per_frame_options,
+    recheck_sizes,
     report_errors,
     stop_message,
     tracker_options,
@@ -210,8 +211,7 @@ def _record(
         backgrounds, kept, background_s = timed_background_pass(
             bundle, config, keep=keep, keep_bytes=frame_memory
         )
-        # again, now the pass has judged a body the ground truth could not
-        check_sizes([cfg for _, cfg in configs], bundle, source.path, command="record")
+        recheck_sizes([cfg for _, cfg in configs], bundle, source.path, command="record")
         clip_notes(config, bundle)  # after the pass, which looks where the ground truth cannot
     writer = open_trajectory(trajectory, detectors[0])
 

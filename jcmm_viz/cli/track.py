@@ -22,6 +22,7 @@ from jcmm_viz.cli.options import (
     metrics_option,
     open_trajectory,
     per_frame_options,
+    recheck_sizes,
     report_errors,
     stop_message,
     tracker_options,
@@ -134,7 +135,7 @@ def track(
             backgrounds, kept, background_s = timed_background_pass(
                 bundle, config, keep=(start, stop_frame), keep_bytes=frame_memory
             )
-            check_sizes([config], bundle, source.path)  # again: the pass judged the body
+            recheck_sizes([config], bundle, source.path)
             clip_notes(config, bundle)  # after the pass, which looks where the truth cannot
         writer = open_trajectory(trajectory, lost)
         progress = progress_observer(stop_frame - start)
