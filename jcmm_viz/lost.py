@@ -10,7 +10,9 @@ at a frame when one of these rules fires, in this order (every rule that fires i
     the best particle's log-likelihood fell far below what the start frame scored: the
     reference ``ref`` is the best log-likelihood of the joint's particles in the first event
     (the start frame, whose particles are spread about the given pose, so its best particle
-    is about the frame-0 appearance's own rectangle), and the rule fires when
+    is about the frame-0 appearance's own rectangle; it has no children's look-ahead, which
+    later frames add: judged on their own score the real footage's good shoulder and elbow
+    frames were flagged far more often, docs/events.md), and the rule fires when
     ``ref - best > LIKELIHOOD_DROP * max(|ref|, likelihood_lambda)``. The scale makes one
     threshold serve both scores: the log-odds score is a sum of evidence (``ref`` > 0, about
     4.7 for the rendered elbows), so a drop of 60% of ``ref`` is most of the frame-0 evidence
