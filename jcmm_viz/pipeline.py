@@ -396,7 +396,6 @@ def track(
         raise ValueError("kept frames are at the scoring level: track them with level_frames")
     if kept is not None and not (kept.start == start and kept.stop <= stop):
         raise ValueError(f"frames {kept.start}:{kept.stop} kept, not from {start} within {stop}")
-    config = clip_config(config, clip)
     views = clip.views
     multi = len(views) > 1
     # At the scoring level, each view's frames are averaged down where they are decoded (in
@@ -431,6 +430,9 @@ def track(
         cameras = tuple(view.camera for view in views) if multi else clip.camera
         if backgrounds is None:
             backgrounds, _ = timed_backgrounds(clip, config)
+        # After the pass: where the images judge whether the body moves, it is the pass that
+        # looked (clip_config would otherwise run one of its own, decoding every view twice).
+        config = clip_config(config, clip)
         if backgrounds is not None and all(b is None for b in backgrounds):
             backgrounds = None
         try:

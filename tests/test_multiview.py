@@ -332,3 +332,26 @@ def test_with_frame_0s_ground_truth_alone_the_images_say_the_body_moves(lunge, t
     assert applied_changes(forced, still)["reason"] == "root_motion is 'moving'"
     held = robust.replace(root_motion="still")
     assert not body_moves(held, lunge) and not clip_config(held, lunge).track_root
+
+
+def test_tracking_a_clip_the_images_judge_decodes_it_for_one_background_pass(
+    lunge, monkeypatch
+) -> None:
+    # pipeline.track, called without backgrounds on frame 0's ground truth alone: the pass
+    # that learns the backgrounds is the one that judges the body, not a second one.
+    from jcmm_viz import pipeline
+
+    started = _frame_0_only(lunge, "one_pass.json")
+    passes = []
+    real_pass = pipeline.background_pass
+
+    def counted(clip, config, **kwargs):
+        passes.append(clip)
+        return real_pass(clip, config, **kwargs)
+
+    monkeypatch.setattr(pipeline, "background_pass", counted)
+    robust = preset("robust", particles=20, seed=1)
+    events = [event for event, _ in pipeline.track(started, robust, stop=4)]
+    assert passes == [started]
+    assert [step.n_particles for step in events[-1].joints][0] == 20  # the root is tracked
+    assert pipeline.seen_moving(started, robust, decide=False)[0]
