@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     from jcmm_viz.clip import load_clip
     from jcmm_viz.config import ConfigError, parse_overrides, preset
-    from jcmm_viz.pipeline import clip_config, run, timed_background_pass
+    from jcmm_viz.pipeline import run, timed_background_pass
 
     try:
         changes = {"A": parse_overrides(args.a), "B": parse_overrides(args.b)}
@@ -51,10 +51,8 @@ def main(argv: list[str] | None = None) -> int:
         side: preset("robust", **{"particles": 200, **change, "seed": 0})
         for side, change in changes.items()
     }
-    backgrounds, kept, _ = timed_background_pass(
-        clip, clip_config(configs["A"], clip), keep=(0, FRAMES)
-    )
-    run(clip, configs["A"], stop=5)  # numba's kernels loaded
+    backgrounds, kept, _ = timed_background_pass(clip, configs["A"], keep=(0, FRAMES))
+    run(clip, configs["A"], stop=5, backgrounds=backgrounds)  # numba's kernels loaded
     times: dict[str, list[float]] = {"A": [], "B": []}
     for _ in range(args.pairs):
         for side, config in configs.items():

@@ -406,7 +406,7 @@ class TrackerConfig:
         """The longest step per frame of a root tracked because it moves, at ``fps`` frames a
         second: the smaller of ``moving_root_max_step`` and ``moving_root_max_speed / fps``,
         each where set (0: no stride)."""
-        strides = [s for s in (self.moving_root_max_step,) if s > 0]
+        strides = [self.moving_root_max_step] if self.moving_root_max_step > 0 else []
         if self.moving_root_max_speed > 0 and fps is not None and fps > 0:
             strides.append(self.moving_root_max_speed / fps)
         return min(strides, default=0.0)

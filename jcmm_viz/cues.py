@@ -301,12 +301,20 @@ class ForegroundBinner:
         if not threshold > 0:
             raise ValueError(f"the foreground threshold must be > 0, got {threshold}")
         self.colour = colour
-        self.background = image
-        self.known = known
         for array in (image, known):
             array.flags.writeable = False
         self._background = Background(image, known)
         self.threshold = int(threshold)
+
+    @property
+    def background(self) -> np.ndarray:
+        """``(H, W, 3)`` uint8 BGR, read-only: the background image."""
+        return self._background.image
+
+    @property
+    def known(self) -> np.ndarray:
+        """``(H, W)`` bool, read-only: where the background is known."""
+        return self._background.known
 
     @property
     def n_bins(self) -> int:

@@ -237,10 +237,9 @@ class LostDetector:
     def _judge(self, event: FrameEvent) -> FrameVerdict:
         verdicts = []
         for step, j in zip(event.joints, self._joints, strict=True):
-            reasons = () if j.held else self.reasons(step, j)
-            if not j.held and self.folded(event, step):
-                reasons = (*reasons, "fold")
+            reasons = ()
             if not j.held:
+                reasons = self.reasons(step, j) + (("fold",) if self.folded(event, step) else ())
                 j.ess.append(float(step.ess))
             if reasons:
                 j.lost_frames.append(event.frame)
@@ -328,6 +327,7 @@ class LostDetector:
             "ess_collapse": self.ess_collapse,
             "max_step_mm": self.max_step_mm,
             "bone_tolerance": self.bone_tolerance,
+            "max_elbow_flexion": self.max_elbow_flexion,
         }
 
 

@@ -178,11 +178,11 @@ ROOT_MOVES_REASON = f"the clip's ground-truth root moves more than {ROOT_MOVES_M
 ROOT_MOTION_REASON = "root_motion is 'moving'"
 
 
-def seen_reason(share: float) -> str:
-    """The reason the images give (:func:`seen_moving`'s ``share``)."""
+def seen_reason(moving: bool, share: float) -> str:
+    """What the images showed (:func:`seen_moving`'s ``(moving, share)``), in words."""
     return (
-        f"the images show the body moving ({100 * share:.0f}% of frame 0's shoulder region is "
-        "not the clip's background)"
+        f"the images show the body {'moving' if moving else 'staying put'} ({100 * share:.0f}% "
+        "of frame 0's shoulder region is not the clip's background)"
     )
 
 
@@ -197,7 +197,7 @@ def applied_changes(config: TrackerConfig, clip) -> dict:
     if config.root_motion != "auto":
         reason = ROOT_MOTION_REASON
     elif motion_unknown(clip):
-        reason = seen_reason(seen_moving(clip, config)[1])
+        reason = seen_reason(*seen_moving(clip, config))
     else:
         reason = ROOT_MOVES_REASON
     return {"reason": reason, **changes}

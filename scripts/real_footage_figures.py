@@ -286,14 +286,20 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _real_footage():
+    """benchmarks/real_footage.py, whose scoring and given joints these figures share."""
+    if str(ROOT / "benchmarks") not in sys.path:
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+    import real_footage
+
+    return real_footage
+
+
 def _whole_errors(estimates: dict[int, np.ndarray], clip, late_truth) -> np.ndarray:
     """``(frames - 1, 3)`` mm: each joint's 3D error at frames 1.., against the clip's ground
     truth where it has one and ``late_truth``'s past it (NaN where neither knows it)."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from real_footage import frame_errors
-
     whole = np.full((clip.frame_count - 1, len(clip.skeleton.joints)), np.nan)
-    for frame, errors in frame_errors(estimates, clip, late_truth).items():
+    for frame, errors in _real_footage().frame_errors(estimates, clip, late_truth).items():
         if frame > 0:
             whole[frame - 1] = errors
     return whole
@@ -303,9 +309,7 @@ def single_views(wanted: list[int], seed: int) -> None:
     """Each view alone, its shoulder and elbow given, at the ``wanted`` frames: a row a view."""
     from jcmm_viz.clip import load_clip
 
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from real_footage import given_joints
-
+    given_joints = _real_footage().given_joints
     rows = []
     for cam in ("cam01", "cam02", "cam03", "cam04"):
         clip = load_clip(DATA / f"{cam}.json")

@@ -276,6 +276,7 @@ def test_fold_rule_flags_a_forearm_bent_further_than_an_elbow_bends():
     other = LostDetector()
     other(_arm_event(0, 7.0, elbow_name="right_knuckle"))
     assert other(_arm_event(1, 5.0, elbow_name="right_knuckle")).joints[2].reasons == ()
+    assert LostDetector().thresholds()["max_elbow_flexion"] == MAX_ELBOW_FLEXION  # in --metrics
     off = LostDetector(max_elbow_flexion=180.0)
     off(_arm_event(0, 7.0))
     assert off(_arm_event(1, 5.0)).joints[2].reasons == ()

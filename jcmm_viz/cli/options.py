@@ -383,15 +383,12 @@ def clip_notes(config: TrackerConfig, clip) -> None:
     * depth, when a clip of one view tracks its root: the root follows the body across the
       camera's ray only (the real footage, each view alone: the wrist 328-541 mm off,
       docs/real-footage.md)."""
-    from jcmm_viz.pipeline import clip_config, motion_unknown, seen_moving
+    from jcmm_viz.pipeline import clip_config, judged_by_images, seen_moving, seen_reason
 
     applied = clip_config(config, clip)
-    if config.root_motion == "auto" and config.track_moving_root and motion_unknown(clip):
+    if config.track_moving_root and judged_by_images(config, clip):
         moving, share = seen_moving(clip, config)
-        seen = (
-            f"the images show the body {'moving' if moving else 'staying put'} "
-            f"({100 * share:.0f}% of frame 0's shoulder region is not the clip's background)"
-        )
+        seen = seen_reason(moving, share)
         then = (
             "so its root is tracked (--root-motion still holds it)"
             if moving
